@@ -1,0 +1,1 @@
+"""CellGauge service: web API, database, job dispatch and the static UI."""

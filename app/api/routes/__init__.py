@@ -1,0 +1,1 @@
+"""Routers, one per domain; thin: validate, call a service, shape the answer."""

@@ -1,0 +1,47 @@
+from typing import Annotated
+
+from fastapi import APIRouter, File, UploadFile, status
+from fastapi.responses import FileResponse
+
+from app.api.deps import CtxDep, SessionDep
+from app.api.schemas import BlobOut, UploadedImage
+from app.errors import NotFound
+from app.services.uploads import get_blob, record_image, store_image_file
+
+router = APIRouter(prefix="/blobs", tags=["images"])
+
+
+@router.post("", status_code=status.HTTP_201_CREATED)
+def upload_images(
+    images: Annotated[list[UploadFile], File(description="JPEG, PNG, TIFF or BMP files")],
+    ctx: CtxDep,
+) -> list[UploadedImage]:
+    """Store images once (by SHA-256) for jobs that reference them by hash."""
+    stored = [
+        store_image_file(ctx.blobs, ctx.settings, f.file, f.filename or "upload") for f in images
+    ]
+    with ctx.db.transaction() as s:
+        for img in stored:
+            record_image(s, img)
+    return [
+        UploadedImage(filename=i.filename, sha256=i.sha256, size=i.size,
+                      media_type=i.info.media_type, width=i.info.width, height=i.info.height,
+                      channels=i.info.channels, bit_depth=i.info.bit_depth)
+        for i in stored
+    ]
+
+
+@router.get("/{sha256}/meta")
+def blob_meta(sha256: str, session: SessionDep) -> BlobOut:
+    blob = get_blob(session, sha256)
+    if blob is None:
+        raise NotFound(f"no stored file with hash {sha256}", "blob_not_found")
+    return BlobOut.model_validate(blob)
+
+
+@router.get("/{sha256}", response_class=FileResponse)
+def download_blob(sha256: str, session: SessionDep, ctx: CtxDep) -> FileResponse:
+    blob = get_blob(session, sha256)
+    if blob is None or not ctx.blobs.exists(blob.sha256):
+        raise NotFound(f"no stored file with hash {sha256}", "blob_not_found")
+    return FileResponse(ctx.blobs.path(blob.sha256), media_type=blob.media_type)

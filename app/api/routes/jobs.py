@@ -1,0 +1,213 @@
+from datetime import datetime
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, BackgroundTasks, File, Form, Header, Query, Response, UploadFile
+from fastapi.responses import FileResponse
+from sqlalchemy.exc import IntegrityError
+
+from app.api.deps import CtxDep, SessionDep, SupervisorDep
+from app.api.schemas import (
+    ArtifactOut,
+    JobDetailOut,
+    JobIn,
+    JobMeta,
+    JobOut,
+    JobPage,
+)
+from app.context import Context
+from app.db.models import Job
+from app.errors import NotFound, Unprocessable
+from app.services import jobs
+from app.services.jobs import InputRef, JobFilter, JobRequest
+from app.services.rigs import get_rig
+from app.services.uploads import record_image, store_image_file
+from app.worker.supervisor import Supervisor
+from app.worker.webhooks import send_job_webhook
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+IdempotencyKey = Annotated[
+    str | None,
+    Header(max_length=200, description="Same key + same body returns the same job; "
+           "same key + another body is 409"),
+]
+
+
+def job_out(job: Job) -> JobOut:
+    return JobOut(**_job_fields(job))
+
+
+def _job_fields(job: Job) -> dict[str, object]:
+    fields = {name: getattr(job, name) for name in JobOut.model_fields
+              if name not in ("recipe_name", "recipe_version", "pipeline")}
+    return fields | {"recipe_name": job.recipe.name, "recipe_version": job.recipe.version,
+                     "pipeline": job.recipe.pipeline}
+
+
+def job_detail(job: Job) -> JobDetailOut:
+    artifacts = [
+        ArtifactOut.model_validate(a).model_copy(
+            update={"url": f"/api/v1/jobs/{job.id}/artifacts/{a.id}"})
+        for a in job.artifacts
+    ]
+    return JobDetailOut(
+        **_job_fields(job),
+        inputs=job.inputs,
+        results=job.results,
+        artifacts=artifacts,
+        stage_ms=job.stage_ms,
+        webhook_url=job.webhook_url,
+        webhook_status=job.webhook_status,
+    )
+
+
+def _submit(
+    ctx: Context,
+    supervisor: Supervisor | None,
+    req: JobRequest,
+    key: str | None,
+    response: Response,
+) -> JobDetailOut:
+    """Create (or find, for a repeated Idempotency-Key) the job, commit, then dispatch."""
+    fingerprint = req.fingerprint()
+    for _ in range(2):
+        try:
+            with ctx.db.transaction() as s:
+                existing = jobs.find_idempotent(s, key, fingerprint) if key else None
+                if existing is not None:
+                    response.status_code = 200
+                    return job_detail(jobs.get_job(s, existing.id))
+                job = jobs.create_job(s, req, idempotency_key=key)
+                job_id = job.id
+            break
+        except IntegrityError:  # the same key committed by a concurrent request: look again
+            if key is None:
+                raise
+    else:
+        raise Unprocessable("could not store the job", "conflict_retry")
+    if supervisor is not None:
+        supervisor.dispatcher.submit(job_id)
+    response.status_code = 201
+    with ctx.db.session() as s:
+        return job_detail(jobs.get_job(s, job_id))
+
+
+@router.post("", status_code=201, responses={200: {"description": "Idempotent repeat"}})
+def create_job(
+    body: JobIn,
+    ctx: CtxDep,
+    supervisor: SupervisorDep,
+    response: Response,
+    idempotency_key: IdempotencyKey = None,
+) -> JobDetailOut:
+    """A job on images uploaded before (``POST /api/v1/blobs``), referenced by hash."""
+    req = JobRequest(
+        recipe_id=body.recipe_id,
+        rig_id=body.rig_id,
+        inputs=tuple(InputRef(i.sha256, i.role, i.filename, i.station) for i in body.inputs),
+        **_meta(body),
+    )
+    return _submit(ctx, supervisor, req, idempotency_key, response)
+
+
+def _meta(meta: JobMeta) -> dict[str, object]:
+    d = meta.model_dump(include=set(JobMeta.model_fields))
+    d["webhook_url"] = str(meta.webhook_url) if meta.webhook_url else None
+    return d
+
+
+@router.post("/upload", status_code=201, responses={200: {"description": "Idempotent repeat"}})
+def create_job_with_images(
+    ctx: CtxDep,
+    supervisor: SupervisorDep,
+    response: Response,
+    recipe_id: Annotated[int, Form()],
+    rig_id: Annotated[int, Form()],
+    images: Annotated[list[UploadFile], File(description="The job's input images")],
+    meta: Annotated[JobMeta, Form()],
+    roles: Annotated[
+        list[str] | None,
+        Form(description="Camera role of each image, in order; may be left out for a "
+             "single-camera rig"),
+    ] = None,
+    idempotency_key: IdempotencyKey = None,
+) -> JobDetailOut:
+    """A job with its images in the same multipart request."""
+    if roles is not None and len(roles) != len(images):
+        raise Unprocessable(
+            f"got {len(roles)} roles for {len(images)} images: give one role per image",
+            "roles_mismatch",
+        )
+    if roles is None:
+        with ctx.db.session() as s:
+            try:
+                rig = get_rig(s, rig_id)
+            except NotFound as exc:
+                raise Unprocessable(exc.detail, exc.code) from exc
+            if len(rig.cameras) != 1:
+                raise Unprocessable(
+                    f"rig '{rig.name}' has {len(rig.cameras)} cameras: give a role per image",
+                    "roles_required",
+                )
+            roles = [rig.cameras[0].role] * len(images)
+    stored = [
+        store_image_file(ctx.blobs, ctx.settings, f.file, f.filename or f"image{i}")
+        for i, f in enumerate(images)
+    ]
+    with ctx.db.transaction() as s:
+        for img in stored:
+            record_image(s, img)
+    req = JobRequest(
+        recipe_id=recipe_id,
+        rig_id=rig_id,
+        inputs=tuple(InputRef(i.sha256, r, i.filename) for i, r in zip(stored, roles,
+                                                                          strict=True)),
+        **_meta(meta),
+    )
+    return _submit(ctx, supervisor, req, idempotency_key, response)
+
+
+@router.get("")
+def list_jobs(
+    session: SessionDep,
+    status: JobStatus | None = None,
+    recipe_id: int | None = None,
+    recipe: Annotated[str | None, Query(description="Recipe name, any version")] = None,
+    part_serial: str | None = None,
+    created_after: datetime | None = None,
+    created_before: datetime | None = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobPage:
+    """Newest first."""
+    flt = JobFilter(status, recipe_id, recipe, part_serial, created_after, created_before)
+    rows, total = jobs.list_jobs(session, flt, limit=limit, offset=offset)
+    return JobPage(items=[job_out(j) for j in rows], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{job_id}")
+def get_job(job_id: int, session: SessionDep) -> JobDetailOut:
+    return job_detail(jobs.get_job(session, job_id))
+
+
+@router.post("/{job_id}/cancel")
+def cancel_job(job_id: int, ctx: CtxDep, background: BackgroundTasks) -> JobDetailOut:
+    """Queued jobs end at once; running ones stop at their next progress report."""
+    with ctx.db.transaction() as s:
+        job = jobs.cancel_job(s, job_id)
+        status = job.status
+    if status == "cancelled":
+        background.add_task(send_job_webhook, ctx, job_id)
+    with ctx.db.session() as s:
+        return job_detail(jobs.get_job(s, job_id))
+
+
+@router.get("/{job_id}/artifacts/{artifact_id}", response_class=FileResponse)
+def download_artifact(job_id: int, artifact_id: int, session: SessionDep,
+                      ctx: CtxDep) -> FileResponse:
+    job = jobs.get_job(session, job_id)
+    art = next((a for a in job.artifacts if a.id == artifact_id), None)
+    if art is None:
+        raise NotFound(f"job {job_id} has no artifact {artifact_id}", "artifact_not_found")
+    return FileResponse(ctx.blobs.path(art.blob_sha256), media_type=art.media_type,
+                        filename=art.name)

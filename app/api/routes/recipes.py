@@ -1,0 +1,56 @@
+from pydantic import TypeAdapter
+from fastapi import APIRouter, status
+
+from app.api.deps import CtxDep, SessionDep
+from app.api.schemas import PipelineFeatureOut, PipelineOut, RecipeIn, RecipeOut
+from app.services import recipes
+from measurement.pipelines import all_pipelines
+
+router = APIRouter(tags=["recipes"])
+
+
+@router.get("/pipelines")
+def list_pipelines() -> list[PipelineOut]:
+    """Registered pipelines with their parameter schema and the features they measure."""
+    return [
+        PipelineOut(
+            name=p.name,
+            version=p.version,
+            summary=p.summary,
+            min_images=p.min_images,
+            max_images=p.max_images,
+            needs_calibration=p.needs_calibration,
+            features={
+                k: PipelineFeatureOut(unit=v.unit, description=v.description)
+                for k, v in p.features.items()
+            },
+            params_schema=TypeAdapter(p.params_type).json_schema(),
+        )
+        for p in all_pipelines()
+    ]
+
+
+@router.post("/recipes", status_code=status.HTTP_201_CREATED)
+def create_recipe(body: RecipeIn, ctx: CtxDep) -> RecipeOut:
+    """A new immutable version of the recipe called ``name`` (version 1 for a new name)."""
+    with ctx.db.transaction() as s:
+        recipe = recipes.create_recipe(
+            s,
+            name=body.name,
+            pipeline=body.pipeline,
+            params=body.params,
+            features=[f.model_dump() for f in body.features],
+            description=body.description,
+        )
+        return RecipeOut.model_validate(recipe)
+
+
+@router.get("/recipes")
+def list_recipes(session: SessionDep, name: str | None = None) -> list[RecipeOut]:
+    """Every version of every recipe (or of one name), oldest version first."""
+    return [RecipeOut.model_validate(r) for r in recipes.list_recipes(session, name)]
+
+
+@router.get("/recipes/{recipe_id}")
+def get_recipe(recipe_id: int, session: SessionDep) -> RecipeOut:
+    return RecipeOut.model_validate(recipes.get_recipe(session, recipe_id))

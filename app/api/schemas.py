@@ -1,0 +1,262 @@
+"""Request and response bodies of the API (pydantic lives here, at the edge, only)."""
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, HttpUrl
+
+Role = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Camera role: c1, left, right, c2...")
+
+
+class ErrorBody(BaseModel):
+    detail: str
+    code: str
+    fields: list[dict[str, Any]] | None = None
+
+
+class CameraIn(BaseModel):
+    role: str = Role
+    width: int = Field(gt=0, le=100_000)
+    height: int = Field(gt=0, le=100_000)
+    model: str = ""
+    serial: str = ""
+    pixel_pitch_um: float | None = Field(None, gt=0)
+
+
+class CameraOut(CameraIn):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+
+
+class RigIn(BaseModel):
+    name: str = Field(min_length=1, max_length=100)
+    description: str = ""
+    cameras: list[CameraIn] = Field(min_length=1)
+
+
+class RigOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    description: str
+    created_at: datetime
+    cameras: list[CameraOut]
+
+
+class CameraCalibration(BaseModel):
+    camera_matrix: list[list[float]] = Field(min_length=3, max_length=3)
+    dist_coeffs: list[float]
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    model: Literal["pinhole", "fisheye"] = "pinhole"
+
+
+class PlaneCalibration(BaseModel):
+    R_cam_plane: list[list[float]] = Field(min_length=3, max_length=3)
+    t_cam_plane: list[float] = Field(min_length=3, max_length=3, description="mm")
+
+
+class CalibrationResult(BaseModel):
+    cameras: dict[str, CameraCalibration] = Field(min_length=1)
+    reference_planes: dict[str, PlaneCalibration] = {}
+
+
+class TargetSpec(BaseModel):
+    kind: Literal["chessboard", "circles", "asymmetric_circles", "charuco", "unknown"] = "unknown"
+    rows: int | None = Field(None, gt=0)
+    cols: int | None = Field(None, gt=0)
+    pitch_mm: float | None = Field(None, gt=0)
+    thickness_mm: float = Field(0.0, ge=0)
+
+
+class CalibrationImport(BaseModel):
+    rig_id: int
+    name: str = Field(min_length=1, max_length=200)
+    mode: Literal["mono", "stereo", "multi", "reference_plane"] = "mono"
+    camera_model: Literal["pinhole", "rational", "fisheye"] = "pinhole"
+    target: TargetSpec = TargetSpec()
+    result: CalibrationResult
+    activate: bool = False
+
+
+class CalibrationOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    rig_id: int
+    name: str
+    mode: str
+    camera_model: str
+    target: dict[str, Any]
+    source: str
+    status: str
+    verdict: str | None
+    is_active: bool
+    created_at: datetime
+    result: dict[str, Any] | None
+    quality: dict[str, Any] | None
+
+
+class FeatureIn(BaseModel):
+    name: str
+    nominal: float
+    lower_tol: float = Field(description="Lower deviation limit, <= 0 usually (same unit)")
+    upper_tol: float = Field(description="Upper deviation limit")
+
+
+class FeatureOut(FeatureIn):
+    model_config = ConfigDict(from_attributes=True)
+    unit: str
+
+
+class RecipeIn(BaseModel):
+    name: str = Field(min_length=1, max_length=200)
+    pipeline: str
+    params: dict[str, Any] = {}
+    features: list[FeatureIn] = []
+    description: str = ""
+
+
+class RecipeOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    version: int
+    description: str
+    pipeline: str
+    pipeline_version: str
+    params: dict[str, Any]
+    features: list[FeatureOut]
+    created_at: datetime
+
+
+class PipelineFeatureOut(BaseModel):
+    unit: str
+    description: str
+
+
+class PipelineOut(BaseModel):
+    name: str
+    version: str
+    summary: str
+    min_images: int
+    max_images: int
+    needs_calibration: bool
+    features: dict[str, PipelineFeatureOut]
+    params_schema: dict[str, Any]
+
+
+class BlobOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    sha256: str
+    size: int
+    media_type: str
+    width: int | None
+    height: int | None
+    channels: int | None
+    bit_depth: int | None
+
+
+class UploadedImage(BlobOut):
+    filename: str
+
+
+class JobInputIn(BaseModel):
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    role: str = Role
+    filename: str = Field("", max_length=255)
+    station: int | None = None
+
+
+class JobMeta(BaseModel):
+    """Fields an MES sets on a job (all optional)."""
+
+    calibration_id: int | None = None
+    requester: str = Field("", max_length=200)
+    part_serial: str | None = Field(None, max_length=200)
+    lot: str | None = Field(None, max_length=200)
+    station: str | None = Field(None, max_length=200)
+    webhook_url: HttpUrl | None = None
+
+
+class JobIn(JobMeta):
+    recipe_id: int
+    rig_id: int
+    inputs: list[JobInputIn] = Field(min_length=1)
+
+
+class JobInputOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    index: int
+    camera_role: str
+    filename: str
+    station: int | None
+    blob_sha256: str
+
+
+class FeatureResultOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    name: str
+    unit: str
+    measured: float
+    uncertainty: float | None
+    nominal: float | None
+    deviation: float | None
+    lower_tol: float | None
+    upper_tol: float | None
+    passed: bool | None
+    decision: str | None
+    details: dict[str, Any]
+
+
+class ArtifactOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    kind: str
+    name: str
+    media_type: str
+    blob_sha256: str
+    url: str = ""
+
+
+class JobOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    kind: str
+    status: str
+    progress: float
+    stage: str
+    attempts: int
+    verdict: str | None
+    error: str | None
+    error_code: str | None
+    recipe_id: int
+    recipe_name: str
+    recipe_version: int
+    pipeline: str
+    pipeline_version: str | None
+    rig_id: int
+    calibration_id: int | None
+    requester: str
+    part_serial: str | None
+    lot: str | None
+    station: str | None
+    cancel_requested: bool
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class JobDetailOut(JobOut):
+    inputs: list[JobInputOut]
+    results: list[FeatureResultOut]
+    artifacts: list[ArtifactOut]
+    stage_ms: dict[str, float] | None
+    webhook_url: str | None
+    webhook_status: str | None
+
+
+class JobPage(BaseModel):
+    items: list[JobOut]
+    total: int
+    limit: int
+    offset: int

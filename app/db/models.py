@@ -1,0 +1,284 @@
+"""ORM models: the domain of an inspection cell, for all five pipelines.
+
+rig -> cameras (roles); calibration sessions per rig (one active); recipes (immutable versions
+with features); jobs (one recipe version, inputs by blob hash, lifecycle state) -> feature
+results and artifacts. Blobs are content-addressed files; the table holds their metadata.
+"""
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+    text,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Timezone-aware UTC datetimes on every backend (SQLite stores them naive)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
+        return None if value is None else value.astimezone(UTC)
+
+    def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+    type_annotation_map = {datetime: UTCDateTime(), dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class Rig(Base):
+    __tablename__ = "rigs"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    cameras: Mapped[list["Camera"]] = relationship(
+        back_populates="rig", order_by="Camera.id", cascade="all, delete-orphan"
+    )
+
+
+class Camera(Base):
+    """A camera of a rig, named by role: c1 for a single camera, left/right, or c1..cN."""
+
+    __tablename__ = "cameras"
+    __table_args__ = (UniqueConstraint("rig_id", "role"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="CASCADE"), index=True)
+    role: Mapped[str] = mapped_column(String(32))
+    model: Mapped[str] = mapped_column(String(100), default="")
+    serial: Mapped[str] = mapped_column(String(100), default="")
+    width: Mapped[int]
+    height: Mapped[int]
+    pixel_pitch_um: Mapped[float | None]
+    rig: Mapped[Rig] = relationship(back_populates="cameras")
+
+
+class Blob(Base):
+    """Metadata of a content-addressed file under data_dir/objects/ab/cd/<sha256>."""
+
+    __tablename__ = "blobs"
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    size: Mapped[int] = mapped_column(BigInteger)
+    media_type: Mapped[str] = mapped_column(String(100))
+    width: Mapped[int | None]
+    height: Mapped[int | None]
+    channels: Mapped[int | None]
+    bit_depth: Mapped[int | None]
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class CalibrationSession(Base):
+    """A calibration of a rig: target, camera model, views and, once done, result and quality.
+
+    result holds cameras by role (camera matrix, distortion, size, model), their poses in the
+    rig frame and reference planes; at most one session per rig is active.
+    """
+
+    __tablename__ = "calibration_sessions"
+    __table_args__ = (
+        Index(
+            "uq_calibration_sessions_active_rig",
+            "rig_id",
+            unique=True,
+            sqlite_where=text("is_active = 1"),
+            postgresql_where=text("is_active"),
+        ),
+    )
+    id: Mapped[int] = mapped_column(primary_key=True)
+    rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    mode: Mapped[str] = mapped_column(String(32))  # mono | stereo | multi | reference_plane
+    camera_model: Mapped[str] = mapped_column(String(32))  # pinhole | rational | fisheye
+    target: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    source: Mapped[str] = mapped_column(String(16))  # computed | imported
+    status: Mapped[str] = mapped_column(String(16))
+    result: Mapped[dict[str, Any] | None]
+    quality: Mapped[dict[str, Any] | None]
+    verdict: Mapped[str | None] = mapped_column(String(16))
+    is_active: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    views: Mapped[list["CalibrationView"]] = relationship(
+        order_by="CalibrationView.index", cascade="all, delete-orphan"
+    )
+
+
+class CalibrationView(Base):
+    """One uploaded target image of a calibration session, for one camera role."""
+
+    __tablename__ = "calibration_views"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(
+        ForeignKey("calibration_sessions.id", ondelete="CASCADE"), index=True
+    )
+    index: Mapped[int]
+    camera_role: Mapped[str] = mapped_column(String(32))
+    filename: Mapped[str] = mapped_column(String(255))
+    blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+
+
+class Recipe(Base):
+    """One immutable version of a recipe: pipeline, validated parameters, features."""
+
+    __tablename__ = "recipes"
+    __table_args__ = (UniqueConstraint("name", "version"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), index=True)
+    version: Mapped[int]
+    description: Mapped[str] = mapped_column(Text, default="")
+    pipeline: Mapped[str] = mapped_column(String(100))
+    pipeline_version: Mapped[str] = mapped_column(String(32))
+    params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    features: Mapped[list["RecipeFeature"]] = relationship(
+        order_by="RecipeFeature.id", cascade="all, delete-orphan"
+    )
+
+
+class RecipeFeature(Base):
+    """A feature of a recipe with its nominal and deviation limits (lower <= 0 <= upper)."""
+
+    __tablename__ = "recipe_features"
+    __table_args__ = (UniqueConstraint("recipe_id", "name"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recipe_id: Mapped[int] = mapped_column(ForeignKey("recipes.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(100))
+    unit: Mapped[str] = mapped_column(String(16))
+    nominal: Mapped[float]
+    lower_tol: Mapped[float]
+    upper_tol: Mapped[float]
+
+
+class Job(Base):
+    """A unit of work. The row is the source of truth for its state; workers get its id only.
+
+    claim_token names the attempt that may write results: a stale runner cannot finish a job
+    that another attempt has taken over.
+    """
+
+    __tablename__ = "jobs"
+    __table_args__ = (
+        Index("ix_jobs_status_id", "status", "id"),
+        Index("ix_jobs_created_at", "created_at"),
+    )
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16), default="measurement")
+    recipe_id: Mapped[int] = mapped_column(ForeignKey("recipes.id", ondelete="RESTRICT"),
+                                           index=True)
+    rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"))
+    calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration_sessions.id", ondelete="RESTRICT")
+    )
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    stage: Mapped[str] = mapped_column(String(64), default="")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    claim_token: Mapped[str | None] = mapped_column(String(64))
+    worker: Mapped[str | None] = mapped_column(String(200))
+    heartbeat_at: Mapped[datetime | None]
+    error: Mapped[str | None] = mapped_column(Text)
+    error_code: Mapped[str | None] = mapped_column(String(64))
+    verdict: Mapped[str | None] = mapped_column(String(16))  # pass | fail
+    pipeline_version: Mapped[str | None] = mapped_column(String(32))
+    stage_ms: Mapped[dict[str, Any] | None]
+    requester: Mapped[str] = mapped_column(String(200), default="")
+    part_serial: Mapped[str | None] = mapped_column(String(200), index=True)
+    lot: Mapped[str | None] = mapped_column(String(200))
+    station: Mapped[str | None] = mapped_column(String(200))
+    idempotency_key: Mapped[str | None] = mapped_column(String(200), unique=True)
+    request_hash: Mapped[str | None] = mapped_column(String(64))
+    webhook_url: Mapped[str | None] = mapped_column(String(2000))
+    webhook_status: Mapped[str | None] = mapped_column(String(200))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None]
+    finished_at: Mapped[datetime | None]
+    inputs: Mapped[list["JobInput"]] = relationship(
+        order_by="JobInput.index", cascade="all, delete-orphan"
+    )
+    results: Mapped[list["FeatureResult"]] = relationship(
+        order_by="FeatureResult.id", cascade="all, delete-orphan"
+    )
+    artifacts: Mapped[list["Artifact"]] = relationship(
+        order_by="Artifact.id", cascade="all, delete-orphan"
+    )
+    recipe: Mapped[Recipe] = relationship()
+
+
+class JobInput(Base):
+    """One input image of a job: blob, camera role, original file name, station (stitching)."""
+
+    __tablename__ = "job_inputs"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int]
+    camera_role: Mapped[str] = mapped_column(String(32))
+    filename: Mapped[str] = mapped_column(String(255))
+    station: Mapped[int | None]
+    blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+
+
+class FeatureResult(Base):
+    """A measured feature. Without a recipe tolerance, nominal and verdict fields are null."""
+
+    __tablename__ = "feature_results"
+    __table_args__ = (Index("ix_feature_results_name_job", "name", "job_id"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(100))
+    unit: Mapped[str] = mapped_column(String(16))
+    measured: Mapped[float]
+    uncertainty: Mapped[float | None]
+    nominal: Mapped[float | None]
+    deviation: Mapped[float | None]
+    lower_tol: Mapped[float | None]
+    upper_tol: Mapped[float | None]
+    passed: Mapped[bool | None]
+    decision: Mapped[str | None] = mapped_column(String(20))
+    details: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+class Artifact(Base):
+    """A file a job produced (overlay image, point cloud, 3D scene), stored as a blob."""
+
+    __tablename__ = "artifacts"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(32))
+    name: Mapped[str] = mapped_column(String(255))
+    media_type: Mapped[str] = mapped_column(String(100))
+    blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

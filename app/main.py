@@ -1,0 +1,70 @@
+"""The FastAPI application: API under /api/v1, the static UI at /, docs at /docs."""
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from app.api.errors import install_error_handlers
+from app.api.limits import BodySizeLimit
+from app.api.routes import blobs, calibrations, health, jobs, recipes, rigs
+from app.context import Context
+from app.db.migrate import upgrade
+from app.demo import seed_demo
+from app.settings import Settings, get_settings
+from app.worker.local_pool import LocalPoolDispatcher
+from app.worker.supervisor import Supervisor
+
+STATIC = Path(__file__).resolve().parent.parent / "static"
+log = logging.getLogger(__name__)
+
+
+def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastAPI:
+    """The app; with settings.workers > 0 it runs a local worker pool in its lifespan.
+
+    demo: seed a demo rig, calibration, recipe and jobs on start (once per data directory).
+    """
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        upgrade(settings.sqlalchemy_url)
+        ctx = Context.create(settings)
+        supervisor = None
+        if settings.workers > 0:
+            supervisor = Supervisor(
+                ctx, lambda on_lost: LocalPoolDispatcher(settings, on_worker_lost=on_lost)
+            )
+            supervisor.start()
+        if demo:
+            job_ids = seed_demo(ctx)
+            if supervisor is not None:
+                for job_id in job_ids:
+                    supervisor.dispatcher.submit(job_id)
+        app.state.ctx, app.state.supervisor = ctx, supervisor
+        try:
+            yield
+        finally:
+            if supervisor is not None:
+                supervisor.stop()
+            ctx.db.dispose()
+
+    app = FastAPI(
+        title="CellGauge",
+        version="0.1.0",
+        summary="Machine-vision metrology for inspection cells: calibrations, recipes, jobs.",
+        lifespan=lifespan,
+    )
+    install_error_handlers(app)
+    api = APIRouter(prefix="/api/v1")
+    for module in (rigs, calibrations, recipes, blobs, jobs):
+        api.include_router(module.router)
+    app.include_router(api)
+    app.include_router(health.router)
+    app.mount("/", StaticFiles(directory=STATIC, html=True), name="ui")
+    app.add_middleware(BodySizeLimit, max_bytes=int(settings.max_request_mb * 1e6))
+    return app

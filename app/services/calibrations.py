@@ -1,0 +1,146 @@
+"""Calibration sessions: import, activation, and conversion for the pipelines."""
+
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from app.db.models import CalibrationSession, Rig
+from app.errors import Conflict, NotFound, Unprocessable
+from app.services.rigs import get_rig
+from measurement.camera import Calibration, CameraIntrinsics, PlanePose
+from measurement.errors import InvalidInput
+
+
+def to_measurement(result: dict[str, Any]) -> Calibration:
+    """Stored result JSON -> the library's Calibration (raises InvalidInput on bad values)."""
+    cameras = {
+        role: CameraIntrinsics(
+            camera_matrix=np.array(c["camera_matrix"]),
+            dist_coeffs=np.array(c["dist_coeffs"]),
+            width=c["width"],
+            height=c["height"],
+            model=c["model"],
+        )
+        for role, c in result["cameras"].items()
+    }
+    planes = {
+        role: PlanePose(np.array(p["R_cam_plane"]), np.array(p["t_cam_plane"]))
+        for role, p in result.get("reference_planes", {}).items()
+    }
+    return Calibration(cameras=cameras, reference_planes=planes)
+
+
+def import_calibration(
+    session: Session,
+    *,
+    rig_id: int,
+    name: str,
+    mode: str,
+    camera_model: str,
+    target: dict[str, Any],
+    result: dict[str, Any],
+    activate: bool,
+) -> CalibrationSession:
+    """Store a calibration computed elsewhere (OpenCV, HALCON, mrcal...) as a finished session."""
+    rig = get_rig(session, rig_id)
+    roles = {c.role for c in rig.cameras}
+    unknown = set(result["cameras"]) - roles
+    if unknown:
+        raise Unprocessable(
+            f"calibration names cameras {sorted(unknown)} that rig '{rig.name}' does not have "
+            f"(its cameras: {sorted(roles)})",
+            "unknown_camera_role",
+        )
+    try:
+        to_measurement(result)
+    except InvalidInput as exc:
+        raise Unprocessable(f"calibration result is not usable: {exc}", "invalid_calibration")
+    for cam in rig.cameras:
+        c = result["cameras"].get(cam.role)
+        if c and (c["width"], c["height"]) != (cam.width, cam.height):
+            raise Unprocessable(
+                f"camera '{cam.role}' is {cam.width}x{cam.height} on the rig but "
+                f"{c['width']}x{c['height']} in the calibration",
+                "camera_size_mismatch",
+            )
+    cal = CalibrationSession(
+        rig_id=rig_id,
+        name=name,
+        mode=mode,
+        camera_model=camera_model,
+        target=target,
+        source="imported",
+        status="succeeded",
+        result=result,
+    )
+    session.add(cal)
+    session.flush()
+    if activate:
+        activate_calibration(session, cal.id)
+    return cal
+
+
+def get_calibration(session: Session, calibration_id: int) -> CalibrationSession:
+    cal = session.get(CalibrationSession, calibration_id)
+    if cal is None:
+        raise NotFound(f"calibration {calibration_id} does not exist", "calibration_not_found")
+    return cal
+
+
+def list_calibrations(session: Session, rig_id: int | None = None) -> list[CalibrationSession]:
+    q = select(CalibrationSession).order_by(CalibrationSession.id)
+    if rig_id is not None:
+        q = q.where(CalibrationSession.rig_id == rig_id)
+    return list(session.scalars(q))
+
+
+def activate_calibration(session: Session, calibration_id: int) -> CalibrationSession:
+    cal = get_calibration(session, calibration_id)
+    if cal.status != "succeeded":
+        raise Conflict(
+            f"calibration {cal.id} is {cal.status}; only a finished calibration can be active",
+            "calibration_not_ready",
+        )
+    session.execute(
+        update(CalibrationSession)
+        .where(CalibrationSession.rig_id == cal.rig_id, CalibrationSession.id != cal.id)
+        .values(is_active=False)
+    )
+    session.flush()
+    cal.is_active = True
+    session.flush()
+    return cal
+
+
+def resolve_for_job(
+    session: Session, *, rig: Rig, calibration_id: int | None
+) -> CalibrationSession:
+    """The calibration a job on ``rig`` uses: the one named, else the rig's active one."""
+    if calibration_id is not None:
+        cal = session.get(CalibrationSession, calibration_id)
+        if cal is None:
+            raise Unprocessable(f"calibration {calibration_id} does not exist",
+                                "calibration_not_found")
+        if cal.rig_id != rig.id:
+            raise Unprocessable(
+                f"calibration {cal.id} belongs to another rig, not '{rig.name}'",
+                "calibration_wrong_rig",
+            )
+        if cal.status != "succeeded":
+            raise Unprocessable(f"calibration {cal.id} is {cal.status}, not finished",
+                                "calibration_not_ready")
+        return cal
+    cal = session.scalar(
+        select(CalibrationSession).where(
+            CalibrationSession.rig_id == rig.id, CalibrationSession.is_active.is_(True)
+        )
+    )
+    if cal is None:
+        raise Unprocessable(
+            f"rig '{rig.name}' has no active calibration: import or compute one and activate "
+            "it, or name one with calibration_id",
+            "missing_calibration",
+        )
+    return cal

@@ -1,0 +1,204 @@
+"""Measurement jobs: creation (checked against recipe, rig, calibration and inputs), queries,
+cancellation."""
+
+import hashlib
+import json
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session, selectinload
+
+from app.db.models import Blob, Job, JobInput, Recipe, utcnow
+from app.errors import Conflict, NotFound, Unprocessable
+from app.services.calibrations import resolve_for_job
+from app.services.recipes import pipeline_or_422
+from app.services.rigs import get_rig
+
+
+@dataclass(frozen=True)
+class InputRef:
+    sha256: str
+    role: str
+    filename: str
+    station: int | None = None
+
+
+@dataclass(frozen=True)
+class JobRequest:
+    recipe_id: int
+    rig_id: int
+    inputs: tuple[InputRef, ...]
+    calibration_id: int | None = None
+    requester: str = ""
+    part_serial: str | None = None
+    lot: str | None = None
+    station: str | None = None
+    webhook_url: str | None = None
+
+    def fingerprint(self) -> str:
+        """Hash of everything that defines the request, for Idempotency-Key comparison."""
+        body = json.dumps(self, default=lambda o: o.__dict__, sort_keys=True)
+        return hashlib.sha256(body.encode()).hexdigest()
+
+
+def find_idempotent(session: Session, key: str, fingerprint: str) -> Job | None:
+    """The job created earlier with this key, or None; 409 if the key came with another body."""
+    job = session.scalar(select(Job).where(Job.idempotency_key == key))
+    if job is not None and job.request_hash != fingerprint:
+        raise Conflict(
+            f"Idempotency-Key '{key}' was already used for a different request (job {job.id})",
+            "idempotency_conflict",
+        )
+    return job
+
+
+def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None) -> Job:
+    """Check the request and add the job as queued. The caller commits, then dispatches."""
+    recipe = session.get(Recipe, req.recipe_id)
+    if recipe is None:
+        raise Unprocessable(f"recipe {req.recipe_id} does not exist", "unknown_recipe")
+    pipeline = pipeline_or_422(recipe.pipeline)
+    try:
+        rig = get_rig(session, req.rig_id)
+    except NotFound as exc:
+        raise Unprocessable(exc.detail, exc.code) from exc
+    n = len(req.inputs)
+    if not pipeline.min_images <= n <= pipeline.max_images:
+        expected = (
+            str(pipeline.min_images)
+            if pipeline.min_images == pipeline.max_images
+            else f"{pipeline.min_images} to {pipeline.max_images}"
+        )
+        raise Unprocessable(
+            f"recipe '{recipe.name}' ({pipeline.name}) takes {expected} image(s), got {n}",
+            "wrong_image_count",
+        )
+    cameras = {c.role: c for c in rig.cameras}
+    calibration = None
+    if pipeline.needs_calibration:
+        calibration = resolve_for_job(session, rig=rig, calibration_id=req.calibration_id)
+    for ref in req.inputs:
+        if ref.role not in cameras:
+            raise Unprocessable(
+                f"'{ref.filename}' is for camera '{ref.role}', but rig '{rig.name}' has "
+                f"cameras {sorted(cameras)}",
+                "unknown_camera_role",
+            )
+        blob = session.get(Blob, ref.sha256)
+        if blob is None:
+            raise Unprocessable(f"no uploaded image with hash {ref.sha256}", "unknown_blob")
+        cam = cameras[ref.role]
+        if (blob.width, blob.height) != (cam.width, cam.height):
+            raise Unprocessable(
+                f"'{ref.filename}' is {blob.width}x{blob.height} pixels but camera "
+                f"'{ref.role}' of rig '{rig.name}' is {cam.width}x{cam.height}",
+                "image_size_mismatch",
+            )
+    job = Job(
+        recipe_id=recipe.id,
+        rig_id=rig.id,
+        calibration_id=calibration.id if calibration else None,
+        requester=req.requester,
+        part_serial=req.part_serial,
+        lot=req.lot,
+        station=req.station,
+        webhook_url=req.webhook_url,
+        idempotency_key=idempotency_key,
+        request_hash=req.fingerprint(),
+        inputs=[
+            JobInput(
+                index=i,
+                camera_role=r.role,
+                filename=r.filename,
+                station=r.station,
+                blob_sha256=r.sha256,
+            )
+            for i, r in enumerate(req.inputs)
+        ],
+    )
+    session.add(job)
+    session.flush()
+    return job
+
+
+def get_job(session: Session, job_id: int) -> Job:
+    job = session.get(
+        Job,
+        job_id,
+        options=[
+            selectinload(Job.inputs),
+            selectinload(Job.results),
+            selectinload(Job.artifacts),
+            selectinload(Job.recipe),
+        ],
+    )
+    if job is None:
+        raise NotFound(f"job {job_id} does not exist", "job_not_found")
+    return job
+
+
+@dataclass(frozen=True)
+class JobFilter:
+    status: str | None = None
+    recipe_id: int | None = None
+    recipe_name: str | None = None
+    part_serial: str | None = None
+    created_after: datetime | None = None
+    created_before: datetime | None = None
+
+
+def list_jobs(
+    session: Session, flt: JobFilter, *, limit: int, offset: int
+) -> tuple[list[Job], int]:
+    q = select(Job)
+    if flt.status:
+        q = q.where(Job.status == flt.status)
+    if flt.recipe_id is not None:
+        q = q.where(Job.recipe_id == flt.recipe_id)
+    if flt.recipe_name:
+        q = q.where(Job.recipe_id.in_(select(Recipe.id).where(Recipe.name == flt.recipe_name)))
+    if flt.part_serial:
+        q = q.where(Job.part_serial == flt.part_serial)
+    if flt.created_after:
+        q = q.where(Job.created_at >= flt.created_after)
+    if flt.created_before:
+        q = q.where(Job.created_at < flt.created_before)
+    total = session.scalar(select(func.count()).select_from(q.subquery())) or 0
+    rows = session.scalars(
+        q.options(selectinload(Job.recipe)).order_by(Job.id.desc()).limit(limit).offset(offset)
+    )
+    return list(rows), total
+
+
+def cancel_job(session: Session, job_id: int) -> Job:
+    """Queued: cancelled at once. Running: flagged; the runner stops at its next progress call."""
+    job = get_job(session, job_id)
+    if job.status == "queued":
+        session.execute(
+            update(Job)
+            .where(Job.id == job_id, Job.status == "queued")
+            .values(status="cancelled", finished_at=utcnow(), error="cancelled by request")
+        )
+    elif job.status == "running":
+        session.execute(update(Job).where(Job.id == job_id).values(cancel_requested=True))
+    else:
+        raise Conflict(f"job {job_id} has already {job.status}", "job_finished")
+    session.flush()
+    session.refresh(job)
+    return job
+
+
+def job_summary(job: Job) -> dict[str, Any]:
+    """The webhook body: what an MES needs to act on a finished job."""
+    return {
+        "job_id": job.id,
+        "status": job.status,
+        "verdict": job.verdict,
+        "error": job.error,
+        "part_serial": job.part_serial,
+        "lot": job.lot,
+        "station": job.station,
+        "finished_at": job.finished_at.isoformat() if job.finished_at else None,
+    }

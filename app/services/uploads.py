@@ -1,0 +1,63 @@
+"""Uploaded images: streamed to disk, hashed, validated, stored once.
+
+File I/O (staging, hashing, decoding) happens before any database transaction, so a large
+upload never holds the database's write lock.
+"""
+
+from dataclasses import dataclass
+from typing import BinaryIO
+
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.orm import Session
+
+from app.blobs import BlobTooLarge, LocalBlobStore
+from app.db.models import Blob
+from app.errors import PayloadTooLarge, Unprocessable
+from app.images import ImageInfo, InvalidImage, inspect_image
+from app.settings import Settings
+
+
+@dataclass(frozen=True)
+class StoredImage:
+    sha256: str
+    size: int
+    filename: str
+    info: ImageInfo
+
+
+def store_image_file(
+    blobs: LocalBlobStore, settings: Settings, source: BinaryIO, filename: str
+) -> StoredImage:
+    """Validate one image and put it in the blob store (a no-op for content already there)."""
+    limit = int(settings.max_upload_mb * 1e6)
+    try:
+        with blobs.staged(source, limit) as (sha, size, tmp):
+            info = inspect_image(tmp, filename, settings.max_image_pixels)
+            blobs.commit(tmp, sha)
+    except BlobTooLarge as exc:
+        raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
+    except InvalidImage as exc:
+        raise Unprocessable(str(exc), "invalid_image") from exc
+    return StoredImage(sha, size, filename, info)
+
+
+def record_blob(
+    session: Session, *, sha256: str, size: int, media_type: str, info: ImageInfo | None = None
+) -> None:
+    """Insert the blob's row unless another request stored the same content first."""
+    values: dict[str, object] = {"sha256": sha256, "size": size, "media_type": media_type}
+    if info is not None:
+        values |= {"width": info.width, "height": info.height, "channels": info.channels,
+                   "bit_depth": info.bit_depth}
+    insert = pg_insert if session.get_bind().dialect.name == "postgresql" else sqlite_insert
+    session.execute(insert(Blob).values(**values).on_conflict_do_nothing())
+
+
+def record_image(session: Session, image: StoredImage) -> None:
+    record_blob(session, sha256=image.sha256, size=image.size, media_type=image.info.media_type,
+                info=image.info)
+
+
+def get_blob(session: Session, sha256: str) -> Blob | None:
+    return session.get(Blob, sha256.lower())

@@ -1,0 +1,46 @@
+"""Service settings: the only place the environment is read (prefix CELLGAUGE_)."""
+
+import os
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CELLGAUGE_")
+
+    data_dir: Path = Field(Path("data"), description="Blobs, SQLite file and logs live here")
+    database_url: str | None = Field(
+        None, description="SQLAlchemy URL; default: SQLite file in data_dir"
+    )
+    host: str = "127.0.0.1"
+    port: int = 8000
+    workers: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=0)
+    max_upload_mb: float = Field(200.0, gt=0, description="Largest single file")
+    max_request_mb: float = Field(2000.0, gt=0, description="Largest request body")
+    max_image_pixels: int = Field(100_000_000, gt=0)
+    max_attempts: int = Field(3, ge=1, description="Worker crashes tolerated per job")
+    sweep_seconds: float = Field(5.0, gt=0, description="How often queued jobs are re-offered")
+    heartbeat_seconds: float = Field(5.0, gt=0)
+    lease_seconds: float = Field(60.0, gt=0, description="A running job without a heartbeat "
+                                 "for this long is taken as orphaned")
+    webhook_timeout_seconds: float = 5.0
+    pipeline_modules: list[str] = Field(
+        default_factory=list,
+        description="Extra modules to import at start; each registers its pipelines",
+    )
+
+    @property
+    def sqlalchemy_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data_dir / 'cellgauge.db').resolve()}"
+
+    @property
+    def blob_dir(self) -> Path:
+        return self.data_dir / "objects"
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,1 @@
+"""Running jobs: the one entry point every dispatch backend calls, and the local pool."""

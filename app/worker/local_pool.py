@@ -1,0 +1,111 @@
+"""The embedded backend: a pool of worker processes inside `cellgauge serve`.
+
+Facts this design rests on (see the integration notes): a dying worker breaks the whole
+ProcessPoolExecutor, so the pool is rebuilt and the jobs it held are released; workers outlive
+a parent killed by a signal, so each worker asks the kernel to kill it with its parent and also
+watches the parent pid; the spawn start method avoids forking a threaded server.
+"""
+
+import ctypes
+import logging
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+from app.settings import Settings
+from app.worker.runner import init_context, run_job
+
+log = logging.getLogger(__name__)
+PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(settings_json: str, parent_pid: int) -> None:
+    try:
+        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):  # not Linux: the watchdog below still applies
+        pass
+
+    def watchdog() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watchdog, daemon=True).start()
+    import cv2
+
+    cv2.setNumThreads(1)  # several workers share the cores; one thread each
+    init_context(Settings.model_validate_json(settings_json))
+
+
+class LocalPoolDispatcher:
+    def __init__(self, settings: Settings, on_worker_lost: Callable[[], None]) -> None:
+        """on_worker_lost is called from a pool thread after a worker died, to release and
+        re-offer the jobs it held."""
+        self._settings = settings
+        self._on_worker_lost = on_worker_lost
+        self._lock = threading.Lock()
+        self._pool: ProcessPoolExecutor | None = None
+        self._futures: dict[int, Future[str]] = {}
+        self._stopped = False
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            max_workers=self._settings.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_init,
+            initargs=(self._settings.model_dump_json(), os.getpid()),
+        )
+
+    def start(self) -> None:
+        with self._lock:
+            self._pool = self._new_pool()
+
+    def submit(self, job_id: int) -> None:
+        with self._lock:
+            if self._stopped or self._pool is None or job_id in self._futures:
+                return
+            try:
+                fut = self._pool.submit(run_job, job_id)
+            except BrokenProcessPool:
+                self._pool = self._new_pool()
+                fut = self._pool.submit(run_job, job_id)
+            self._futures[job_id] = fut
+        fut.add_done_callback(lambda f, j=job_id: self._done(j, f))
+
+    def _done(self, job_id: int, fut: Future[str]) -> None:
+        with self._lock:
+            self._futures.pop(job_id, None)
+        exc = fut.exception() if not fut.cancelled() else None
+        if isinstance(exc, BrokenProcessPool):
+            log.error("a worker process died while job %s was in the pool", job_id)
+            with self._lock:
+                if self._pool is not None and not self._stopped:
+                    broken, self._pool = self._pool, self._new_pool()
+                    broken.shutdown(wait=False, cancel_futures=True)
+            self._on_worker_lost()
+        elif exc is not None:
+            log.error("job %s raised outside the runner: %r", job_id, exc)
+
+    def in_flight(self) -> set[int]:
+        with self._lock:
+            return set(self._futures)
+
+    def stop(self) -> None:
+        with self._lock:
+            self._stopped = True
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            # Jobs not started yet stay queued in the database for the next start.
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def describe(self) -> dict[str, object]:
+        with self._lock:
+            alive = self._pool is not None and not self._stopped
+            return {"backend": "local", "workers": self._settings.workers, "alive": alive,
+                    "in_flight": len(self._futures)}

@@ -1,0 +1,187 @@
+"""run_job(job_id): the one function every dispatch backend runs in a worker process.
+
+load the job -> claim it -> decode inputs -> run the pipeline (progress, heartbeat, cancel)
+-> write results, artifacts and the final status in one guarded transaction -> webhook.
+"""
+
+import logging
+import threading
+import time
+from typing import Any
+
+import cv2
+from sqlalchemy import update
+
+from app.context import Context
+from app.db.models import Artifact, FeatureResult, Job, utcnow
+from app.images import InvalidImage, load_pixels
+from app.services.calibrations import get_calibration, to_measurement
+from app.services.jobs import get_job
+from app.services.recipes import validate_params
+from app.services.uploads import record_blob
+from app.settings import Settings
+from app.worker import lifecycle
+from app.worker.lifecycle import Claim
+from app.worker.webhooks import send_job_webhook
+from measurement.errors import MeasurementError
+from measurement.pipelines import get_pipeline
+from measurement.pipelines.base import InputImage, PipelineResult
+from measurement.tolerance import Tolerance, judge
+
+log = logging.getLogger(__name__)
+PROGRESS_INTERVAL_S = 0.25
+
+_context: Context | None = None
+
+
+def init_context(settings: Settings) -> Context:
+    """Set this process's context (called once per worker process)."""
+    global _context
+    _context = Context.create(settings)
+    return _context
+
+
+def context() -> Context:
+    if _context is None:
+        return init_context(Settings())
+    return _context
+
+
+class JobCancelled(Exception):
+    pass
+
+
+def _snake(name: str) -> str:
+    return "".join("_" + ch.lower() if ch.isupper() else ch for ch in name).lstrip("_")
+
+
+def run_job(job_id: int) -> str:
+    """Run one job if it is still queued; returns the status it ended in (or 'skipped')."""
+    ctx = context()
+    claim = lifecycle.claim(ctx.db, job_id)
+    if claim is None:
+        return "skipped"
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeat, args=(ctx, claim, stop), daemon=True)
+    beat.start()
+    try:
+        status = _execute(ctx, claim)
+    finally:
+        stop.set()
+        beat.join()
+    if status != "lost":
+        send_job_webhook(ctx, job_id)
+    return status
+
+
+def _heartbeat(ctx: Context, claim: Claim, stop: threading.Event) -> None:
+    while not stop.wait(ctx.settings.heartbeat_seconds):
+        try:
+            lifecycle.heartbeat(ctx.db, claim)
+        except Exception:  # a missed beat is harmless; the lease is many beats long
+            log.exception("heartbeat for job %s failed", claim.job_id)
+
+
+def _execute(ctx: Context, claim: Claim) -> str:
+    try:
+        result, features, pipeline_version = _run_pipeline(ctx, claim)
+    except JobCancelled:
+        ok = lifecycle.end_unclaimed(ctx.db, claim, "cancelled", "cancelled by request",
+                                     "cancelled")
+        return "cancelled" if ok else "lost"
+    except (MeasurementError, InvalidImage) as exc:
+        ok = lifecycle.end_unclaimed(ctx.db, claim, "failed", str(exc), _snake(type(exc).__name__))
+        return "failed" if ok else "lost"
+    except Exception as exc:
+        log.exception("job %s failed with an internal error", claim.job_id)
+        ok = lifecycle.end_unclaimed(
+            ctx.db, claim, "failed", f"internal error: {type(exc).__name__}: {exc}",
+            "internal_error"
+        )
+        return "failed" if ok else "lost"
+    return "succeeded" if _store_results(ctx, claim, result, features, pipeline_version) else "lost"
+
+
+def _run_pipeline(
+    ctx: Context, claim: Claim
+) -> tuple[PipelineResult, list[FeatureResult], str]:
+    with ctx.db.session() as s:
+        job = get_job(s, claim.job_id)
+        recipe = job.recipe
+        pipeline = get_pipeline(recipe.pipeline)
+        params = validate_params(pipeline, recipe.params)
+        specs = {f.name: f for f in recipe.features}
+        calibration = None
+        if job.calibration_id is not None:
+            calibration = to_measurement(get_calibration(s, job.calibration_id).result or {})
+        inputs = [(i.camera_role, i.filename, i.station, i.blob_sha256) for i in job.inputs]
+    images = [
+        InputImage(role, name, load_pixels(ctx.blobs.path(sha)), station)
+        for role, name, station, sha in inputs
+    ]
+    last = 0.0
+
+    def progress(fraction: float, stage: str) -> None:
+        nonlocal last
+        now = time.monotonic()
+        if now - last < PROGRESS_INTERVAL_S and fraction < 1.0:
+            return
+        last = now
+        if lifecycle.report_progress(ctx.db, claim, fraction, stage):
+            raise JobCancelled()
+
+    progress(0.0, "loaded")
+    result = pipeline.run(images, calibration, params, progress)
+    rows = []
+    for f in result.features:
+        row = FeatureResult(name=f.name, unit=f.unit, measured=f.value,
+                            uncertainty=f.uncertainty, details=dict(f.details))
+        spec = specs.get(f.name)
+        if spec is not None:
+            j = judge(f.value, f.uncertainty, Tolerance(spec.nominal, spec.lower_tol,
+                                                        spec.upper_tol))
+            row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
+            row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
+        rows.append(row)
+    missing = set(specs) - {r.name for r in rows}
+    if missing:
+        raise MeasurementError(f"the pipeline did not measure {sorted(missing)}")
+    return result, rows, pipeline.version
+
+
+def _store_results(
+    ctx: Context,
+    claim: Claim,
+    result: PipelineResult,
+    features: list[FeatureResult],
+    pipeline_version: str,
+) -> bool:
+    artifacts: list[dict[str, Any]] = []
+    for overlay in result.overlays:
+        ok, png = cv2.imencode(".png", overlay.image)
+        if not ok:
+            raise RuntimeError(f"could not encode overlay {overlay.name}")
+        sha = ctx.blobs.put_bytes(png.tobytes())
+        artifacts.append({"kind": "overlay", "name": overlay.name, "media_type": "image/png",
+                          "blob_sha256": sha, "size": len(png)})
+    toleranced = [f.passed for f in features if f.passed is not None]
+    verdict = None if not toleranced else ("pass" if all(toleranced) else "fail")
+    with ctx.db.transaction() as s:
+        done = s.execute(
+            update(Job)
+            .where(Job.id == claim.job_id, Job.claim_token == claim.token,
+                   Job.status == "running")
+            .values(status="succeeded", progress=1.0, stage="done", verdict=verdict,
+                    finished_at=utcnow(), stage_ms=dict(result.stage_ms),
+                    pipeline_version=pipeline_version, error=None, error_code=None)
+        ).rowcount
+        if done != 1:
+            return False
+        for a in artifacts:
+            record_blob(s, sha256=a["blob_sha256"], size=a["size"], media_type=a["media_type"])
+            s.add(Artifact(job_id=claim.job_id, kind=a["kind"], name=a["name"],
+                           media_type=a["media_type"], blob_sha256=a["blob_sha256"]))
+        for f in features:
+            f.job_id = claim.job_id
+            s.add(f)
+    return True

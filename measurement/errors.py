@@ -1,0 +1,24 @@
+"""Typed failures of the measurement library; a job turns them into its readable reason."""
+
+
+class MeasurementError(Exception):
+    """Base class: the measurement could not be made, for a reason a person can act on."""
+
+
+class InvalidInput(MeasurementError, ValueError):
+    """The inputs or parameters do not fit (wrong image count, missing camera, bad value).
+
+    A ValueError too, so validators at the API edge report it as a field error.
+    """
+
+
+class PatternNotFound(MeasurementError):
+    """The feature or target the pipeline looks for is not in the image."""
+
+
+class DegenerateFit(MeasurementError):
+    """Too few or badly spread points to determine the fitted model."""
+
+
+class NotConverged(MeasurementError):
+    """An iterative solver did not reach its tolerance."""

@@ -1,0 +1,115 @@
+"""What every pipeline takes and returns, and the registry the service looks pipelines up in."""
+
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from measurement.camera import Calibration
+from measurement.errors import InvalidInput
+
+Progress = Callable[[float, str], None]
+"""progress(fraction 0..1, stage name); the caller may raise from it to stop the pipeline."""
+
+
+@dataclass(frozen=True)
+class InputImage:
+    """One decoded frame. pixels: (H, W) or (H, W, 3) BGR, uint8 or uint16."""
+
+    role: str
+    name: str
+    pixels: np.ndarray
+    station: int | None = None
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """A feature a pipeline can measure, for recipes to put a nominal and tolerance on."""
+
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class MeasuredFeature:
+    """A measured value with its standard uncertainty (k = 1), same unit."""
+
+    name: str
+    value: float
+    unit: str
+    uncertainty: float | None
+    details: Mapping[str, float | str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Overlay:
+    """An annotated picture for people: (H, W, 3) uint8 BGR."""
+
+    name: str
+    image: np.ndarray
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    features: tuple[MeasuredFeature, ...]
+    overlays: tuple[Overlay, ...] = ()
+    stage_ms: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """A registered pipeline.
+
+    params_type is a dataclass whose fields are the recipe parameters (validated at the API
+    edge); run(images, calibration, params, progress) does the work.
+    """
+
+    name: str
+    version: str
+    summary: str
+    params_type: type
+    run: Callable[[Sequence[InputImage], Calibration | None, Any, Progress], PipelineResult]
+    features: Mapping[str, FeatureSpec]
+    min_images: int = 1
+    max_images: int = 1
+    needs_calibration: bool = True
+
+
+class StageClock:
+    """Reports progress at each stage start and records the milliseconds each stage took."""
+
+    def __init__(self, progress: Progress, stages: Sequence[str]) -> None:
+        self._progress = progress
+        self._stages = list(stages)
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        self._progress(self._stages.index(name) / len(self._stages), name)
+        start = time.perf_counter()
+        yield
+        self.ms[name] = (time.perf_counter() - start) * 1e3
+
+
+_REGISTRY: dict[str, Pipeline] = {}
+
+
+def register(pipeline: Pipeline) -> Pipeline:
+    if pipeline.name in _REGISTRY:
+        raise ValueError(f"pipeline {pipeline.name!r} registered twice")
+    _REGISTRY[pipeline.name] = pipeline
+    return pipeline
+
+
+def get_pipeline(name: str) -> Pipeline:
+    if name not in _REGISTRY:
+        known = ", ".join(sorted(_REGISTRY)) or "none"
+        raise InvalidInput(f"unknown pipeline '{name}' (known pipelines: {known})")
+    return _REGISTRY[name]
+
+
+def all_pipelines() -> list[Pipeline]:
+    return [_REGISTRY[k] for k in sorted(_REGISTRY)]

@@ -1,0 +1,258 @@
+"""circle_gauge: diameter, centre and roundness of one circular feature on a measuring plane.
+
+Stages: coarse blob (Otsu threshold, contour, ellipse) -> radial intensity profiles -> logistic
+edge fit per ray -> blur-curvature correction -> back-projection onto the calibrated reference
+plane -> geometric circle fit in millimetres -> features with standard uncertainties.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from measurement.camera import Calibration, image_to_plane, plane_to_image
+from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, fit_edge_profiles, sample_profiles
+from measurement.errors import DegenerateFit, InvalidInput, PatternNotFound
+from measurement.fitting import CircleFit, fit_circle
+from measurement.images import to_display_bgr, to_grey
+from measurement.pipelines.base import (
+    FeatureSpec,
+    InputImage,
+    MeasuredFeature,
+    Overlay,
+    Pipeline,
+    PipelineResult,
+    Progress,
+    StageClock,
+    register,
+)
+
+
+@dataclass(frozen=True)
+class CircleGaugeParams:
+    """Recipe parameters.
+
+    roi_px: (x, y, width, height) search window in pixels, or None for the whole image.
+    polarity: which side is dark, or "auto" to take the most circular blob of either.
+    min_radius_px / max_radius_px: accepted size of the feature's image.
+    profile_half_length_px: each edge profile spans +-this many pixels around the coarse rim.
+    """
+
+    roi_px: tuple[int, int, int, int] | None = None
+    polarity: Literal["auto", "dark_on_light", "light_on_dark"] = "auto"
+    min_radius_px: float = 5.0
+    max_radius_px: float = 5000.0
+    profile_half_length_px: int = 8
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_radius_px < self.max_radius_px:
+            raise InvalidInput("need 0 < min_radius_px < max_radius_px")
+        if not 3 <= self.profile_half_length_px <= 50:
+            raise InvalidInput("profile_half_length_px must lie in 3..50")
+        if self.roi_px is not None and (self.roi_px[2] < 8 or self.roi_px[3] < 8):
+            raise InvalidInput("roi_px width and height must be at least 8 pixels")
+
+
+@dataclass(frozen=True)
+class CoarseEllipse:
+    """Pixel ellipse: centre (2,), semi-axes (a, b), rotation phi (rad)."""
+
+    centre: np.ndarray
+    a: float
+    b: float
+    phi: float
+
+    def radius_at(self, theta: np.ndarray) -> np.ndarray:
+        t = theta - self.phi
+        return self.a * self.b / np.hypot(self.b * np.cos(t), self.a * np.sin(t))
+
+
+def find_coarse_circle(
+    grey: np.ndarray, params: CircleGaugeParams
+) -> CoarseEllipse:
+    """The most circular blob of the accepted size that does not touch the window border."""
+    g8 = cv2.normalize(grey, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    _, dark = cv2.threshold(g8, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    masks = {"dark_on_light": dark, "light_on_dark": cv2.bitwise_not(dark)}
+    if params.polarity != "auto":
+        masks = {params.polarity: masks[params.polarity]}
+    h, w = grey.shape
+    best: tuple[float, np.ndarray] | None = None
+    for mask in masks.values():
+        contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        for c in contours:
+            if len(c) < 12:
+                continue
+            x, y, cw, ch = cv2.boundingRect(c)
+            if x <= 1 or y <= 1 or x + cw >= w - 1 or y + ch >= h - 1:
+                continue
+            area = cv2.contourArea(c)
+            r = np.sqrt(area / np.pi)
+            if not params.min_radius_px <= r <= params.max_radius_px:
+                continue
+            circularity = 4 * np.pi * area / cv2.arcLength(c, True) ** 2
+            if circularity > 0.75 and (best is None or area > best[0]):
+                best = (area, c)
+    if best is None:
+        raise PatternNotFound(
+            "no circular feature found: check the ROI, the polarity and the radius limits "
+            f"({params.min_radius_px}-{params.max_radius_px} px)"
+        )
+    (cx, cy), (d1, d2), angle = cv2.fitEllipse(best[1])
+    return CoarseEllipse(np.array([cx, cy]), d1 / 2, d2 / 2, np.deg2rad(angle))
+
+
+def locate_rim(
+    grey: np.ndarray, coarse: CoarseEllipse, half_length: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Subpixel rim points (N, 2) pixels and a validity mask (N,) from radial profiles.
+
+    About one ray per pixel of circumference keeps profiles nearly independent. Each point is
+    moved outwards by sigma^2 / (2 r): a blurred disk's half-level contour lies that far inside
+    its true edge.
+    """
+    r_min = min(coarse.a, coarse.b)
+    L = int(min(half_length, np.floor(0.5 * r_min)))
+    if L < 3:
+        raise DegenerateFit(f"feature of radius {r_min:.1f} px is too small for edge profiles")
+    n_rays = int(np.clip(2 * np.pi * np.sqrt(coarse.a * coarse.b), 32, 20000))
+    theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    dirs = np.column_stack([np.cos(theta), np.sin(theta)])
+    r0 = coarse.radius_at(theta)
+    offsets = np.arange(-L, L + 1, dtype=np.float64)
+    profiles = sample_profiles(grey, coarse.centre + dirs * r0[:, None], dirs, offsets)
+    fits = fit_edge_profiles(profiles, offsets)
+    contrast = np.median(fits.contrast[fits.converged]) if fits.converged.any() else 0.0
+    valid = fits.converged & (fits.contrast * np.sign(contrast) > 0.5 * abs(contrast))
+    r = r0 + fits.position
+    sigma = fits.width * LOGISTIC_TO_GAUSS_SIGMA
+    r_corrected = r + sigma**2 / (2 * r)
+    return coarse.centre + dirs * r_corrected[:, None], valid
+
+
+def fit_rim_on_plane(points_mm: np.ndarray) -> tuple[CircleFit, np.ndarray]:
+    """Circle fit with one round of 4-sigma (robust) outlier rejection; returns fit and inliers."""
+    keep = np.ones(len(points_mm), dtype=bool)
+    fit = fit_circle(points_mm)
+    for _ in range(2):
+        robust_sigma = 1.4826 * np.median(np.abs(fit.residuals - np.median(fit.residuals)))
+        inliers = np.zeros(len(points_mm), dtype=bool)
+        inliers[np.flatnonzero(keep)] = np.abs(fit.residuals) <= 4 * max(robust_sigma, 1e-9)
+        if inliers.sum() == keep.sum():
+            break
+        keep = inliers
+        fit = fit_circle(points_mm[keep])
+    return fit, keep
+
+
+def run(
+    images: Sequence[InputImage],
+    calibration: Calibration | None,
+    params: CircleGaugeParams,
+    progress: Progress,
+) -> PipelineResult:
+    if len(images) != 1:
+        raise InvalidInput(f"circle_gauge measures one image, got {len(images)}")
+    if calibration is None:
+        raise InvalidInput("circle_gauge needs a calibration with a reference plane")
+    image = images[0]
+    camera = calibration.camera(image.role)
+    plane = calibration.reference_plane(image.role)
+    grey_full = to_grey(image.pixels)
+    if grey_full.shape != (camera.height, camera.width):
+        raise InvalidInput(
+            f"image '{image.name}' is {grey_full.shape[1]}x{grey_full.shape[0]} but camera "
+            f"'{image.role}' is calibrated at {camera.width}x{camera.height}"
+        )
+    x0, y0 = 0, 0
+    grey = grey_full
+    if params.roi_px is not None:
+        x0, y0, rw, rh = params.roi_px
+        grey = grey_full[y0 : y0 + rh, x0 : x0 + rw]
+        if grey.shape[0] < 8 or grey.shape[1] < 8:
+            raise InvalidInput("roi_px lies outside the image")
+
+    clock = StageClock(progress, ["coarse", "edges", "fit", "overlay"])
+    with clock.stage("coarse"):
+        coarse = find_coarse_circle(grey, params)
+    with clock.stage("edges"):
+        rim_px, valid = locate_rim(grey, coarse, params.profile_half_length_px)
+        rim_px = rim_px + np.array([x0, y0], dtype=np.float64)
+        if valid.sum() < 0.5 * len(valid):
+            raise PatternNotFound(
+                f"only {valid.sum()} of {len(valid)} rim profiles show a clean edge: "
+                "is the feature in focus and fully inside the ROI?"
+            )
+    with clock.stage("fit"):
+        rim_mm = image_to_plane(rim_px[valid], camera, plane)
+        fit, inliers = fit_rim_on_plane(rim_mm)
+    with clock.stage("overlay"):
+        overlay = draw_overlay(grey_full, params, rim_px[valid], inliers, fit, calibration, image)
+    progress(1.0, "done")
+
+    std = np.sqrt(np.diag(fit.covariance))
+    details = {
+        "edge_points": float(inliers.sum()),
+        "rejected_points": float(len(valid) - inliers.sum()),
+        "residual_rms_mm": fit.residual_rms,
+        "uncertainty_scope": "fit statistics only (calibration covariance not propagated)",
+    }
+    roundness = float(fit.residuals.max() - fit.residuals.min())
+    features = (
+        MeasuredFeature("diameter", 2 * fit.radius, "mm", 2 * float(std[2]), details),
+        MeasuredFeature("centre_x", float(fit.centre[0]), "mm", float(std[0]), details),
+        MeasuredFeature("centre_y", float(fit.centre[1]), "mm", float(std[1]), details),
+        MeasuredFeature("roundness", roundness, "mm", fit.residual_rms, details),
+    )
+    return PipelineResult(features=features, overlays=(overlay,), stage_ms=clock.ms)
+
+
+def draw_overlay(
+    grey: np.ndarray,
+    params: CircleGaugeParams,
+    rim_px: np.ndarray,
+    inliers: np.ndarray,
+    fit: CircleFit,
+    calibration: Calibration,
+    image: InputImage,
+) -> Overlay:
+    """ROI (blue), edge points used (green) and rejected (red), fitted circle (yellow)."""
+    canvas = to_display_bgr(grey)
+    if params.roi_px is not None:
+        x, y, w, h = params.roi_px
+        cv2.rectangle(canvas, (x, y), (x + w, y + h), (255, 128, 0), 1)
+    h, w = grey.shape
+    xs = np.clip(np.round(rim_px[:, 0]).astype(int), 0, w - 1)
+    ys = np.clip(np.round(rim_px[:, 1]).astype(int), 0, h - 1)
+    canvas[ys[inliers], xs[inliers]] = (0, 200, 0)
+    canvas[ys[~inliers], xs[~inliers]] = (0, 0, 255)
+    t = np.linspace(0, 2 * np.pi, 720)
+    circle_mm = fit.centre + fit.radius * np.column_stack([np.cos(t), np.sin(t)])
+    camera, plane = calibration.camera(image.role), calibration.reference_plane(image.role)
+    outline = plane_to_image(circle_mm, camera, plane)
+    shift = 4
+    pts = np.round(outline * (1 << shift)).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(canvas, [pts], True, (0, 220, 255), 1, cv2.LINE_AA, shift)
+    centre = plane_to_image(fit.centre[None, :], camera, plane)[0]
+    cx, cy = int(round(centre[0])), int(round(centre[1]))
+    cv2.drawMarker(canvas, (cx, cy), (0, 220, 255), cv2.MARKER_CROSS, 12, 1)
+    return Overlay(name="circle_overlay.png", image=canvas)
+
+
+PIPELINE = register(
+    Pipeline(
+        name="circle_gauge",
+        version="1.0",
+        summary="Diameter, centre and roundness of one circular feature on a calibrated plane.",
+        params_type=CircleGaugeParams,
+        run=run,
+        features={
+            "diameter": FeatureSpec("mm", "Diameter of the fitted circle on the measuring plane"),
+            "centre_x": FeatureSpec("mm", "Circle centre X in the reference-plane frame"),
+            "centre_y": FeatureSpec("mm", "Circle centre Y in the reference-plane frame"),
+            "roundness": FeatureSpec("mm", "Peak-to-valley radial deviation from the fit"),
+        },
+    )
+)

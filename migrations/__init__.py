@@ -1,0 +1,1 @@
+"""Alembic migrations (run by `cellgauge db upgrade` and on every start)."""

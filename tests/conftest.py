@@ -1,0 +1,126 @@
+"""Shared fixtures: a real app (SQLite file in a temp dir, real worker processes) and data."""
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from app.settings import Settings
+from measurement.synthetic.plane_disk import PlaneDiskScene, demo_scene, render_plane_disk
+
+TEST_PIPELINES = ["tests.support.pipelines"]
+FINAL = {"succeeded", "failed", "cancelled"}
+
+
+def make_settings(data_dir: Path, **overrides: object) -> Settings:
+    values: dict[str, object] = {
+        "data_dir": data_dir,
+        "workers": 2,
+        "sweep_seconds": 0.5,
+        "heartbeat_seconds": 0.5,
+        "pipeline_modules": TEST_PIPELINES,
+    }
+    return Settings(**(values | overrides))
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """One app per test module: spawning worker processes costs a second or two."""
+    settings = make_settings(tmp_path_factory.mktemp("cellgauge"))
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+def png(pixels: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".png", pixels)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return data.tobytes()
+
+
+def disk_scene(diameter_mm: float, centre_mm: tuple[float, float]) -> PlaneDiskScene:
+    return demo_scene(centre_mm=centre_mm, radius_mm=diameter_mm / 2)
+
+
+def disk_png(diameter_mm: float, centre_mm: tuple[float, float] = (0.0, 0.0), seed: int = 0
+             ) -> bytes:
+    return png(render_plane_disk(disk_scene(diameter_mm, centre_mm), np.random.default_rng(seed)))
+
+
+def calibration_body(rig_id: int, activate: bool = True) -> dict[str, object]:
+    """The renderer's own camera and plane, as an imported calibration."""
+    scene = demo_scene()
+    cam = scene.camera
+    return {
+        "rig_id": rig_id,
+        "name": "renderer truth",
+        "mode": "reference_plane",
+        "result": {
+            "cameras": {"c1": {"camera_matrix": cam.camera_matrix.tolist(),
+                               "dist_coeffs": cam.dist_coeffs.tolist(),
+                               "width": cam.width, "height": cam.height}},
+            "reference_planes": {"c1": {"R_cam_plane": scene.plane.R_cam_plane.tolist(),
+                                        "t_cam_plane": scene.plane.t_cam_plane.tolist()}},
+        },
+        "activate": activate,
+    }
+
+
+def create_rig(client: TestClient, name: str, calibrated: bool = True) -> int:
+    r = client.post("/api/v1/rigs", json={
+        "name": name, "cameras": [{"role": "c1", "width": 640, "height": 480}]})
+    assert r.status_code == 201, r.text
+    rig_id = r.json()["id"]
+    if calibrated:
+        r = client.post("/api/v1/calibrations/import", json=calibration_body(rig_id))
+        assert r.status_code == 201, r.text
+    return rig_id
+
+
+def create_recipe(client: TestClient, name: str, pipeline: str = "circle_gauge",
+                  params: dict[str, object] | None = None,
+                  features: list[dict[str, object]] | None = None) -> int:
+    r = client.post("/api/v1/recipes", json={
+        "name": name, "pipeline": pipeline, "params": params or {},
+        "features": features if features is not None else [
+            {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05}],
+    })
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def upload_job(client: TestClient, recipe_id: int, rig_id: int, image: bytes,
+               name: str = "part.png", headers: dict[str, str] | None = None,
+               **fields: object) -> "object":
+    return client.post(
+        "/api/v1/jobs/upload",
+        data={"recipe_id": recipe_id, "rig_id": rig_id, **fields},
+        files=[("images", (name, image, "image/png"))],
+        headers=headers or {},
+    )
+
+
+def wait_for(client: TestClient, job_id: int, timeout: float = 60.0,
+             statuses: set[str] = FINAL) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/api/v1/jobs/{job_id}").json()
+        if job["status"] in statuses:
+            return job
+        time.sleep(0.1)
+    raise AssertionError(f"job {job_id} still {job['status']} after {timeout} s")
+
+
+def counts(client: TestClient) -> dict[str, int]:
+    """How much is stored: jobs, recipes, rigs, calibrations."""
+    return {
+        "jobs": client.get("/api/v1/jobs", params={"limit": 1}).json()["total"],
+        "recipes": len(client.get("/api/v1/recipes").json()),
+        "rigs": len(client.get("/api/v1/rigs").json()),
+        "calibrations": len(client.get("/api/v1/calibrations").json()),
+    }

@@ -1,0 +1,125 @@
+"""The whole path over HTTP: image -> job -> worker process -> feature results -> verdict."""
+
+import pytest
+from fastapi.testclient import TestClient
+
+from tests.conftest import (
+    create_recipe,
+    create_rig,
+    disk_png,
+    upload_job,
+    wait_for,
+)
+
+
+@pytest.fixture(scope="module")
+def cell(client: TestClient) -> dict[str, int]:
+    rig = create_rig(client, "cell-jobs")
+    recipe = create_recipe(client, "hole-16", features=[
+        {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05},
+        {"name": "centre_x", "nominal": 0.0, "lower_tol": -0.5, "upper_tol": 0.5},
+    ])
+    return {"rig": rig, "recipe": recipe}
+
+
+def results(job: dict) -> dict[str, dict]:
+    return {r["name"]: r for r in job["results"]}
+
+
+def test_uploaded_job_measures_the_true_diameter(client: TestClient, cell: dict) -> None:
+    r = upload_job(client, cell["recipe"], cell["rig"], disk_png(16.02, (0.3, -0.7), seed=3),
+                   part_serial="SN-1", lot="L7", station="st-2", requester="mes")
+    assert r.status_code == 201, r.text
+    job = wait_for(client, r.json()["id"])
+    assert job["status"] == "succeeded", job["error"]
+    f = results(job)
+    assert abs(f["diameter"]["measured"] - 16.02) < 0.005
+    assert abs(f["centre_x"]["measured"] - 0.3) < 0.005
+    assert abs(f["centre_y"]["measured"] - (-0.7)) < 0.005
+    assert f["diameter"]["deviation"] == pytest.approx(f["diameter"]["measured"] - 16.0)
+    assert 0 < f["diameter"]["uncertainty"] < 0.005
+    assert f["diameter"]["passed"] is True and f["diameter"]["decision"] == "conforms"
+    assert f["centre_y"]["nominal"] is None  # measured, but not toleranced by the recipe
+    assert job["verdict"] == "pass"
+    assert (job["part_serial"], job["lot"], job["station"], job["requester"]) == (
+        "SN-1", "L7", "st-2", "mes")
+    assert job["attempts"] == 1 and job["progress"] == 1.0
+    assert set(job["stage_ms"]) == {"coarse", "edges", "fit", "overlay"}
+    overlay = client.get(job["artifacts"][0]["url"])
+    assert overlay.status_code == 200 and overlay.content[:4] == b"\x89PNG"
+
+
+def test_out_of_tolerance_part_fails(client: TestClient, cell: dict) -> None:
+    r = upload_job(client, cell["recipe"], cell["rig"], disk_png(16.2, seed=4))
+    job = wait_for(client, r.json()["id"])
+    d = results(job)["diameter"]
+    assert job["verdict"] == "fail"
+    assert d["passed"] is False and d["decision"] == "does_not_conform"
+    assert d["deviation"] == pytest.approx(0.2, abs=0.005)
+
+
+def test_job_on_uploaded_blobs_by_hash(client: TestClient, cell: dict) -> None:
+    image = disk_png(15.98, seed=5)
+    up = client.post("/api/v1/blobs", files=[("images", ("a.png", image, "image/png"))])
+    assert up.status_code == 201, up.text
+    blob = up.json()[0]
+    assert (blob["width"], blob["height"], blob["bit_depth"], blob["channels"]) == (640, 480, 8, 1)
+    again = client.post("/api/v1/blobs", files=[("images", ("b.png", image, "image/png"))])
+    assert again.json()[0]["sha256"] == blob["sha256"]  # stored once
+    r = client.post("/api/v1/jobs", json={
+        "recipe_id": cell["recipe"], "rig_id": cell["rig"],
+        "inputs": [{"sha256": blob["sha256"], "role": "c1", "filename": "a.png"}]})
+    assert r.status_code == 201, r.text
+    job = wait_for(client, r.json()["id"])
+    assert abs(results(job)["diameter"]["measured"] - 15.98) < 0.005
+    assert job["inputs"][0]["blob_sha256"] == blob["sha256"]
+    assert client.get(f"/api/v1/blobs/{blob['sha256']}").content == image
+
+
+def test_idempotency_key(client: TestClient, cell: dict) -> None:
+    image = disk_png(16.0, seed=6)
+    headers = {"Idempotency-Key": "mes-order-42"}
+    first = upload_job(client, cell["recipe"], cell["rig"], image, headers=headers,
+                       part_serial="SN-42")
+    assert first.status_code == 201
+    total = client.get("/api/v1/jobs").json()["total"]
+    repeat = upload_job(client, cell["recipe"], cell["rig"], image, headers=headers,
+                        part_serial="SN-42")
+    assert repeat.status_code == 200 and repeat.json()["id"] == first.json()["id"]
+    other = upload_job(client, cell["recipe"], cell["rig"], image, headers=headers,
+                       part_serial="SN-43")
+    assert other.status_code == 409
+    assert other.json()["code"] == "idempotency_conflict"
+    assert "mes-order-42" in other.json()["detail"]
+    assert client.get("/api/v1/jobs").json()["total"] == total
+
+
+def test_list_filters_and_paging(client: TestClient, cell: dict) -> None:
+    ids = [upload_job(client, cell["recipe"], cell["rig"], disk_png(16.0, seed=10 + i),
+                      part_serial="LIST-1").json()["id"] for i in range(3)]
+    for i in ids:
+        wait_for(client, i)
+    page = client.get("/api/v1/jobs", params={"part_serial": "LIST-1", "limit": 2}).json()
+    assert page["total"] == 3 and [j["id"] for j in page["items"]] == ids[::-1][:2]
+    page2 = client.get("/api/v1/jobs", params={"part_serial": "LIST-1", "limit": 2,
+                                               "offset": 2}).json()
+    assert [j["id"] for j in page2["items"]] == [ids[0]]
+    by_recipe = client.get("/api/v1/jobs", params={"recipe": "hole-16", "status": "succeeded",
+                                                   "limit": 500}).json()
+    assert set(ids) <= {j["id"] for j in by_recipe["items"]}
+    first = client.get(f"/api/v1/jobs/{ids[0]}").json()
+    later = client.get("/api/v1/jobs", params={"part_serial": "LIST-1",
+                                               "created_after": first["created_at"]}).json()
+    assert later["total"] == 3
+    none = client.get("/api/v1/jobs", params={"part_serial": "LIST-1",
+                                              "created_before": first["created_at"]}).json()
+    assert none["total"] == 0
+
+
+def test_health_and_docs(client: TestClient) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    ready = client.get("/readyz").json()
+    assert ready["ready"] is True and ready["checks"]["workers"]["workers"] == 2
+    assert "/api/v1/jobs/upload" in client.get("/openapi.json").json()["paths"]
+    assert client.get("/docs").status_code == 200
+    assert "CellGauge" in client.get("/").text
