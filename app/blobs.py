@@ -18,7 +18,7 @@ CHUNK = 1 << 20
 
 class BlobTooLarge(Exception):
     def __init__(self, limit_bytes: int) -> None:
-        super().__init__(f"file exceeds the upload limit of {limit_bytes / 1e6:.0f} MB")
+        super().__init__(f"file exceeds the upload limit of {limit_bytes / 1e6:g} MB")
 
 
 class LocalBlobStore:

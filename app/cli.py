@@ -9,8 +9,9 @@ from app.settings import Settings
 
 
 def _settings(args: argparse.Namespace) -> Settings:
-    overrides = {k: v for k, v in vars(args).items()
-                 if k in Settings.model_fields and v is not None}
+    overrides = {
+        k: v for k, v in vars(args).items() if k in Settings.model_fields and v is not None
+    }
     return Settings(**overrides)
 
 
@@ -59,8 +60,9 @@ def db_upgrade(args: argparse.Namespace) -> None:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="cellgauge", description=__doc__)
     parser.add_argument("--data-dir", dest="data_dir", help="default: ./data")
-    parser.add_argument("--database-url", dest="database_url",
-                        help="default: SQLite file in the data directory")
+    parser.add_argument(
+        "--database-url", dest="database_url", help="default: SQLite file in the data directory"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("serve", help="API, UI and a local worker pool")
@@ -79,7 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     dbsub.add_parser("upgrade", help="apply migrations").set_defaults(func=db_upgrade)
 
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
     logging.getLogger("alembic").setLevel(logging.WARNING)
     args.func(args)
 

@@ -45,8 +45,15 @@ def seed_demo(ctx: Context) -> list[int]:
             s,
             name=RIG,
             description="Synthetic single-camera cell, 250 mm above the plate",
-            cameras=[{"role": "c1", "width": cam.width, "height": cam.height,
-                      "model": "synthetic 640x480", "pixel_pitch_um": 3.45}],
+            cameras=[
+                {
+                    "role": "c1",
+                    "width": cam.width,
+                    "height": cam.height,
+                    "model": "synthetic 640x480",
+                    "pixel_pitch_um": 3.45,
+                }
+            ],
         )
         cal = calibrations.import_calibration(
             s,
@@ -56,12 +63,21 @@ def seed_demo(ctx: Context) -> list[int]:
             camera_model="pinhole",
             target={"kind": "unknown", "thickness_mm": 0.0},
             result={
-                "cameras": {"c1": {"camera_matrix": cam.camera_matrix.tolist(),
-                                   "dist_coeffs": cam.dist_coeffs.tolist(),
-                                   "width": cam.width, "height": cam.height,
-                                   "model": cam.model}},
-                "reference_planes": {"c1": {"R_cam_plane": scene.plane.R_cam_plane.tolist(),
-                                            "t_cam_plane": scene.plane.t_cam_plane.tolist()}},
+                "cameras": {
+                    "c1": {
+                        "camera_matrix": cam.camera_matrix.tolist(),
+                        "dist_coeffs": cam.dist_coeffs.tolist(),
+                        "width": cam.width,
+                        "height": cam.height,
+                        "model": cam.model,
+                    }
+                },
+                "reference_planes": {
+                    "c1": {
+                        "R_cam_plane": scene.plane.R_cam_plane.tolist(),
+                        "t_cam_plane": scene.plane.t_cam_plane.tolist(),
+                    }
+                },
             },
             activate=True,
         )
@@ -81,9 +97,15 @@ def seed_demo(ctx: Context) -> list[int]:
             record_image(s, img)
             job = create_job(
                 s,
-                JobRequest(recipe_id=recipe.id, rig_id=rig.id, calibration_id=cal.id,
-                           inputs=(InputRef(img.sha256, "c1", img.filename),),
-                           requester="demo", part_serial=f"DEMO-{i + 1:03d}", lot="demo"),
+                JobRequest(
+                    recipe_id=recipe.id,
+                    rig_id=rig.id,
+                    calibration_id=cal.id,
+                    inputs=(InputRef(img.sha256, "c1", img.filename),),
+                    requester="demo",
+                    part_serial=f"DEMO-{i + 1:03d}",
+                    lot="demo",
+                ),
                 idempotency_key=None,
             )
             job_ids.append(job.id)

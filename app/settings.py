@@ -24,8 +24,11 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1, description="Worker crashes tolerated per job")
     sweep_seconds: float = Field(5.0, gt=0, description="How often queued jobs are re-offered")
     heartbeat_seconds: float = Field(5.0, gt=0)
-    lease_seconds: float = Field(60.0, gt=0, description="A running job without a heartbeat "
-                                 "for this long is taken as orphaned")
+    lease_seconds: float = Field(
+        60.0,
+        gt=0,
+        description="A running job without a heartbeat for this long is taken as orphaned",
+    )
     webhook_timeout_seconds: float = 5.0
     pipeline_modules: list[str] = Field(
         default_factory=list,

@@ -110,9 +110,7 @@ def project_points(points_cam: np.ndarray, camera: CameraIntrinsics) -> np.ndarr
     return out.reshape(-1, 2)
 
 
-def image_to_plane(
-    points_px: np.ndarray, camera: CameraIntrinsics, plane: PlanePose
-) -> np.ndarray:
+def image_to_plane(points_px: np.ndarray, camera: CameraIntrinsics, plane: PlanePose) -> np.ndarray:
     """Back-project pixels (N, 2) onto the plane Z = 0 of ``plane``: (N, 2) plane (X, Y) in mm.
 
     The viewing ray through the undistorted point meets the plane where

@@ -112,6 +112,7 @@ def fit_edge_profiles(
     f, J = _logistic(s, p)
     cost = ((f - y) ** 2).sum(axis=1)
     active = np.ones(m, dtype=bool)
+    settled = np.zeros(m, dtype=bool)
     eye = np.eye(4)
     for _ in range(max_iter):
         if not active.any():
@@ -131,14 +132,19 @@ def fit_edge_profiles(
         cost_t = ((f_t - y[idx]) ** 2).sum(axis=1)
         better = cost_t < cost[idx]
         good = idx[better]
-        p[good], f[good], J[good], cost[good] = trial[better], f_t[better], J_t[better], cost_t[
-            better
-        ]
+        p[good], f[good], J[good], cost[good] = (
+            trial[better],
+            f_t[better],
+            J_t[better],
+            cost_t[better],
+        )
         lam[good] *= 0.3
         lam[idx[~better]] *= 10.0
-        moved = np.abs(step[:, 2])
-        done = (better & (moved < tol)) | (lam[idx] > 1e8)
-        active[idx[done]] = False
+        # A step this small ends the profile whether or not it lowered the cost: at the
+        # optimum, rounding makes 'better' a coin toss.
+        small = np.abs(step[:, 2]) < tol
+        settled[idx[small]] = True
+        active[idx[small | (lam[idx] > 1e8)]] = False
 
     dof = max(n - 4, 1)
     sigma2 = cost / dof
@@ -147,13 +153,7 @@ def fit_edge_profiles(
     ok = np.abs(np.linalg.det(JTJ)) > 1e-300
     if ok.any():
         cov_ss[ok] = np.linalg.inv(JTJ[ok])[:, 2, 2]
-    converged = (
-        ~active
-        & (lam < 1e8)
-        & (p[:, 2] > s[0])
-        & (p[:, 2] < s[-1])
-        & (p[:, 3] < 0.25 * (s[-1] - s[0]))
-    )
+    converged = settled & (p[:, 2] > s[0]) & (p[:, 2] < s[-1]) & (p[:, 3] < 0.25 * (s[-1] - s[0]))
     return EdgeFits(
         position=p[:, 2],
         position_std=np.sqrt(sigma2 * cov_ss),

@@ -12,8 +12,10 @@ def to_grey(pixels: np.ndarray) -> np.ndarray:
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[:, :, :3]
     if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.dtype == np.uint8 else (
-            img.astype(np.float64) @ np.array([0.114, 0.587, 0.299])
+        img = (
+            cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            if img.dtype == np.uint8
+            else (img.astype(np.float64) @ np.array([0.114, 0.587, 0.299]))
         )
     if img.ndim != 2:
         raise InvalidInput(f"expected a grey or BGR image, got shape {img.shape}")

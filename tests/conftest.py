@@ -47,8 +47,9 @@ def disk_scene(diameter_mm: float, centre_mm: tuple[float, float]) -> PlaneDiskS
     return demo_scene(centre_mm=centre_mm, radius_mm=diameter_mm / 2)
 
 
-def disk_png(diameter_mm: float, centre_mm: tuple[float, float] = (0.0, 0.0), seed: int = 0
-             ) -> bytes:
+def disk_png(
+    diameter_mm: float, centre_mm: tuple[float, float] = (0.0, 0.0), seed: int = 0
+) -> bytes:
     return png(render_plane_disk(disk_scene(diameter_mm, centre_mm), np.random.default_rng(seed)))
 
 
@@ -61,19 +62,30 @@ def calibration_body(rig_id: int, activate: bool = True) -> dict[str, object]:
         "name": "renderer truth",
         "mode": "reference_plane",
         "result": {
-            "cameras": {"c1": {"camera_matrix": cam.camera_matrix.tolist(),
-                               "dist_coeffs": cam.dist_coeffs.tolist(),
-                               "width": cam.width, "height": cam.height}},
-            "reference_planes": {"c1": {"R_cam_plane": scene.plane.R_cam_plane.tolist(),
-                                        "t_cam_plane": scene.plane.t_cam_plane.tolist()}},
+            "cameras": {
+                "c1": {
+                    "camera_matrix": cam.camera_matrix.tolist(),
+                    "dist_coeffs": cam.dist_coeffs.tolist(),
+                    "width": cam.width,
+                    "height": cam.height,
+                }
+            },
+            "reference_planes": {
+                "c1": {
+                    "R_cam_plane": scene.plane.R_cam_plane.tolist(),
+                    "t_cam_plane": scene.plane.t_cam_plane.tolist(),
+                }
+            },
         },
         "activate": activate,
     }
 
 
 def create_rig(client: TestClient, name: str, calibrated: bool = True) -> int:
-    r = client.post("/api/v1/rigs", json={
-        "name": name, "cameras": [{"role": "c1", "width": 640, "height": 480}]})
+    r = client.post(
+        "/api/v1/rigs",
+        json={"name": name, "cameras": [{"role": "c1", "width": 640, "height": 480}]},
+    )
     assert r.status_code == 201, r.text
     rig_id = r.json()["id"]
     if calibrated:
@@ -82,21 +94,37 @@ def create_rig(client: TestClient, name: str, calibrated: bool = True) -> int:
     return rig_id
 
 
-def create_recipe(client: TestClient, name: str, pipeline: str = "circle_gauge",
-                  params: dict[str, object] | None = None,
-                  features: list[dict[str, object]] | None = None) -> int:
-    r = client.post("/api/v1/recipes", json={
-        "name": name, "pipeline": pipeline, "params": params or {},
-        "features": features if features is not None else [
-            {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05}],
-    })
+def create_recipe(
+    client: TestClient,
+    name: str,
+    pipeline: str = "circle_gauge",
+    params: dict[str, object] | None = None,
+    features: list[dict[str, object]] | None = None,
+) -> int:
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": name,
+            "pipeline": pipeline,
+            "params": params or {},
+            "features": features
+            if features is not None
+            else [{"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05}],
+        },
+    )
     assert r.status_code == 201, r.text
     return r.json()["id"]
 
 
-def upload_job(client: TestClient, recipe_id: int, rig_id: int, image: bytes,
-               name: str = "part.png", headers: dict[str, str] | None = None,
-               **fields: object) -> "object":
+def upload_job(
+    client: TestClient,
+    recipe_id: int,
+    rig_id: int,
+    image: bytes,
+    name: str = "part.png",
+    headers: dict[str, str] | None = None,
+    **fields: object,
+) -> "object":
     return client.post(
         "/api/v1/jobs/upload",
         data={"recipe_id": recipe_id, "rig_id": rig_id, **fields},
@@ -105,8 +133,9 @@ def upload_job(client: TestClient, recipe_id: int, rig_id: int, image: bytes,
     )
 
 
-def wait_for(client: TestClient, job_id: int, timeout: float = 60.0,
-             statuses: set[str] = FINAL) -> dict:
+def wait_for(
+    client: TestClient, job_id: int, timeout: float = 60.0, statuses: set[str] = FINAL
+) -> dict:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         job = client.get(f"/api/v1/jobs/{job_id}").json()

@@ -15,10 +15,14 @@ from tests.conftest import (
 @pytest.fixture(scope="module")
 def cell(client: TestClient) -> dict[str, int]:
     rig = create_rig(client, "cell-jobs")
-    recipe = create_recipe(client, "hole-16", features=[
-        {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05},
-        {"name": "centre_x", "nominal": 0.0, "lower_tol": -0.5, "upper_tol": 0.5},
-    ])
+    recipe = create_recipe(
+        client,
+        "hole-16",
+        features=[
+            {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05},
+            {"name": "centre_x", "nominal": 0.0, "lower_tol": -0.5, "upper_tol": 0.5},
+        ],
+    )
     return {"rig": rig, "recipe": recipe}
 
 
@@ -27,8 +31,16 @@ def results(job: dict) -> dict[str, dict]:
 
 
 def test_uploaded_job_measures_the_true_diameter(client: TestClient, cell: dict) -> None:
-    r = upload_job(client, cell["recipe"], cell["rig"], disk_png(16.02, (0.3, -0.7), seed=3),
-                   part_serial="SN-1", lot="L7", station="st-2", requester="mes")
+    r = upload_job(
+        client,
+        cell["recipe"],
+        cell["rig"],
+        disk_png(16.02, (0.3, -0.7), seed=3),
+        part_serial="SN-1",
+        lot="L7",
+        station="st-2",
+        requester="mes",
+    )
     assert r.status_code == 201, r.text
     job = wait_for(client, r.json()["id"])
     assert job["status"] == "succeeded", job["error"]
@@ -42,7 +54,11 @@ def test_uploaded_job_measures_the_true_diameter(client: TestClient, cell: dict)
     assert f["centre_y"]["nominal"] is None  # measured, but not toleranced by the recipe
     assert job["verdict"] == "pass"
     assert (job["part_serial"], job["lot"], job["station"], job["requester"]) == (
-        "SN-1", "L7", "st-2", "mes")
+        "SN-1",
+        "L7",
+        "st-2",
+        "mes",
+    )
     assert job["attempts"] == 1 and job["progress"] == 1.0
     assert set(job["stage_ms"]) == {"coarse", "edges", "fit", "overlay"}
     overlay = client.get(job["artifacts"][0]["url"])
@@ -66,9 +82,14 @@ def test_job_on_uploaded_blobs_by_hash(client: TestClient, cell: dict) -> None:
     assert (blob["width"], blob["height"], blob["bit_depth"], blob["channels"]) == (640, 480, 8, 1)
     again = client.post("/api/v1/blobs", files=[("images", ("b.png", image, "image/png"))])
     assert again.json()[0]["sha256"] == blob["sha256"]  # stored once
-    r = client.post("/api/v1/jobs", json={
-        "recipe_id": cell["recipe"], "rig_id": cell["rig"],
-        "inputs": [{"sha256": blob["sha256"], "role": "c1", "filename": "a.png"}]})
+    r = client.post(
+        "/api/v1/jobs",
+        json={
+            "recipe_id": cell["recipe"],
+            "rig_id": cell["rig"],
+            "inputs": [{"sha256": blob["sha256"], "role": "c1", "filename": "a.png"}],
+        },
+    )
     assert r.status_code == 201, r.text
     job = wait_for(client, r.json()["id"])
     assert abs(results(job)["diameter"]["measured"] - 15.98) < 0.005
@@ -79,15 +100,18 @@ def test_job_on_uploaded_blobs_by_hash(client: TestClient, cell: dict) -> None:
 def test_idempotency_key(client: TestClient, cell: dict) -> None:
     image = disk_png(16.0, seed=6)
     headers = {"Idempotency-Key": "mes-order-42"}
-    first = upload_job(client, cell["recipe"], cell["rig"], image, headers=headers,
-                       part_serial="SN-42")
+    first = upload_job(
+        client, cell["recipe"], cell["rig"], image, headers=headers, part_serial="SN-42"
+    )
     assert first.status_code == 201
     total = client.get("/api/v1/jobs").json()["total"]
-    repeat = upload_job(client, cell["recipe"], cell["rig"], image, headers=headers,
-                        part_serial="SN-42")
+    repeat = upload_job(
+        client, cell["recipe"], cell["rig"], image, headers=headers, part_serial="SN-42"
+    )
     assert repeat.status_code == 200 and repeat.json()["id"] == first.json()["id"]
-    other = upload_job(client, cell["recipe"], cell["rig"], image, headers=headers,
-                       part_serial="SN-43")
+    other = upload_job(
+        client, cell["recipe"], cell["rig"], image, headers=headers, part_serial="SN-43"
+    )
     assert other.status_code == 409
     assert other.json()["code"] == "idempotency_conflict"
     assert "mes-order-42" in other.json()["detail"]
@@ -95,24 +119,32 @@ def test_idempotency_key(client: TestClient, cell: dict) -> None:
 
 
 def test_list_filters_and_paging(client: TestClient, cell: dict) -> None:
-    ids = [upload_job(client, cell["recipe"], cell["rig"], disk_png(16.0, seed=10 + i),
-                      part_serial="LIST-1").json()["id"] for i in range(3)]
+    ids = [
+        upload_job(
+            client, cell["recipe"], cell["rig"], disk_png(16.0, seed=10 + i), part_serial="LIST-1"
+        ).json()["id"]
+        for i in range(3)
+    ]
     for i in ids:
         wait_for(client, i)
     page = client.get("/api/v1/jobs", params={"part_serial": "LIST-1", "limit": 2}).json()
     assert page["total"] == 3 and [j["id"] for j in page["items"]] == ids[::-1][:2]
-    page2 = client.get("/api/v1/jobs", params={"part_serial": "LIST-1", "limit": 2,
-                                               "offset": 2}).json()
+    page2 = client.get(
+        "/api/v1/jobs", params={"part_serial": "LIST-1", "limit": 2, "offset": 2}
+    ).json()
     assert [j["id"] for j in page2["items"]] == [ids[0]]
-    by_recipe = client.get("/api/v1/jobs", params={"recipe": "hole-16", "status": "succeeded",
-                                                   "limit": 500}).json()
+    by_recipe = client.get(
+        "/api/v1/jobs", params={"recipe": "hole-16", "status": "succeeded", "limit": 500}
+    ).json()
     assert set(ids) <= {j["id"] for j in by_recipe["items"]}
     first = client.get(f"/api/v1/jobs/{ids[0]}").json()
-    later = client.get("/api/v1/jobs", params={"part_serial": "LIST-1",
-                                               "created_after": first["created_at"]}).json()
+    later = client.get(
+        "/api/v1/jobs", params={"part_serial": "LIST-1", "created_after": first["created_at"]}
+    ).json()
     assert later["total"] == 3
-    none = client.get("/api/v1/jobs", params={"part_serial": "LIST-1",
-                                              "created_before": first["created_at"]}).json()
+    none = client.get(
+        "/api/v1/jobs", params={"part_serial": "LIST-1", "created_before": first["created_at"]}
+    ).json()
     assert none["total"] == 0
 
 

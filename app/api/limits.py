@@ -1,5 +1,7 @@
 """Request body size limit, enforced while the body streams in (not after it was stored)."""
 
+import json
+
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
@@ -45,11 +47,17 @@ class BodySizeLimit:
                 await self._reject(send)
 
     async def _reject(self, send: Send) -> None:
-        mb = self.max_bytes / 1e6
-        body = (
-            b'{"detail":"request body exceeds the upload limit of %d MB","code":'
-            b'"payload_too_large"}' % int(mb)
+        body = json.dumps(
+            {
+                "detail": f"request body exceeds the limit of {self.max_bytes / 1e6:g} MB",
+                "code": "payload_too_large",
+            }
+        ).encode()
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [(b"content-type", b"application/json")],
+            }
         )
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json")]})
         await send({"type": "http.response.body", "body": body})

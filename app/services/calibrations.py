@@ -56,7 +56,9 @@ def import_calibration(
     try:
         to_measurement(result)
     except InvalidInput as exc:
-        raise Unprocessable(f"calibration result is not usable: {exc}", "invalid_calibration")
+        raise Unprocessable(
+            f"calibration result is not usable: {exc}", "invalid_calibration"
+        ) from exc
     for cam in rig.cameras:
         c = result["cameras"].get(cam.role)
         if c and (c["width"], c["height"]) != (cam.width, cam.height):
@@ -121,16 +123,18 @@ def resolve_for_job(
     if calibration_id is not None:
         cal = session.get(CalibrationSession, calibration_id)
         if cal is None:
-            raise Unprocessable(f"calibration {calibration_id} does not exist",
-                                "calibration_not_found")
+            raise Unprocessable(
+                f"calibration {calibration_id} does not exist", "calibration_not_found"
+            )
         if cal.rig_id != rig.id:
             raise Unprocessable(
                 f"calibration {cal.id} belongs to another rig, not '{rig.name}'",
                 "calibration_wrong_rig",
             )
         if cal.status != "succeeded":
-            raise Unprocessable(f"calibration {cal.id} is {cal.status}, not finished",
-                                "calibration_not_ready")
+            raise Unprocessable(
+                f"calibration {cal.id} is {cal.status}, not finished", "calibration_not_ready"
+            )
         return cal
     cal = session.scalar(
         select(CalibrationSession).where(

@@ -48,15 +48,24 @@ def record_blob(
     """Insert the blob's row unless another request stored the same content first."""
     values: dict[str, object] = {"sha256": sha256, "size": size, "media_type": media_type}
     if info is not None:
-        values |= {"width": info.width, "height": info.height, "channels": info.channels,
-                   "bit_depth": info.bit_depth}
+        values |= {
+            "width": info.width,
+            "height": info.height,
+            "channels": info.channels,
+            "bit_depth": info.bit_depth,
+        }
     insert = pg_insert if session.get_bind().dialect.name == "postgresql" else sqlite_insert
     session.execute(insert(Blob).values(**values).on_conflict_do_nothing())
 
 
 def record_image(session: Session, image: StoredImage) -> None:
-    record_blob(session, sha256=image.sha256, size=image.size, media_type=image.info.media_type,
-                info=image.info)
+    record_blob(
+        session,
+        sha256=image.sha256,
+        size=image.size,
+        media_type=image.info.media_type,
+        info=image.info,
+    )
 
 
 def get_blob(session: Session, sha256: str) -> Blob | None:

@@ -6,6 +6,7 @@ a parent killed by a signal, so each worker asks the kernel to kill it with its 
 watches the parent pid; the spawn start method avoids forking a threaded server.
 """
 
+import contextlib
 import ctypes
 import logging
 import multiprocessing
@@ -25,10 +26,8 @@ PR_SET_PDEATHSIG = 1
 
 
 def _worker_init(settings_json: str, parent_pid: int) -> None:
-    try:
+    with contextlib.suppress(OSError, AttributeError):  # not Linux: the watchdog still works
         ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):  # not Linux: the watchdog below still applies
-        pass
 
     def watchdog() -> None:
         while True:
@@ -107,5 +106,9 @@ class LocalPoolDispatcher:
     def describe(self) -> dict[str, object]:
         with self._lock:
             alive = self._pool is not None and not self._stopped
-            return {"backend": "local", "workers": self._settings.workers, "alive": alive,
-                    "in_flight": len(self._futures)}
+            return {
+                "backend": "local",
+                "workers": self._settings.workers,
+                "alive": alive,
+                "in_flight": len(self._futures),
+            }

@@ -86,8 +86,9 @@ def _execute(ctx: Context, claim: Claim) -> str:
     try:
         result, features, pipeline_version = _run_pipeline(ctx, claim)
     except JobCancelled:
-        ok = lifecycle.end_unclaimed(ctx.db, claim, "cancelled", "cancelled by request",
-                                     "cancelled")
+        ok = lifecycle.end_unclaimed(
+            ctx.db, claim, "cancelled", "cancelled by request", "cancelled"
+        )
         return "cancelled" if ok else "lost"
     except (MeasurementError, InvalidImage) as exc:
         ok = lifecycle.end_unclaimed(ctx.db, claim, "failed", str(exc), _snake(type(exc).__name__))
@@ -95,16 +96,17 @@ def _execute(ctx: Context, claim: Claim) -> str:
     except Exception as exc:
         log.exception("job %s failed with an internal error", claim.job_id)
         ok = lifecycle.end_unclaimed(
-            ctx.db, claim, "failed", f"internal error: {type(exc).__name__}: {exc}",
-            "internal_error"
+            ctx.db,
+            claim,
+            "failed",
+            f"internal error: {type(exc).__name__}: {exc}",
+            "internal_error",
         )
         return "failed" if ok else "lost"
     return "succeeded" if _store_results(ctx, claim, result, features, pipeline_version) else "lost"
 
 
-def _run_pipeline(
-    ctx: Context, claim: Claim
-) -> tuple[PipelineResult, list[FeatureResult], str]:
+def _run_pipeline(ctx: Context, claim: Claim) -> tuple[PipelineResult, list[FeatureResult], str]:
     with ctx.db.session() as s:
         job = get_job(s, claim.job_id)
         recipe = job.recipe
@@ -134,12 +136,18 @@ def _run_pipeline(
     result = pipeline.run(images, calibration, params, progress)
     rows = []
     for f in result.features:
-        row = FeatureResult(name=f.name, unit=f.unit, measured=f.value,
-                            uncertainty=f.uncertainty, details=dict(f.details))
+        row = FeatureResult(
+            name=f.name,
+            unit=f.unit,
+            measured=f.value,
+            uncertainty=f.uncertainty,
+            details=dict(f.details),
+        )
         spec = specs.get(f.name)
         if spec is not None:
-            j = judge(f.value, f.uncertainty, Tolerance(spec.nominal, spec.lower_tol,
-                                                        spec.upper_tol))
+            j = judge(
+                f.value, f.uncertainty, Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol)
+            )
             row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
             row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
         rows.append(row)
@@ -162,25 +170,46 @@ def _store_results(
         if not ok:
             raise RuntimeError(f"could not encode overlay {overlay.name}")
         sha = ctx.blobs.put_bytes(png.tobytes())
-        artifacts.append({"kind": "overlay", "name": overlay.name, "media_type": "image/png",
-                          "blob_sha256": sha, "size": len(png)})
+        artifacts.append(
+            {
+                "kind": "overlay",
+                "name": overlay.name,
+                "media_type": "image/png",
+                "blob_sha256": sha,
+                "size": len(png),
+            }
+        )
     toleranced = [f.passed for f in features if f.passed is not None]
     verdict = None if not toleranced else ("pass" if all(toleranced) else "fail")
     with ctx.db.transaction() as s:
         done = s.execute(
             update(Job)
-            .where(Job.id == claim.job_id, Job.claim_token == claim.token,
-                   Job.status == "running")
-            .values(status="succeeded", progress=1.0, stage="done", verdict=verdict,
-                    finished_at=utcnow(), stage_ms=dict(result.stage_ms),
-                    pipeline_version=pipeline_version, error=None, error_code=None)
+            .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
+            .values(
+                status="succeeded",
+                progress=1.0,
+                stage="done",
+                verdict=verdict,
+                finished_at=utcnow(),
+                stage_ms=dict(result.stage_ms),
+                pipeline_version=pipeline_version,
+                error=None,
+                error_code=None,
+            )
         ).rowcount
         if done != 1:
             return False
         for a in artifacts:
             record_blob(s, sha256=a["blob_sha256"], size=a["size"], media_type=a["media_type"])
-            s.add(Artifact(job_id=claim.job_id, kind=a["kind"], name=a["name"],
-                           media_type=a["media_type"], blob_sha256=a["blob_sha256"]))
+            s.add(
+                Artifact(
+                    job_id=claim.job_id,
+                    kind=a["kind"],
+                    name=a["name"],
+                    media_type=a["media_type"],
+                    blob_sha256=a["blob_sha256"],
+                )
+            )
         for f in features:
             f.job_id = claim.job_id
             s.add(f)

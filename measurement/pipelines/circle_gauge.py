@@ -7,10 +7,11 @@ plane -> geometric circle fit in millimetres -> features with standard uncertain
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import cv2
 import numpy as np
+from annotated_types import Ge, Gt, Interval
 
 from measurement.camera import Calibration, image_to_plane, plane_to_image
 from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, fit_edge_profiles, sample_profiles
@@ -40,19 +41,23 @@ class CircleGaugeParams:
     profile_half_length_px: each edge profile spans +-this many pixels around the coarse rim.
     """
 
-    roi_px: tuple[int, int, int, int] | None = None
+    roi_px: (
+        tuple[
+            Annotated[int, Ge(0)],
+            Annotated[int, Ge(0)],
+            Annotated[int, Ge(8)],
+            Annotated[int, Ge(8)],
+        ]
+        | None
+    ) = None
     polarity: Literal["auto", "dark_on_light", "light_on_dark"] = "auto"
-    min_radius_px: float = 5.0
-    max_radius_px: float = 5000.0
-    profile_half_length_px: int = 8
+    min_radius_px: Annotated[float, Gt(0)] = 5.0
+    max_radius_px: Annotated[float, Gt(0)] = 5000.0
+    profile_half_length_px: Annotated[int, Interval(ge=3, le=50)] = 8
 
     def __post_init__(self) -> None:
-        if not 0 < self.min_radius_px < self.max_radius_px:
-            raise InvalidInput("need 0 < min_radius_px < max_radius_px")
-        if not 3 <= self.profile_half_length_px <= 50:
-            raise InvalidInput("profile_half_length_px must lie in 3..50")
-        if self.roi_px is not None and (self.roi_px[2] < 8 or self.roi_px[3] < 8):
-            raise InvalidInput("roi_px width and height must be at least 8 pixels")
+        if not self.min_radius_px < self.max_radius_px:
+            raise InvalidInput("min_radius_px must be smaller than max_radius_px")
 
 
 @dataclass(frozen=True)
@@ -69,9 +74,7 @@ class CoarseEllipse:
         return self.a * self.b / np.hypot(self.b * np.cos(t), self.a * np.sin(t))
 
 
-def find_coarse_circle(
-    grey: np.ndarray, params: CircleGaugeParams
-) -> CoarseEllipse:
+def find_coarse_circle(grey: np.ndarray, params: CircleGaugeParams) -> CoarseEllipse:
     """The most circular blob of the accepted size that does not touch the window border."""
     g8 = cv2.normalize(grey, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     _, dark = cv2.threshold(g8, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
@@ -236,7 +239,7 @@ def draw_overlay(
     pts = np.round(outline * (1 << shift)).astype(np.int32).reshape(-1, 1, 2)
     cv2.polylines(canvas, [pts], True, (0, 220, 255), 1, cv2.LINE_AA, shift)
     centre = plane_to_image(fit.centre[None, :], camera, plane)[0]
-    cx, cy = int(round(centre[0])), int(round(centre[1]))
+    cx, cy = round(float(centre[0])), round(float(centre[1]))
     cv2.drawMarker(canvas, (cx, cy), (0, 220, 255), cv2.MARKER_CROSS, 12, 1)
     return Overlay(name="circle_overlay.png", image=canvas)
 

@@ -29,7 +29,9 @@ class SleepyParams:
 
 
 def run(
-    images: Sequence[InputImage], calibration: Calibration | None, params: SleepyParams,
+    images: Sequence[InputImage],
+    calibration: Calibration | None,
+    params: SleepyParams,
     progress: Progress,
 ) -> PipelineResult:
     for i in range(params.steps):
@@ -41,8 +43,11 @@ def run(
         raise RuntimeError("deliberate failure")
     grey = to_grey(images[0].pixels)
     return PipelineResult(
-        features=(MeasuredFeature("mean_grey", float(grey.mean()), "grey",
-                                  float(grey.std() / np.sqrt(grey.size))),),
+        features=(
+            MeasuredFeature(
+                "mean_grey", float(grey.mean()), "grey", float(grey.std() / np.sqrt(grey.size))
+            ),
+        ),
         stage_ms={"sleep": params.seconds * 1e3},
     )
 

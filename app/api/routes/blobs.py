@@ -24,9 +24,16 @@ def upload_images(
         for img in stored:
             record_image(s, img)
     return [
-        UploadedImage(filename=i.filename, sha256=i.sha256, size=i.size,
-                      media_type=i.info.media_type, width=i.info.width, height=i.info.height,
-                      channels=i.info.channels, bit_depth=i.info.bit_depth)
+        UploadedImage(
+            filename=i.filename,
+            sha256=i.sha256,
+            size=i.size,
+            media_type=i.info.media_type,
+            width=i.info.width,
+            height=i.info.height,
+            channels=i.info.channels,
+            bit_depth=i.info.bit_depth,
+        )
         for i in stored
     ]
 

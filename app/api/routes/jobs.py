@@ -28,8 +28,10 @@ router = APIRouter(prefix="/jobs", tags=["jobs"])
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 IdempotencyKey = Annotated[
     str | None,
-    Header(max_length=200, description="Same key + same body returns the same job; "
-           "same key + another body is 409"),
+    Header(
+        max_length=200,
+        description="Same key + same body returns the same job; same key + another body is 409",
+    ),
 ]
 
 
@@ -38,16 +40,23 @@ def job_out(job: Job) -> JobOut:
 
 
 def _job_fields(job: Job) -> dict[str, object]:
-    fields = {name: getattr(job, name) for name in JobOut.model_fields
-              if name not in ("recipe_name", "recipe_version", "pipeline")}
-    return fields | {"recipe_name": job.recipe.name, "recipe_version": job.recipe.version,
-                     "pipeline": job.recipe.pipeline}
+    fields = {
+        name: getattr(job, name)
+        for name in JobOut.model_fields
+        if name not in ("recipe_name", "recipe_version", "pipeline")
+    }
+    return fields | {
+        "recipe_name": job.recipe.name,
+        "recipe_version": job.recipe.version,
+        "pipeline": job.recipe.pipeline,
+    }
 
 
 def job_detail(job: Job) -> JobDetailOut:
     artifacts = [
         ArtifactOut.model_validate(a).model_copy(
-            update={"url": f"/api/v1/jobs/{job.id}/artifacts/{a.id}"})
+            update={"url": f"/api/v1/jobs/{job.id}/artifacts/{a.id}"}
+        )
         for a in job.artifacts
     ]
     return JobDetailOut(
@@ -127,8 +136,10 @@ def create_job_with_images(
     meta: Annotated[JobMeta, Form()],
     roles: Annotated[
         list[str] | None,
-        Form(description="Camera role of each image, in order; may be left out for a "
-             "single-camera rig"),
+        Form(
+            description="Camera role of each image, in order; may be left out for a "
+            "single-camera rig"
+        ),
     ] = None,
     idempotency_key: IdempotencyKey = None,
 ) -> JobDetailOut:
@@ -160,8 +171,7 @@ def create_job_with_images(
     req = JobRequest(
         recipe_id=recipe_id,
         rig_id=rig_id,
-        inputs=tuple(InputRef(i.sha256, r, i.filename) for i, r in zip(stored, roles,
-                                                                          strict=True)),
+        inputs=tuple(InputRef(i.sha256, r, i.filename) for i, r in zip(stored, roles, strict=True)),
         **_meta(meta),
     )
     return _submit(ctx, supervisor, req, idempotency_key, response)
@@ -203,11 +213,13 @@ def cancel_job(job_id: int, ctx: CtxDep, background: BackgroundTasks) -> JobDeta
 
 
 @router.get("/{job_id}/artifacts/{artifact_id}", response_class=FileResponse)
-def download_artifact(job_id: int, artifact_id: int, session: SessionDep,
-                      ctx: CtxDep) -> FileResponse:
+def download_artifact(
+    job_id: int, artifact_id: int, session: SessionDep, ctx: CtxDep
+) -> FileResponse:
     job = jobs.get_job(session, job_id)
     art = next((a for a in job.artifacts if a.id == artifact_id), None)
     if art is None:
         raise NotFound(f"job {job_id} has no artifact {artifact_id}", "artifact_not_found")
-    return FileResponse(ctx.blobs.path(art.blob_sha256), media_type=art.media_type,
-                        filename=art.name)
+    return FileResponse(
+        ctx.blobs.path(art.blob_sha256), media_type=art.media_type, filename=art.name
+    )

@@ -1,5 +1,5 @@
-from pydantic import TypeAdapter
 from fastapi import APIRouter, status
+from pydantic import TypeAdapter
 
 from app.api.deps import CtxDep, SessionDep
 from app.api.schemas import PipelineFeatureOut, PipelineOut, RecipeIn, RecipeOut

@@ -1,0 +1,162 @@
+"""Bad input gets a 4xx with a message that names the problem, and nothing stored changes."""
+
+import pytest
+from fastapi.testclient import TestClient
+
+from tests.conftest import counts, create_recipe, create_rig, disk_png, png, upload_job
+
+
+@pytest.fixture(scope="module")
+def cell(client: TestClient) -> dict[str, int]:
+    return {
+        "rig": create_rig(client, "cell-bad"),
+        "bare_rig": create_rig(client, "cell-uncalibrated", calibrated=False),
+        "recipe": create_recipe(client, "hole-bad"),
+    }
+
+
+def assert_error(r, status: int, code: str, *words: str) -> None:  # type: ignore[no-untyped-def]
+    assert r.status_code == status, r.text
+    body = r.json()
+    assert set(body) >= {"detail", "code"} and body["code"] == code, body
+    for w in words:
+        assert w in body["detail"], body["detail"]
+
+
+def test_text_file_is_rejected_by_name(client: TestClient, cell: dict) -> None:
+    before = counts(client)
+    r = upload_job(client, cell["recipe"], cell["rig"], b"hello, not an image\n", "notes.txt")
+    assert_error(r, 422, "invalid_image", "notes.txt", "not an image")
+    assert counts(client) == before
+
+
+def test_truncated_jpeg_is_rejected(client: TestClient, cell: dict) -> None:
+    import cv2
+    import numpy as np
+
+    ok, jpg = cv2.imencode(".jpg", np.full((480, 640), 128, np.uint8))
+    assert ok
+    before = counts(client)
+    r = upload_job(
+        client, cell["recipe"], cell["rig"], jpg.tobytes()[: len(jpg) // 2], "frame-007.jpg"
+    )
+    assert_error(r, 422, "invalid_image", "frame-007.jpg", "truncated")
+    assert counts(client) == before
+
+
+def test_truncated_png_is_rejected(client: TestClient, cell: dict) -> None:
+    data = disk_png(16.0)
+    r = upload_job(client, cell["recipe"], cell["rig"], data[:-100], "cut.png")
+    assert_error(r, 422, "invalid_image", "cut.png")
+
+
+def test_unknown_recipe(client: TestClient, cell: dict) -> None:
+    before = counts(client)
+    r = upload_job(client, 9999, cell["rig"], disk_png(16.0))
+    assert_error(r, 422, "unknown_recipe", "9999")
+    assert counts(client) == before
+
+
+def test_unknown_rig_and_camera_role(client: TestClient, cell: dict) -> None:
+    r = upload_job(client, cell["recipe"], 9999, disk_png(16.0))
+    assert_error(r, 422, "rig_not_found", "9999")
+    r = upload_job(client, cell["recipe"], cell["rig"], disk_png(16.0), roles="left")
+    assert_error(r, 422, "unknown_camera_role", "left")
+
+
+def test_missing_calibration(client: TestClient, cell: dict) -> None:
+    before = counts(client)
+    r = upload_job(client, cell["recipe"], cell["bare_rig"], disk_png(16.0))
+    assert_error(r, 422, "missing_calibration", "cell-uncalibrated", "no active calibration")
+    assert counts(client) == before
+
+
+def test_image_of_wrong_size(client: TestClient, cell: dict) -> None:
+    import numpy as np
+
+    r = upload_job(client, cell["recipe"], cell["rig"], png(np.zeros((100, 120), np.uint8)))
+    assert_error(r, 422, "image_size_mismatch", "120x100", "640x480")
+
+
+def test_wrong_image_count(client: TestClient, cell: dict) -> None:
+    image = disk_png(16.0)
+    r = client.post(
+        "/api/v1/jobs/upload",
+        data={"recipe_id": cell["recipe"], "rig_id": cell["rig"]},
+        files=[("images", ("a.png", image)), ("images", ("b.png", image))],
+    )
+    assert_error(r, 422, "wrong_image_count", "takes 1 image")
+
+
+def test_invalid_recipe_params_name_the_field(client: TestClient) -> None:
+    before = counts(client)
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "bad",
+            "pipeline": "circle_gauge",
+            "params": {"polarity": "sideways", "profile_half_length_px": 2},
+        },
+    )
+    assert_error(r, 422, "invalid_params", "polarity", "profile_half_length_px")
+    assert {f["field"] for f in r.json()["fields"]} >= {"polarity"}
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "bad",
+            "pipeline": "circle_gauge",
+            "params": {"min_radius_px": 50, "max_radius_px": 10},
+        },
+    )
+    assert_error(r, 422, "invalid_params", "min_radius_px")
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "bad",
+            "pipeline": "circle_gauge",
+            "features": [{"name": "volume", "nominal": 1, "lower_tol": 0, "upper_tol": 1}],
+        },
+    )
+    assert_error(r, 422, "invalid_params", "volume", "diameter")
+    r = client.post("/api/v1/recipes", json={"name": "bad", "pipeline": "no_such"})
+    assert_error(r, 422, "unknown_pipeline", "no_such", "circle_gauge")
+    assert counts(client) == before
+
+
+def test_malformed_json_body(client: TestClient, cell: dict) -> None:
+    r = client.post(
+        "/api/v1/jobs",
+        json={
+            "recipe_id": cell["recipe"],
+            "rig_id": cell["rig"],
+            "inputs": [{"sha256": "xyz", "role": "c1"}],
+        },
+    )
+    assert_error(r, 422, "validation_error", "inputs.0.sha256")
+    r = client.post(
+        "/api/v1/jobs",
+        json={
+            "recipe_id": cell["recipe"],
+            "rig_id": cell["rig"],
+            "inputs": [{"sha256": "0" * 64, "role": "c1"}],
+        },
+    )
+    assert_error(r, 422, "unknown_blob", "0" * 64)
+
+
+def test_missing_things_are_404(client: TestClient) -> None:
+    assert_error(client.get("/api/v1/jobs/123456"), 404, "job_not_found", "123456")
+    assert_error(client.get("/api/v1/recipes/123456"), 404, "recipe_not_found")
+    assert_error(client.get("/api/v1/nope"), 404, "not_found")
+
+
+def test_upload_size_limit(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    settings = make_settings(tmp_path, workers=0, max_upload_mb=0.01, max_request_mb=1.0)
+    with TestClient(create_app(settings)) as c:
+        r = c.post("/api/v1/blobs", files=[("images", ("big.png", disk_png(16.0)))])
+        assert_error(r, 413, "upload_too_large", "big.png", "0.01 MB")
+        r = c.post("/api/v1/blobs", files=[("images", ("huge.png", b"\0" * 2_000_000))])
+        assert_error(r, 413, "payload_too_large", "1 MB")

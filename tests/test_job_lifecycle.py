@@ -1,0 +1,138 @@
+"""Cancel, worker crashes, pipeline errors and webhooks, with real worker processes."""
+
+import json
+import threading
+from http.server import BaseHTTPRequestHandler, HTTPServer
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from tests.conftest import create_recipe, create_rig, make_settings, png, upload_job, wait_for
+
+GREY = png(np.full((480, 640), 77, np.uint8))
+
+
+@pytest.fixture(scope="module")
+def rig(client: TestClient) -> int:
+    return create_rig(client, "cell-lifecycle", calibrated=False)
+
+
+def sleepy(client: TestClient, name: str, **params: object) -> int:
+    return create_recipe(
+        client,
+        name,
+        pipeline="test_sleepy",
+        params=params,
+        features=[{"name": "mean_grey", "nominal": 77, "lower_tol": -1, "upper_tol": 1}],
+    )
+
+
+def test_sleepy_job_succeeds_with_the_true_value(client: TestClient, rig: int) -> None:
+    job = wait_for(
+        client, upload_job(client, sleepy(client, "quick", seconds=0.1), rig, GREY).json()["id"]
+    )
+    assert job["status"] == "succeeded"
+    assert job["results"][0]["measured"] == pytest.approx(77.0)
+    assert job["verdict"] == "pass"
+
+
+def test_cancel_running_job(client: TestClient, rig: int) -> None:
+    job_id = upload_job(client, sleepy(client, "slow", seconds=30, steps=300), rig, GREY).json()[
+        "id"
+    ]
+    running = wait_for(client, job_id, statuses={"running"})
+    assert running["stage"].startswith("step") or running["stage"] in ("starting", "loaded")
+    r = client.post(f"/api/v1/jobs/{job_id}/cancel")
+    assert r.status_code == 200 and r.json()["cancel_requested"] is True
+    job = wait_for(client, job_id, timeout=10)
+    assert job["status"] == "cancelled" and job["results"] == []
+    again = client.post(f"/api/v1/jobs/{job_id}/cancel")
+    assert again.status_code == 409 and again.json()["code"] == "job_finished"
+
+
+def test_cancel_queued_job(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """With no workers the job stays queued until cancelled; it never runs afterwards."""
+    with TestClient(create_app(make_settings(tmp_path, workers=0))) as c:
+        rig_id = create_rig(c, "idle", calibrated=False)
+        job_id = upload_job(c, sleepy(c, "q", seconds=0.1), rig_id, GREY).json()["id"]
+        assert c.get(f"/api/v1/jobs/{job_id}").json()["status"] == "queued"
+        r = c.post(f"/api/v1/jobs/{job_id}/cancel")
+        assert r.json()["status"] == "cancelled"
+    with TestClient(create_app(make_settings(tmp_path, workers=1))) as c:
+        job = wait_for(c, job_id, timeout=5)
+        assert job["status"] == "cancelled" and job["attempts"] == 0
+
+
+def test_pipeline_error_fails_the_job_and_the_worker_survives(client: TestClient, rig: int) -> None:
+    bad = wait_for(
+        client,
+        upload_job(client, sleepy(client, "boom", seconds=0.05, fail=True), rig, GREY).json()["id"],
+    )
+    assert bad["status"] == "failed" and bad["error_code"] == "internal_error"
+    assert "deliberate failure" in bad["error"] and bad["results"] == []
+    ok = wait_for(
+        client,
+        upload_job(client, sleepy(client, "after-boom", seconds=0.05), rig, GREY).json()["id"],
+    )
+    assert ok["status"] == "succeeded"
+
+
+def test_measurement_error_is_a_readable_reason(client: TestClient) -> None:
+    rig_id = create_rig(client, "cell-blank")
+    recipe = create_recipe(client, "hole-on-blank")
+    job = wait_for(client, upload_job(client, recipe, rig_id, GREY, "blank.png").json()["id"])
+    assert job["status"] == "failed" and job["error_code"] == "pattern_not_found"
+    assert "no circular feature found" in job["error"]
+
+
+def test_worker_crash_is_retried_then_failed(client: TestClient, rig: int) -> None:
+    """A job that kills its worker every time ends failed after max_attempts; others go on."""
+    crash = upload_job(client, sleepy(client, "crash", seconds=0.05, crash=True), rig, GREY).json()[
+        "id"
+    ]
+    job = wait_for(client, crash, timeout=60)
+    assert job["status"] == "failed" and job["error_code"] == "worker_lost"
+    assert job["attempts"] == 3 and "died 3 times" in job["error"]
+    ok = wait_for(
+        client,
+        upload_job(client, sleepy(client, "after-crash", seconds=0.05), rig, GREY).json()["id"],
+    )
+    assert ok["status"] == "succeeded"
+
+
+def test_webhook_is_called_when_the_job_ends(client: TestClient, rig: int) -> None:
+    received: list[dict] = []
+
+    class Hook(BaseHTTPRequestHandler):
+        def do_POST(self) -> None:
+            received.append(json.loads(self.rfile.read(int(self.headers["Content-Length"]))))
+            self.send_response(204)
+            self.end_headers()
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    server = HTTPServer(("127.0.0.1", 0), Hook)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_port}/mes/done"
+        job_id = upload_job(
+            client,
+            sleepy(client, "hooked", seconds=0.05),
+            rig,
+            GREY,
+            part_serial="SN-HOOK",
+            webhook_url=url,
+        ).json()["id"]
+        wait_for(client, job_id)
+        for _ in range(50):
+            if client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"]:
+                break
+            threading.Event().wait(0.1)
+        assert received and received[0]["job_id"] == job_id
+        assert received[0]["verdict"] == "pass" and received[0]["part_serial"] == "SN-HOOK"
+        assert client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"] == "HTTP 204"
+    finally:
+        server.shutdown()

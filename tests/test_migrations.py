@@ -1,0 +1,92 @@
+"""Migrations produce exactly the ORM models, on SQLite and PostgreSQL, and keep data."""
+
+import uuid
+from collections.abc import Iterator
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
+
+from app.db.migrate import alembic_config, current_revision, head_revision, upgrade
+from app.db.models import Base
+
+POSTGRES_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
+
+
+def _postgres_database() -> Iterator[str]:
+    name = f"cg_test_{uuid.uuid4().hex[:8]}"
+    admin = create_engine(POSTGRES_ADMIN, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as c:
+            c.execute(text(f'CREATE DATABASE "{name}"'))
+    except Exception as exc:  # the machine provides PostgreSQL; say so plainly if it is down
+        pytest.fail(f"PostgreSQL at 127.0.0.1:5432 is not reachable: {exc}")
+    try:
+        yield str(make_url(POSTGRES_ADMIN).set(database=name))
+    finally:
+        with admin.connect() as c:
+            c.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:  # type: ignore[no-untyped-def]
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'm.db'}"
+    else:
+        yield from _postgres_database()
+
+
+def test_migrations_match_the_models(database_url: str) -> None:
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    with engine.connect() as conn:
+        diff = compare_metadata(
+            MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata
+        )
+    assert diff == [], f"models and migrations differ: {diff}"
+    assert current_revision(engine) == head_revision()
+    engine.dispose()
+
+
+def test_upgrade_keeps_existing_rows(database_url: str) -> None:
+    """Rows written at the previous revision survive the upgrade to head (and a re-run)."""
+    revisions = list(ScriptDirectory.from_config(alembic_config(database_url)).walk_revisions())
+    previous = revisions[1].revision if len(revisions) > 1 else revisions[0].revision
+    upgrade(database_url, previous)
+    engine = create_engine(database_url)
+    with engine.begin() as c:
+        c.execute(
+            text(
+                "INSERT INTO rigs (name, description, created_at) "
+                "VALUES ('kept', '', CURRENT_TIMESTAMP)"
+            )
+        )
+        rig_id = c.execute(text("SELECT id FROM rigs WHERE name = 'kept'")).scalar_one()
+        c.execute(
+            text(
+                "INSERT INTO cameras (rig_id, role, model, serial, width, height) "
+                "VALUES (:r, 'c1', '', '', 640, 480)"
+            ),
+            {"r": rig_id},
+        )
+    upgrade(database_url)
+    upgrade(database_url)  # every start runs it again
+    with engine.connect() as c:
+        assert c.execute(text("SELECT count(*) FROM rigs WHERE name = 'kept'")).scalar() == 1
+        assert c.execute(text("SELECT count(*) FROM cameras")).scalar() == 1
+    engine.dispose()
+
+
+def test_sqlite_connection_settings(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from app.db.engine import Database
+
+    db = Database(f"sqlite:///{tmp_path / 'p.db'}")
+    with db.engine.connect() as c:
+        assert c.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert c.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        assert c.exec_driver_sql("PRAGMA busy_timeout").scalar() == 30000
+    db.dispose()

@@ -1,0 +1,141 @@
+"""kill -9 of `cellgauge serve` mid-job loses no job and runs none twice."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from tests.conftest import TEST_PIPELINES, png
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
+    env = os.environ | {
+        "CELLGAUGE_PIPELINE_MODULES": json.dumps(TEST_PIPELINES),
+        "CELLGAUGE_SWEEP_SECONDS": "0.5",
+        "CELLGAUGE_HEARTBEAT_SECONDS": "0.5",
+        "PYTHONPATH": str(ROOT),
+    }
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "app.cli",
+            "--data-dir",
+            str(data_dir),
+            "serve",
+            "--port",
+            str(port),
+            "--workers",
+            "2",
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=(data_dir / "server.log").open("ab"),
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=1).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None:
+            raise AssertionError((data_dir / "server.log").read_text())
+        time.sleep(0.2)
+    raise AssertionError("server did not become ready")
+
+
+def pool_workers(server_pid: int) -> list[int]:
+    out = subprocess.run(
+        ["ps", "-o", "pid=", "--ppid", str(server_pid)], capture_output=True, text=True
+    ).stdout
+    return [int(p) for p in out.split()]
+
+
+def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    data.mkdir()
+    port = free_port()
+    base = f"http://127.0.0.1:{port}/api/v1"
+    server = start_server(data, port)
+    try:
+        rig = httpx.post(
+            f"{base}/rigs",
+            json={"name": "r", "cameras": [{"role": "c1", "width": 64, "height": 48}]},
+        ).json()["id"]
+        recipe = httpx.post(
+            f"{base}/recipes",
+            json={
+                "name": "sleepy",
+                "pipeline": "test_sleepy",
+                "params": {"seconds": 1.5},
+                "features": [
+                    {"name": "mean_grey", "nominal": 0, "lower_tol": -1000, "upper_tol": 1000}
+                ],
+            },
+        ).json()["id"]
+        jobs = {}
+        for i in range(6):
+            image = png(np.full((48, 64), 10 * i, np.uint8))
+            r = httpx.post(
+                f"{base}/jobs/upload",
+                data={"recipe_id": recipe, "rig_id": rig},
+                files=[("images", (f"{i}.png", image))],
+            )
+            assert r.status_code == 201, r.text
+            jobs[r.json()["id"]] = 10.0 * i
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            states = [httpx.get(f"{base}/jobs/{j}").json()["status"] for j in jobs]
+            if states.count("running") >= 1 and states.count("queued") >= 1:
+                break
+            time.sleep(0.1)
+        assert "running" in states and "queued" in states, states
+        workers = pool_workers(server.pid)
+        assert workers, "no worker processes found"
+        os.kill(server.pid, signal.SIGKILL)
+        server.wait()
+        time.sleep(1.0)
+        assert not [
+            p
+            for p in workers
+            if Path(f"/proc/{p}").exists()
+            and "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2]
+        ], "pool workers outlived the killed server"
+
+        server = start_server(data, port)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            done = [httpx.get(f"{base}/jobs/{j}").json() for j in jobs]
+            if all(d["status"] in ("succeeded", "failed", "cancelled") for d in done):
+                break
+            time.sleep(0.2)
+        for d in done:
+            assert d["status"] == "succeeded", d
+            assert len(d["results"]) == 1, "a job stored its results twice"
+            assert d["results"][0]["measured"] == pytest.approx(jobs[d["id"]])
+            assert 1 <= d["attempts"] <= 2
+        assert any(d["attempts"] == 2 for d in done), "no job was interrupted by the kill"
+    finally:
+        if server.poll() is None:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait()
