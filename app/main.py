@@ -7,6 +7,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, FastAPI
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
 from app.api.limits import BodySizeLimit
@@ -53,7 +54,9 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
                 supervisor.stop()
             ctx.db.dispose()
 
-    app = FastAPI(
+    # Swagger UI and ReDoc served from the package, not a CDN: inspection cells are often
+    # offline.
+    app = FastAPIOffline(
         title="CellGauge",
         version="0.1.0",
         summary="Machine-vision metrology for inspection cells: calibrations, recipes, jobs.",

@@ -153,5 +153,7 @@ def test_health_and_docs(client: TestClient) -> None:
     ready = client.get("/readyz").json()
     assert ready["ready"] is True and ready["checks"]["workers"]["workers"] == 2
     assert "/api/v1/jobs/upload" in client.get("/openapi.json").json()["paths"]
-    assert client.get("/docs").status_code == 200
+    docs = client.get("/docs").text
+    assert "/static-offline-docs/swagger-ui-bundle.js" in docs  # no CDN: cells are offline
+    assert client.get("/static-offline-docs/swagger-ui-bundle.js").status_code == 200
     assert "CellGauge" in client.get("/").text
