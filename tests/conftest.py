@@ -1,6 +1,7 @@
 """Shared fixtures: a real app (SQLite file in a temp dir, real worker processes) and data."""
 
 import time
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -8,10 +9,31 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
 
 from app.main import create_app
 from app.settings import Settings
 from measurement.synthetic.plane_disk import PlaneDiskScene, demo_scene, render_plane_disk
+
+POSTGRES_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
+
+
+def postgres_database() -> Iterator[str]:
+    name = f"cg_test_{uuid.uuid4().hex[:8]}"
+    admin = create_engine(POSTGRES_ADMIN, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as c:
+            c.execute(text(f'CREATE DATABASE "{name}"'))
+    except Exception as exc:  # the machine provides PostgreSQL; say so plainly if it is down
+        pytest.fail(f"PostgreSQL at 127.0.0.1:5432 is not reachable: {exc}")
+    try:
+        yield str(make_url(POSTGRES_ADMIN).set(database=name))
+    finally:
+        with admin.connect() as c:
+            c.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
+        admin.dispose()
+
 
 TEST_PIPELINES = ["tests.support.pipelines"]
 FINAL = {"succeeded", "failed", "cancelled"}
@@ -28,12 +50,19 @@ def make_settings(data_dir: Path, **overrides: object) -> Settings:
     return Settings(**(values | overrides))
 
 
-@pytest.fixture(scope="module")
-def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    """One app per test module: spawning worker processes costs a second or two."""
-    settings = make_settings(tmp_path_factory.mktemp("cellgauge"))
-    with TestClient(create_app(settings)) as c:
-        yield c
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def client(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[TestClient]:
+    """The app on each database, one per test module: spawning workers costs a second."""
+    data_dir = tmp_path_factory.mktemp("cellgauge")
+    if request.param == "sqlite":
+        with TestClient(create_app(make_settings(data_dir))) as c:
+            yield c
+        return
+    for url in postgres_database():
+        with TestClient(create_app(make_settings(data_dir, database_url=url))) as c:
+            yield c
 
 
 def png(pixels: np.ndarray) -> bytes:

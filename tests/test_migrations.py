@@ -1,6 +1,5 @@
 """Migrations produce exactly the ORM models, on SQLite and PostgreSQL, and keep data."""
 
-import uuid
 from collections.abc import Iterator
 
 import pytest
@@ -8,28 +7,10 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, text
-from sqlalchemy.engine import make_url
 
 from app.db.migrate import alembic_config, current_revision, head_revision, upgrade
 from app.db.models import Base
-
-POSTGRES_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
-
-
-def _postgres_database() -> Iterator[str]:
-    name = f"cg_test_{uuid.uuid4().hex[:8]}"
-    admin = create_engine(POSTGRES_ADMIN, isolation_level="AUTOCOMMIT")
-    try:
-        with admin.connect() as c:
-            c.execute(text(f'CREATE DATABASE "{name}"'))
-    except Exception as exc:  # the machine provides PostgreSQL; say so plainly if it is down
-        pytest.fail(f"PostgreSQL at 127.0.0.1:5432 is not reachable: {exc}")
-    try:
-        yield str(make_url(POSTGRES_ADMIN).set(database=name))
-    finally:
-        with admin.connect() as c:
-            c.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
-        admin.dispose()
+from tests.conftest import postgres_database
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -37,7 +18,7 @@ def database_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:  # 
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path / 'm.db'}"
     else:
-        yield from _postgres_database()
+        yield from postgres_database()
 
 
 def test_migrations_match_the_models(database_url: str) -> None:
