@@ -17,6 +17,7 @@ from app.db.models import Rig
 from app.services import calibrations, recipes, rigs
 from app.services.jobs import InputRef, JobRequest, create_job
 from app.services.uploads import record_image, store_image_file
+from measurement.camera import Calibration
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
 
 log = logging.getLogger(__name__)
@@ -62,23 +63,7 @@ def seed_demo(ctx: Context) -> list[int]:
             mode="reference_plane",
             camera_model="pinhole",
             target={"kind": "unknown", "thickness_mm": 0.0},
-            result={
-                "cameras": {
-                    "c1": {
-                        "camera_matrix": cam.camera_matrix.tolist(),
-                        "dist_coeffs": cam.dist_coeffs.tolist(),
-                        "width": cam.width,
-                        "height": cam.height,
-                        "model": cam.model,
-                    }
-                },
-                "reference_planes": {
-                    "c1": {
-                        "R_cam_plane": scene.plane.R_cam_plane.tolist(),
-                        "t_cam_plane": scene.plane.t_cam_plane.tolist(),
-                    }
-                },
-            },
+            result=calibrations.from_measurement(Calibration({"c1": cam}, {"c1": scene.plane})),
             activate=True,
         )
         recipe = recipes.create_recipe(

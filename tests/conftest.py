@@ -13,7 +13,9 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
 from app.main import create_app
+from app.services.calibrations import from_measurement
 from app.settings import Settings
+from measurement.camera import Calibration
 from measurement.synthetic.plane_disk import PlaneDiskScene, demo_scene, render_plane_disk
 
 POSTGRES_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
@@ -85,27 +87,11 @@ def disk_png(
 def calibration_body(rig_id: int, activate: bool = True) -> dict[str, object]:
     """The renderer's own camera and plane, as an imported calibration."""
     scene = demo_scene()
-    cam = scene.camera
     return {
         "rig_id": rig_id,
         "name": "renderer truth",
         "mode": "reference_plane",
-        "result": {
-            "cameras": {
-                "c1": {
-                    "camera_matrix": cam.camera_matrix.tolist(),
-                    "dist_coeffs": cam.dist_coeffs.tolist(),
-                    "width": cam.width,
-                    "height": cam.height,
-                }
-            },
-            "reference_planes": {
-                "c1": {
-                    "R_cam_plane": scene.plane.R_cam_plane.tolist(),
-                    "t_cam_plane": scene.plane.t_cam_plane.tolist(),
-                }
-            },
-        },
+        "result": from_measurement(Calibration({"c1": scene.camera}, {"c1": scene.plane})),
         "activate": activate,
     }
 

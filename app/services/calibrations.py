@@ -32,6 +32,26 @@ def to_measurement(result: dict[str, Any]) -> Calibration:
     return Calibration(cameras=cameras, reference_planes=planes)
 
 
+def from_measurement(calibration: Calibration) -> dict[str, Any]:
+    """The library's Calibration -> result JSON (the inverse of :func:`to_measurement`)."""
+    return {
+        "cameras": {
+            role: {
+                "camera_matrix": c.camera_matrix.tolist(),
+                "dist_coeffs": c.dist_coeffs.tolist(),
+                "width": c.width,
+                "height": c.height,
+                "model": c.model,
+            }
+            for role, c in calibration.cameras.items()
+        },
+        "reference_planes": {
+            role: {"R_cam_plane": p.R_cam_plane.tolist(), "t_cam_plane": p.t_cam_plane.tolist()}
+            for role, p in calibration.reference_planes.items()
+        },
+    }
+
+
 def import_calibration(
     session: Session,
     *,
