@@ -1,0 +1,65 @@
+"""One rendered capture: frames by camera role plus ground truth that serialises to JSON."""
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.render import Scene, render_radiance
+from measurement.synthetic.sensor import SensorModel, expose
+
+
+@dataclass
+class Capture:
+    """frames: role -> image; depth: role -> (H, W) Z in mm (dense scenes only);
+    truth: JSON-ready facts (cameras, features, poses...)."""
+
+    frames: dict[str, np.ndarray]
+    truth: dict[str, Any]
+    depth: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def camera_truth(cam: RigCamera) -> dict[str, Any]:
+    i = cam.intrinsics
+    return {
+        "model": i.model,
+        "width": i.width,
+        "height": i.height,
+        "camera_matrix": i.camera_matrix.tolist(),
+        "dist_coeffs": i.dist_coeffs.tolist(),
+        "R_world_cam": cam.R_world_cam.tolist(),
+        "t_world_cam": cam.t_world_cam.tolist(),
+    }
+
+
+def shoot(
+    scene: Scene,
+    cameras: list[RigCamera],
+    sensor: SensorModel,
+    rng: np.random.Generator,
+    supersample: int = 8,
+    adaptive: bool = True,
+    keep_depth: bool = False,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Frames (and optionally depth maps) of ``scene`` from every camera."""
+    frames, depth = {}, {}
+    for cam in cameras:
+        rad = render_radiance(scene, cam, supersample=supersample, adaptive=adaptive)
+        img = rad.image if rad.image.shape[2] == 3 else rad.image[:, :, 0]
+        frames[cam.role] = expose(img[:, :, ::-1] if img.ndim == 3 else img, sensor, rng)
+        if keep_depth:
+            depth[cam.role] = rad.depth
+    return frames, depth
+
+
+def to_jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    return value

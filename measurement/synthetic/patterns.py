@@ -1,0 +1,113 @@
+"""Radiance patterns on a plane (coordinates in mm -> radiance), for targets and parts."""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from measurement.synthetic.surfaces import Pattern
+
+
+def chessboard(
+    cols: int, rows: int, pitch: float, dark: float = 0.1, light: float = 0.9
+) -> Pattern:
+    """A board of (cols + 1) x (rows + 1) squares of ``pitch`` mm, inner corners at
+    (j * pitch, i * pitch) for j < cols, i < rows (OpenCV's patternSize = (cols, rows)); the
+    square [0, pitch]^2 is dark; light outside the squares (the board's margin)."""
+
+    def f(xy: np.ndarray) -> np.ndarray:
+        ix, iy = np.floor(xy[:, 0] / pitch), np.floor(xy[:, 1] / pitch)
+        inside = (ix >= -1) & (ix <= cols - 1) & (iy >= -1) & (iy <= rows - 1)
+        dark_square = inside & ((ix + iy) % 2 == 0)
+        return np.where(dark_square, dark, light)[:, None]
+
+    return f
+
+
+def chessboard_corners(cols: int, rows: int, pitch: float) -> np.ndarray:
+    """Inner corners (rows * cols, 3) mm in OpenCV's order: x fastest, z = 0."""
+    j, i = np.meshgrid(np.arange(cols), np.arange(rows))
+    return np.column_stack([j.ravel() * pitch, i.ravel() * pitch, np.zeros(j.size)])
+
+
+def circle_grid_centres(cols: int, rows: int, pitch: float, asymmetric: bool) -> np.ndarray:
+    """Dot centres (rows * cols, 3) mm in OpenCV's findCirclesGrid order, z = 0.
+
+    Asymmetric grids follow OpenCV's sample: centre (2 j + i mod 2) * pitch, i * pitch.
+    """
+    j, i = np.meshgrid(np.arange(cols), np.arange(rows))
+    x = (2 * j + i % 2) * pitch if asymmetric else j * pitch
+    return np.column_stack([x.ravel(), i.ravel() * pitch, np.zeros(j.size)]).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class Dots:
+    """Disks on a background; each disk's rim may carry burrs (radius bumps over an angle).
+
+    centres (M, 2) mm; radii (M,) mm; burrs: (disk index, angle rad, angular width rad,
+    radial height mm) tuples, outward positive.
+    """
+
+    centres: np.ndarray
+    radii: np.ndarray
+    dot: float
+    background: float
+    burrs: tuple[tuple[int, float, float, float], ...] = ()
+
+    @cached_property
+    def _tree(self) -> cKDTree:
+        return cKDTree(self.centres)
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        _, k = self._tree.query(xy, k=1)
+        rel = xy - self.centres[k]
+        r = np.hypot(rel[:, 0], rel[:, 1])
+        limit = self.radii[k].astype(np.float64).copy()
+        if self.burrs:
+            angle = np.arctan2(rel[:, 1], rel[:, 0])
+            for idx, a0, width, height in self.burrs:
+                da = np.angle(np.exp(1j * (angle - a0)))
+                bump = height * np.clip(1 - np.abs(da) / (width / 2), 0, None)
+                limit = np.where(k == idx, limit + bump, limit)
+        return np.where(r <= limit, self.dot, self.background)[:, None]
+
+
+def blobs(
+    centres: np.ndarray, sigmas: np.ndarray, amplitudes: np.ndarray, base: Pattern
+) -> Pattern:
+    """Gaussian blobs added to a base pattern: specular highlights (+) or stains (-)."""
+
+    def f(xy: np.ndarray) -> np.ndarray:
+        v = base(xy).astype(np.float64).copy()
+        for c, s, a in zip(centres, sigmas, amplitudes, strict=True):
+            d2 = ((xy - c) ** 2).sum(axis=1)
+            v += (a * np.exp(-d2 / (2 * s * s)))[:, None]
+        return np.clip(v, 0.0, 1.0)
+
+    return f
+
+
+def noise_texture(
+    rng: np.random.Generator,
+    scale_mm: float,
+    mean: float = 0.5,
+    contrast: float = 0.35,
+    channels: int = 1,
+    octaves: int = 24,
+) -> Callable[[np.ndarray], np.ndarray]:
+    """Band-limited random texture: a sum of plane waves with random directions and phases,
+    wavelengths from ``scale_mm`` to 8 x ``scale_mm`` (good texture for stereo matching)."""
+    angles = rng.uniform(0, np.pi, octaves)
+    wavelengths = scale_mm * 2 ** rng.uniform(0, 3, octaves)
+    phases = rng.uniform(0, 2 * np.pi, octaves)
+    k = np.column_stack([np.cos(angles), np.sin(angles)]) * (2 * np.pi / wavelengths)[:, None]
+    tint = rng.uniform(0.7, 1.0, channels)
+
+    def f(xy: np.ndarray) -> np.ndarray:
+        s = np.sin(xy @ k.T + phases).sum(axis=1) / np.sqrt(octaves / 2)
+        v = np.clip(mean + contrast * s / 2.5, 0.02, 0.98)
+        return v[:, None] * tint[None, :]
+
+    return f

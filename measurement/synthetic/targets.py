@@ -1,0 +1,184 @@
+"""Calibration targets (chessboards, circle grids) at random poses, for 1, 2 or 3+ cameras."""
+
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.capture import Capture, camera_truth, shoot
+from measurement.synthetic.patterns import (
+    Dots,
+    chessboard,
+    chessboard_corners,
+    circle_grid_centres,
+)
+from measurement.synthetic.render import Scene
+from measurement.synthetic.sensor import SensorModel
+from measurement.synthetic.surfaces import Plane
+
+TargetKind = Literal["chessboard", "circles", "asymmetric_circles"]
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """cols x rows inner corners (chessboard) or dots (grids); pitch and dot radius in mm.
+
+    flatness_mm: peak bow of the printed target (a paraboloid, 0 at the centre).
+    """
+
+    kind: TargetKind = "chessboard"
+    cols: int = 9
+    rows: int = 6
+    pitch_mm: float = 25.0
+    dot_radius_mm: float | None = None
+    flatness_mm: float = 0.0
+
+    def object_points(self) -> np.ndarray:
+        """(N, 3) mm in the target frame, in OpenCV's detection order."""
+        if self.kind == "chessboard":
+            return chessboard_corners(self.cols, self.rows, self.pitch_mm)
+        return circle_grid_centres(
+            self.cols, self.rows, self.pitch_mm, self.kind == "asymmetric_circles"
+        )
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Board extent (xmin, xmax, ymin, ymax) with a margin of one pitch (two for dots)."""
+        pts = self.object_points()
+        m = self.pitch_mm * (2.0 if self.kind == "chessboard" else 1.5)
+        return (pts[:, 0].min() - m, pts[:, 0].max() + m, pts[:, 1].min() - m, pts[:, 1].max() + m)
+
+    def surface(self, R_world_board: np.ndarray, t_world_board: np.ndarray) -> Plane:
+        if self.kind == "chessboard":
+            pattern = chessboard(self.cols, self.rows, self.pitch_mm)
+        else:
+            radius = self.dot_radius_mm or self.pitch_mm * 0.3
+            pts = self.object_points()[:, :2]
+            pattern = Dots(pts, np.full(len(pts), radius), dot=0.1, background=0.9)
+        height = None
+        if self.flatness_mm:
+            x0, x1, y0, y1 = self.bounds()
+            cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0) / 2
+
+            def height(xy: np.ndarray) -> np.ndarray:
+                r2 = ((xy[:, 0] - cx) ** 2 + (xy[:, 1] - cy) ** 2) / half**2
+                return self.flatness_mm * r2
+
+        return Plane(pattern, R_world_board, t_world_board, extent=self.bounds(), height=height)
+
+
+def _project(
+    cam: RigCamera, R_world_board: np.ndarray, t_world_board: np.ndarray, pts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Target points -> pixels (N, 2) and camera-frame depth (N,)."""
+    p_cam = cam.world_to_cam(pts @ R_world_board.T + t_world_board)
+    rvec, _ = cv2.Rodrigues(np.eye(3))
+    if cam.intrinsics.model == "fisheye":
+        px, _ = cv2.fisheye.projectPoints(
+            p_cam.reshape(-1, 1, 3),
+            rvec,
+            np.zeros(3),
+            cam.intrinsics.camera_matrix,
+            cam.intrinsics.dist_coeffs,
+        )
+    else:
+        px, _ = cv2.projectPoints(
+            p_cam, rvec, np.zeros(3), cam.intrinsics.camera_matrix, cam.intrinsics.dist_coeffs
+        )
+    return px.reshape(-1, 2), p_cam[:, 2]
+
+
+def random_board_pose(
+    target: TargetSpec,
+    cameras: list[RigCamera],
+    rng: np.random.Generator,
+    fill: tuple[float, float] = (0.35, 0.6),
+    tilt_max_deg: float = 40.0,
+    margin_px: float = 10.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A pose (R_world_board, t_world_board) where the whole target is seen by every camera.
+
+    The board centre goes on the ray of a uniformly drawn pixel of the first camera (image
+    coverage), at the distance where it fills ``fill`` of the image width, tilted by up to
+    ``tilt_max_deg`` about a random in-plane axis.
+    """
+    ref = cameras[0]
+    K = ref.intrinsics.camera_matrix
+    pts = target.object_points()
+    x0, x1, y0, y1 = target.bounds()
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    corners = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0.0]])
+    width = x1 - x0
+    for _ in range(500):
+        f = rng.uniform(*fill)
+        dist = K[0, 0] * width / (f * ref.intrinsics.width)
+        u = rng.uniform(0.15, 0.85) * ref.intrinsics.width
+        v = rng.uniform(0.15, 0.85) * ref.intrinsics.height
+        ray = np.linalg.solve(K, [u, v, 1.0])
+        ray /= np.linalg.norm(ray)
+        axis_angle = rng.uniform(0, 2 * np.pi)
+        tilt = np.deg2rad(rng.uniform(0, tilt_max_deg))
+        spin = np.deg2rad(rng.uniform(-20, 20))
+        R_cam_board = (
+            Rotation.from_rotvec(tilt * np.array([np.cos(axis_angle), np.sin(axis_angle), 0]))
+            * Rotation.from_rotvec([0, 0, spin])
+        ).as_matrix()
+        t_cam_board = dist * ray - R_cam_board @ centre
+        R_world_board = ref.R_world_cam @ R_cam_board
+        t_world_board = ref.R_world_cam @ t_cam_board + ref.t_world_cam
+        ok = True
+        for cam in cameras:
+            for check in (pts, corners):
+                px, z = _project(cam, R_world_board, t_world_board, check)
+                w, h = cam.intrinsics.width, cam.intrinsics.height
+                if (
+                    (z <= 0).any()
+                    or (px < margin_px).any()
+                    or (px[:, 0] > w - margin_px).any()
+                    or (px[:, 1] > h - margin_px).any()
+                ):
+                    ok = False
+        if ok:
+            return R_world_board, t_world_board
+    raise RuntimeError("no board pose found that all cameras see: check the rig and target")
+
+
+def calibration_views(
+    target: TargetSpec,
+    cameras: list[RigCamera],
+    n_views: int,
+    sensor: SensorModel,
+    rng: np.random.Generator,
+    tilt_max_deg: float = 40.0,
+    fill: tuple[float, float] = (0.35, 0.6),
+) -> list[Capture]:
+    """``n_views`` captures of the target, each seen whole by every camera.
+
+    Truth per view: the board pose and, per camera, the exact image points of the target
+    points (the projected dot centres for grids, not ellipse centres).
+    """
+    pts = target.object_points()
+    views = []
+    for _ in range(n_views):
+        R_wb, t_wb = random_board_pose(target, cameras, rng, fill, tilt_max_deg)
+        frames, _ = shoot(
+            Scene([target.surface(R_wb, t_wb)], background=(0.3,)), cameras, sensor, rng
+        )
+        truth = {
+            "target": {
+                "kind": target.kind,
+                "cols": target.cols,
+                "rows": target.rows,
+                "pitch_mm": target.pitch_mm,
+                "flatness_mm": target.flatness_mm,
+            },
+            "object_points": pts.tolist(),
+            "R_world_board": R_wb.tolist(),
+            "t_world_board": t_wb.tolist(),
+            "cameras": {c.role: camera_truth(c) for c in cameras},
+            "image_points": {c.role: _project(c, R_wb, t_wb, pts)[0].tolist() for c in cameras},
+        }
+        views.append(Capture(frames, truth))
+    return views
