@@ -120,7 +120,6 @@ def render_radiance(
     n = supersample
     sub = (np.arange(n) + 0.5) / n - 0.5
     offsets = np.stack(np.meshgrid(sub, sub), axis=-1).reshape(-1, 2)  # (n*n, 2) as (dx, dy)
-    xs = np.arange(intr.width, dtype=np.float64)
     xs_pad = np.arange(-1, intr.width + 1, dtype=np.float64)
     for y0 in range(0, intr.height, ROWS_PER_TILE):
         ys = np.arange(y0, min(y0 + ROWS_PER_TILE, intr.height), dtype=np.float64)
