@@ -22,6 +22,9 @@ from measurement.camera import CameraIntrinsics, undistort_points
 from measurement.synthetic.cameras import RigCamera
 
 GRID_STEP = 16
+# Radiance step between neighbouring pixel centres that marks an edge; smooth shading changes
+# far less per pixel and is sampled at pixel centres.
+EDGE_STEP = 0.01
 ROWS_PER_TILE = 256
 
 
@@ -78,7 +81,7 @@ def _directions(xy: np.ndarray) -> np.ndarray:
 
 
 def _edge_pixels(value: np.ndarray, hit: np.ndarray) -> np.ndarray:
-    """Pixels whose 8-neighbourhood is not uniform in value and surface.
+    """Pixels whose 8-neighbourhood changes surface or steps in value (an edge).
 
     An edge (with a curvature radius well above a pixel) that crosses a pixel's area leaves
     at least one of the 8 neighbouring centres on its other side, so these are all the pixels
@@ -89,7 +92,7 @@ def _edge_pixels(value: np.ndarray, hit: np.ndarray) -> np.ndarray:
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         a = (slice(0, hit.shape[0] - dy), slice(max(dx, 0), hit.shape[1] + min(dx, 0)))
         b = (slice(dy, None), slice(max(-dx, 0), hit.shape[1] + min(-dx, 0)))
-        change = (np.abs(v[a] - v[b]).max(axis=-1) > 1e-9) | (hit[a] != hit[b])
+        change = (np.abs(v[a] - v[b]).max(axis=-1) > EDGE_STEP) | (hit[a] != hit[b])
         diff[a] |= change
         diff[b] |= change
     return diff

@@ -1,0 +1,1 @@
+"""The physical setups of the five papers, rendered with exact truth (one module each)."""

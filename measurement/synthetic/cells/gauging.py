@@ -1,0 +1,150 @@
+"""Paper 001: backlit gauge blocks and a cylinder under a 16 mm lens on an IMX178, 0.8 m up.
+
+World frame: the backlight's surface is Z = 0, +Z towards the camera. Parts stand on it
+(optionally on a glass slide of ``slide_mm``, which raises them and is itself invisible).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from measurement.synthetic.cameras import IMX178, RigCamera, look_at, make_intrinsics
+from measurement.synthetic.capture import Capture, camera_truth, shoot
+from measurement.synthetic.render import Scene
+from measurement.synthetic.sensor import SensorModel
+from measurement.synthetic.surfaces import Box, Cylinder, Plane, constant
+from measurement.synthetic.targets import TargetSpec
+
+BACKLIGHT = 0.92
+PART = 0.04
+GAUGE_BLOCK_SECTION = (35.0, 9.0)  # width, thickness of a rectangular gauge block, mm
+REFERENCE_TARGET = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=10.0)
+
+
+def camera(scale: float = 1.0, distance_mm: float = 800.0) -> RigCamera:
+    """The paper's camera, looking straight down at the backlight centre, slightly tilted."""
+    intr = make_intrinsics(
+        IMX178,
+        16.0,
+        dist_coeffs=(-0.03, 0.01, 0.0002, -0.0001, 0.0),
+        principal_offset_px=(7.0, -5.0),
+        scale=scale,
+    )
+    R, t = look_at(np.array([4.0, -3.0, distance_mm]), np.zeros(3), np.array([0.0, 1.0, 0.0]))
+    return RigCamera("c1", intr, R, t)
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _backlight() -> Plane:
+    return Plane(constant(BACKLIGHT), extent=(-150, 150, -120, 120))
+
+
+@dataclass(frozen=True)
+class GaugeBlock:
+    """A block of ``length_mm`` lying flat (thickness up), centred at (x, y), turned by
+    ``angle`` rad about Z, on a slide of ``slide_mm``."""
+
+    length_mm: float
+    x_mm: float = 0.0
+    y_mm: float = 0.0
+    angle: float = 0.0
+    slide_mm: float = 0.0
+
+    def corners(self) -> np.ndarray:
+        """(8, 3) world corners: bottom face first (Z = slide), then top face."""
+        w, h = GAUGE_BLOCK_SECTION
+        hx, hy = self.length_mm / 2, w / 2
+        local = np.array(
+            [[sx * hx, sy * hy, 0.0] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        )
+        R = _rot_z(self.angle)
+        base = local @ R.T + [self.x_mm, self.y_mm, self.slide_mm]
+        return np.vstack([base, base + [0.0, 0.0, h]])
+
+    def surface(self) -> Box:
+        w, h = GAUGE_BLOCK_SECTION
+        return Box(
+            (self.length_mm / 2, w / 2, h / 2),
+            lambda face, uv: constant(PART)(uv),
+            _rot_z(self.angle),
+            np.array([self.x_mm, self.y_mm, self.slide_mm + h / 2]),
+        )
+
+
+def gauge_block_capture(
+    block: GaugeBlock, cam: RigCamera, sensor: SensorModel, rng: np.random.Generator
+) -> Capture:
+    frames, _ = shoot(
+        Scene([_backlight(), block.surface()], background=(0.02,)), [cam], sensor, rng
+    )
+    w, h = GAUGE_BLOCK_SECTION
+    return Capture(
+        frames,
+        {
+            "scene": "gauge_block",
+            "camera": camera_truth(cam),
+            "length_mm": block.length_mm,
+            "section_mm": [w, h],
+            "pose": {"x_mm": block.x_mm, "y_mm": block.y_mm, "angle_rad": block.angle},
+            "slide_mm": block.slide_mm,
+            "top_height_mm": block.slide_mm + h,
+            "corners_world_mm": block.corners().tolist(),
+        },
+    )
+
+
+def cylinder_capture(
+    cam: RigCamera,
+    sensor: SensorModel,
+    rng: np.random.Generator,
+    radius_mm: float = 18.0,
+    height_mm: float = 14.41,
+    centre_mm: tuple[float, float] = (0.0, 0.0),
+) -> Capture:
+    cyl = Cylinder(
+        radius_mm, height_mm, (PART,), t_world_obj=np.array([centre_mm[0], centre_mm[1], 0.0])
+    )
+    frames, _ = shoot(Scene([_backlight(), cyl], background=(0.02,)), [cam], sensor, rng)
+    return Capture(
+        frames,
+        {
+            "scene": "cylinder",
+            "camera": camera_truth(cam),
+            "radius_mm": radius_mm,
+            "height_mm": height_mm,
+            "centre_world_mm": [centre_mm[0], centre_mm[1], 0.0],
+        },
+    )
+
+
+def reference_plane_capture(
+    cam: RigCamera, sensor: SensorModel, rng: np.random.Generator, thickness_mm: float = 2.0
+) -> Capture:
+    """A chessboard of ``thickness_mm`` lying on the backlight: its top face is the
+    reference plane for PnP (its origin near the image centre, axes along world X, Y)."""
+    pts = REFERENCE_TARGET.object_points()
+    offset = -pts[:, :2].mean(axis=0)
+    t_wb = np.array([offset[0], offset[1], thickness_mm])
+    board = REFERENCE_TARGET.surface(np.eye(3), t_wb)
+    frames, _ = shoot(Scene([board, _backlight()], background=(0.02,)), [cam], sensor, rng)
+    return Capture(
+        frames,
+        {
+            "scene": "reference_plane",
+            "camera": camera_truth(cam),
+            "target": {
+                "kind": "chessboard",
+                "cols": REFERENCE_TARGET.cols,
+                "rows": REFERENCE_TARGET.rows,
+                "pitch_mm": REFERENCE_TARGET.pitch_mm,
+            },
+            "thickness_mm": thickness_mm,
+            "R_world_board": np.eye(3).tolist(),
+            "t_world_board": t_wb.tolist(),
+            "object_points": pts.tolist(),
+        },
+    )
