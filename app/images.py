@@ -3,6 +3,7 @@
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import cv2
 import numpy as np
@@ -45,25 +46,61 @@ def _jpeg_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
+def _tiff_size(f: BinaryIO) -> tuple[int, int] | None:
+    """(width, height) from the first IFD (tags 256 and 257), wherever it lies in the file."""
+    f.seek(0)
+    head = f.read(8)
+    order = "<" if head[:2] == b"II" else ">"
+    try:
+        (ifd,) = struct.unpack(order + "I", head[4:8])
+        f.seek(ifd)
+        (count,) = struct.unpack(order + "H", f.read(2))
+        table = f.read(12 * count)
+        size: dict[int, int] = {}
+        for k in range(count):
+            entry = table[12 * k : 12 * k + 12]
+            tag, kind = struct.unpack(order + "HH", entry[:4])
+            if tag in (256, 257):
+                fmt = order + ("H" if kind == 3 else "I")
+                size[tag] = struct.unpack(fmt, entry[8 : 8 + struct.calcsize(fmt)])[0]
+        return size[256], size[257]
+    except (struct.error, KeyError):
+        return None
+
+
+def _header_size(media_type: str, head: bytes, f: BinaryIO) -> tuple[int, int] | None:
+    """Image size from the header, so huge images are refused before they are decoded."""
+    if media_type == "image/jpeg":
+        return _jpeg_size(head)
+    if media_type == "image/png" and len(head) >= 24:
+        return struct.unpack(">II", head[16:24])
+    if media_type == "image/bmp" and len(head) >= 26:
+        w, h = struct.unpack("<ii", head[18:26])
+        return abs(w), abs(h)
+    if media_type == "image/tiff":
+        return _tiff_size(f)
+    return None
+
+
 def inspect_image(path: Path, filename: str, max_pixels: int) -> ImageInfo:
     """Decode the file once and describe it, or raise InvalidImage naming ``filename``."""
     with open(path, "rb") as f:
-        head = f.read(1 << 16)
+        head = f.read(1 << 20)
         f.seek(max(path.stat().st_size - 16, 0))
         tail = f.read()
-    media_type = next((t for m, t in MAGIC.items() if head.startswith(m)), None)
-    if media_type is None:
-        raise InvalidImage(f"'{filename}' is not an image (JPEG, PNG, TIFF or BMP expected)")
-    size: tuple[int, int] | None = None
-    if media_type == "image/jpeg":
-        if not tail.rstrip(b"\x00").endswith(b"\xff\xd9"):
+        media_type = next((t for m, t in MAGIC.items() if head.startswith(m)), None)
+        if media_type is None:
+            raise InvalidImage(f"'{filename}' is not an image (JPEG, PNG, TIFF or BMP expected)")
+        if media_type == "image/jpeg" and not tail.rstrip(b"\x00").endswith(b"\xff\xd9"):
             raise InvalidImage(f"'{filename}' is a truncated JPEG (no end-of-image marker)")
-        size = _jpeg_size(head)
-    elif media_type == "image/png":
-        if not tail.endswith(PNG_END):
+        if media_type == "image/png" and (
+            len(head) < 24 + len(PNG_END) or not tail.endswith(PNG_END)
+        ):
             raise InvalidImage(f"'{filename}' is a truncated PNG (no IEND chunk)")
-        size = struct.unpack(">II", head[16:24])
-    if size is not None and size[0] * size[1] > max_pixels:
+        size = _header_size(media_type, head, f)
+    if size is None:
+        raise InvalidImage(f"'{filename}' has no readable image size in its header")
+    if size[0] * size[1] > max_pixels:
         raise InvalidImage(
             f"'{filename}' has {size[0]}x{size[1]} pixels, more than the limit of {max_pixels}"
         )

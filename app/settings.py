@@ -30,6 +30,8 @@ class Settings(BaseSettings):
         description="A running job without a heartbeat for this long is taken as orphaned",
     )
     webhook_timeout_seconds: float = 5.0
+    webhook_retry_seconds: float = Field(10.0, gt=0, description="First retry delay; doubles")
+    webhook_max_attempts: int = Field(5, ge=1)
     pipeline_modules: list[str] = Field(
         default_factory=list,
         description="Extra modules to import at start; each registers its pipelines",

@@ -127,8 +127,8 @@ def test_webhook_is_called_when_the_job_ends(client: TestClient, rig: int) -> No
             webhook_url=url,
         ).json()["id"]
         wait_for(client, job_id)
-        for _ in range(50):
-            if client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"]:
+        for _ in range(100):
+            if client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"] != "pending":
                 break
             threading.Event().wait(0.1)
         assert received and received[0]["job_id"] == job_id

@@ -1,5 +1,7 @@
 """One error body everywhere: {"detail": "...", "code": "...", "fields": [...]?}."""
 
+import logging
+
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -8,6 +10,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.errors import ServiceError
 from app.services.recipes import InvalidParams
 
+log = logging.getLogger(__name__)
 HTTP_CODES = {404: "not_found", 405: "method_not_allowed", 413: "payload_too_large"}
 
 
@@ -32,6 +35,17 @@ def install_error_handlers(app: FastAPI) -> None:
         ]
         detail = "invalid request: " + "; ".join(f"{f['field']}: {f['message']}" for f in fields)
         return JSONResponse(_body(detail, "validation_error", fields), status_code=422)
+
+    @app.exception_handler(Exception)
+    async def internal_error(_: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error", exc_info=exc)
+        return JSONResponse(
+            _body(
+                f"internal error ({type(exc).__name__}); the server log has the details",
+                "internal_error",
+            ),
+            status_code=500,
+        )
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -1,9 +1,9 @@
 """Request and response bodies of the API (pydantic lives here, at the edge, only)."""
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, HttpUrl
+from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator
 
 Role = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Camera role: c1, left, right, c2...")
 
@@ -33,6 +33,14 @@ class RigIn(BaseModel):
     description: str = ""
     cameras: list[CameraIn] = Field(min_length=1)
 
+    @field_validator("cameras")
+    @classmethod
+    def roles_unique(cls, cameras: list[CameraIn]) -> list[CameraIn]:
+        roles = [c.role for c in cameras]
+        if len(set(roles)) != len(roles):
+            raise ValueError(f"camera roles must be unique, got {roles}")
+        return cameras
+
 
 class RigOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
@@ -43,8 +51,11 @@ class RigOut(BaseModel):
     cameras: list[CameraOut]
 
 
+Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
 class CameraCalibration(BaseModel):
-    camera_matrix: list[list[float]] = Field(min_length=3, max_length=3)
+    camera_matrix: list[Row3] = Field(min_length=3, max_length=3)
     dist_coeffs: list[float]
     width: int = Field(gt=0)
     height: int = Field(gt=0)
@@ -52,7 +63,7 @@ class CameraCalibration(BaseModel):
 
 
 class PlaneCalibration(BaseModel):
-    R_cam_plane: list[list[float]] = Field(min_length=3, max_length=3)
+    R_cam_plane: list[Row3] = Field(min_length=3, max_length=3)
     t_cam_plane: list[float] = Field(min_length=3, max_length=3, description="mm")
 
 

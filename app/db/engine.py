@@ -5,14 +5,16 @@ lock at BEGIN (BEGIN IMMEDIATE): a deferred transaction that reads and then writ
 once with "database is locked" when another writer committed in between.
 """
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 _IMMEDIATE = "cellgauge_begin_immediate"
+T = TypeVar("T")
 
 
 def make_engine(url: str) -> Engine:
@@ -58,6 +60,18 @@ class Database:
         """A read-modify-write transaction: commits on success, rolls back on error."""
         with self._writers() as session, session.begin():
             yield session
+
+    def retrying(self, work: Callable[[Session], T], attempts: int = 3) -> T:
+        """Run ``work`` in a write transaction, again if it lost a unique-constraint race
+        (PostgreSQL's check-then-insert); the retry sees the winner's row and decides anew."""
+        for attempt in range(attempts):
+            try:
+                with self.transaction() as session:
+                    return work(session)
+            except IntegrityError:
+                if attempt == attempts - 1:
+                    raise
+        raise AssertionError("unreachable")
 
     def dispose(self) -> None:
         self.engine.dispose()

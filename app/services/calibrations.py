@@ -10,11 +10,10 @@ from app.db.models import CalibrationSession, Rig
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.rigs import get_rig
 from measurement.camera import Calibration, CameraIntrinsics, PlanePose
-from measurement.errors import InvalidInput
 
 
 def to_measurement(result: dict[str, Any]) -> Calibration:
-    """Stored result JSON -> the library's Calibration (raises InvalidInput on bad values)."""
+    """Stored result JSON -> the library's Calibration (raises ValueError on bad values)."""
     cameras = {
         role: CameraIntrinsics(
             camera_matrix=np.array(c["camera_matrix"]),
@@ -75,7 +74,7 @@ def import_calibration(
         )
     try:
         to_measurement(result)
-    except InvalidInput as exc:
+    except (ValueError, KeyError) as exc:
         raise Unprocessable(
             f"calibration result is not usable: {exc}", "invalid_calibration"
         ) from exc
@@ -120,6 +119,8 @@ def list_calibrations(session: Session, rig_id: int | None = None) -> list[Calib
 
 def activate_calibration(session: Session, calibration_id: int) -> CalibrationSession:
     cal = get_calibration(session, calibration_id)
+    # Serialise activations per rig (SQLite: the transaction already holds the write lock).
+    session.execute(select(Rig.id).where(Rig.id == cal.rig_id).with_for_update())
     if cal.status != "succeeded":
         raise Conflict(
             f"calibration {cal.id} is {cal.status}; only a finished calibration can be active",

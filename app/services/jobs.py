@@ -10,11 +10,12 @@ from typing import Any
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, selectinload
 
-from app.db.models import Blob, Job, JobInput, Recipe, utcnow
+from app.db.models import Blob, Job, JobInput, Recipe
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibrations import resolve_for_job
 from app.services.recipes import pipeline_or_422
 from app.services.rigs import get_rig
+from app.worker.lifecycle import ended
 
 
 @dataclass(frozen=True)
@@ -174,19 +175,23 @@ def list_jobs(
 
 def cancel_job(session: Session, job_id: int) -> Job:
     """Queued: cancelled at once. Running: flagged; the runner stops at its next progress call."""
-    job = get_job(session, job_id)
-    if job.status == "queued":
-        session.execute(
+    get_job(session, job_id)  # 404 for an unknown job
+    # Each step is one guarded UPDATE: the job may move on between them (claimed, finished).
+    done = session.execute(
+        update(Job)
+        .where(Job.id == job_id, Job.status == "queued")
+        .values(**ended("cancelled", error="cancelled by request", error_code="cancelled"))
+    ).rowcount
+    if not done:
+        done = session.execute(
             update(Job)
-            .where(Job.id == job_id, Job.status == "queued")
-            .values(status="cancelled", finished_at=utcnow(), error="cancelled by request")
-        )
-    elif job.status == "running":
-        session.execute(update(Job).where(Job.id == job_id).values(cancel_requested=True))
-    else:
+            .where(Job.id == job_id, Job.status == "running")
+            .values(cancel_requested=True)
+        ).rowcount
+    session.expire_all()
+    job = get_job(session, job_id)
+    if not done:
         raise Conflict(f"job {job_id} has already {job.status}", "job_finished")
-    session.flush()
-    session.refresh(job)
     return job
 
 

@@ -1,8 +1,10 @@
 """Job state transitions that runners and supervisors make, each one guarded in the database.
 
-A runner claims a queued job (status and claim token change in one UPDATE ... WHERE
-status = 'queued'), so two runners never both take it; results are written only together
-with the final status and only while the claim token is still the runner's.
+Every transition is a single UPDATE whose WHERE clause states what must still hold (status,
+claim token), so concurrent actors cannot both win: a runner claims a queued job with
+``WHERE status = 'queued'``; results are written only together with the final status and
+only while the claim token is still the runner's; a supervisor releases a dead runner's job
+only if that same claim still holds.
 """
 
 import os
@@ -10,21 +12,47 @@ import socket
 import uuid
 from dataclasses import dataclass
 from datetime import timedelta
+from pathlib import Path
+from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import case, select, update
 
 from app.db.engine import Database
 from app.db.models import Job, utcnow
 
 
-def worker_name() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}"
+def _start_time(pid: int) -> str | None:
+    """The process's start time in clock ticks (Linux), to tell a reused pid apart."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def worker_name(pid: int | None = None) -> str:
+    """host:pid:start-time of the runner process."""
+    pid = pid or os.getpid()
+    return f"{socket.gethostname()}:{pid}:{_start_time(pid) or '?'}"
+
+
+def ended(status: str, **values: Any) -> dict[str, Any]:
+    """Values for a final transition; queues the webhook where the job has one."""
+    return {
+        "status": status,
+        "finished_at": utcnow(),
+        "webhook_status": case((Job.webhook_url.is_not(None), "pending"), else_=Job.webhook_status),
+        **values,
+    }
 
 
 @dataclass(frozen=True)
 class Claim:
     job_id: int
     token: str
+
+
+class ClaimLost(Exception):
+    """Another actor took the job over (it was released as orphaned or finished)."""
 
 
 def claim(db: Database, job_id: int) -> Claim | None:
@@ -49,13 +77,18 @@ def claim(db: Database, job_id: int) -> Claim | None:
 
 
 def report_progress(db: Database, c: Claim, fraction: float, stage: str) -> bool:
-    """Store progress and heartbeat; returns whether cancellation was requested."""
+    """Store progress and heartbeat; returns whether cancellation was requested.
+
+    Raises ClaimLost when the job is no longer this runner's to finish.
+    """
     with db.transaction() as s:
-        s.execute(
+        held = s.execute(
             update(Job)
-            .where(Job.id == c.job_id, Job.claim_token == c.token)
+            .where(Job.id == c.job_id, Job.claim_token == c.token, Job.status == "running")
             .values(progress=min(max(fraction, 0.0), 1.0), stage=stage[:64], heartbeat_at=utcnow())
-        )
+        ).rowcount
+        if held != 1:
+            raise ClaimLost(f"job {c.job_id} was taken over")
         return bool(s.scalar(select(Job.cancel_requested).where(Job.id == c.job_id)))
 
 
@@ -68,65 +101,80 @@ def heartbeat(db: Database, c: Claim) -> None:
         )
 
 
-def end_unclaimed(db: Database, c: Claim, status: str, error: str, code: str) -> bool:
+def end_claimed(db: Database, c: Claim, status: str, error: str, code: str) -> bool:
     """Mark the claimed job failed or cancelled; False if the claim was lost meanwhile."""
     with db.transaction() as s:
         return (
             s.execute(
                 update(Job)
                 .where(Job.id == c.job_id, Job.claim_token == c.token, Job.status == "running")
-                .values(status=status, error=error, error_code=code, finished_at=utcnow())
+                .values(**ended(status, error=error, error_code=code))
             ).rowcount
             == 1
         )
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _runner_is_gone(job: Job, lease: timedelta) -> bool:
-    host, _, pid = (job.worker or ":").rpartition(":")
-    if host == socket.gethostname() and pid.isdigit() and not _pid_alive(int(pid)):
-        return True
-    return job.heartbeat_at is None or utcnow() - job.heartbeat_at > lease
+def _runner_is_gone(worker: str | None, heartbeat_at: Any, lease: timedelta) -> bool:
+    host, pid, started = [*(worker or "").split(":"), "", "", ""][:3]
+    if host == socket.gethostname() and pid.isdigit():
+        alive = _start_time(int(pid))
+        return alive is None or (started != "?" and alive != started)
+    return heartbeat_at is None or utcnow() - heartbeat_at > lease
 
 
 def release_orphans(db: Database, *, lease_seconds: float, max_attempts: int) -> list[int]:
     """Running jobs whose runner died go back to queued, or fail after max_attempts.
 
-    A runner is dead when its process on this host is gone, or its heartbeat is older than the
-    lease (runners on other hosts). Returns the ids put back in the queue.
+    A runner is dead when its process on this host is gone (or its pid now belongs to another
+    process), or, for runners on other hosts, when its heartbeat is older than the lease.
+    Queued jobs whose cancellation raced with a release end cancelled. Returns the ids put
+    back in the queue.
     """
     lease = timedelta(seconds=lease_seconds)
+    with db.session() as s:
+        running = s.execute(
+            select(
+                Job.id,
+                Job.claim_token,
+                Job.worker,
+                Job.heartbeat_at,
+                Job.attempts,
+                Job.cancel_requested,
+            ).where(Job.status == "running")
+        ).all()
     requeued: list[int] = []
+    for job_id, token, worker, beat, attempts, cancel in running:
+        if not _runner_is_gone(worker, beat, lease):
+            continue
+        if cancel:
+            values = ended("cancelled", error="cancelled by request", error_code="cancelled")
+        elif attempts >= max_attempts:
+            values = ended(
+                "failed",
+                error_code="worker_lost",
+                error=f"the worker running this job died {attempts} times; the job is not "
+                "retried again (see the server log)",
+            )
+        else:
+            values = {
+                "status": "queued",
+                "claim_token": None,
+                "stage": "requeued after worker loss",
+            }
+        with db.transaction() as s:
+            done = s.execute(
+                update(Job)
+                .where(Job.id == job_id, Job.status == "running", Job.claim_token == token)
+                .values(**values)
+            ).rowcount
+        if done == 1 and values["status"] == "queued":
+            requeued.append(job_id)
     with db.transaction() as s:
-        for job in s.scalars(select(Job).where(Job.status == "running")):
-            if not _runner_is_gone(job, lease):
-                continue
-            if job.attempts >= max_attempts:
-                job.status = "failed"
-                job.error_code = "worker_lost"
-                job.error = (
-                    f"the worker running this job died {job.attempts} times; "
-                    "the job is not retried again (see the server log)"
-                )
-                job.finished_at = utcnow()
-            elif job.cancel_requested:
-                job.status = "cancelled"
-                job.error = "cancelled by request"
-                job.finished_at = utcnow()
-            else:
-                job.status = "queued"
-                job.claim_token = None
-                job.stage = "requeued after worker loss"
-                requeued.append(job.id)
+        s.execute(
+            update(Job)
+            .where(Job.status == "queued", Job.cancel_requested.is_(True))
+            .values(**ended("cancelled", error="cancelled by request", error_code="cancelled"))
+        )
     return requeued
 
 

@@ -11,6 +11,7 @@ import ctypes
 import logging
 import multiprocessing
 import os
+import queue
 import signal
 import threading
 import time
@@ -50,7 +51,11 @@ class LocalPoolDispatcher:
         self._on_worker_lost = on_worker_lost
         self._lock = threading.Lock()
         self._pool: ProcessPoolExecutor | None = None
-        self._futures: dict[int, Future[str]] = {}
+        self._futures: dict[int, Future[str] | None] = {}  # None: waiting for the submitter
+        self._queue: queue.SimpleQueue[int | None] = queue.SimpleQueue()
+        self._submitter = threading.Thread(
+            target=self._submit_loop, name="pool-submitter", daemon=True
+        )
         self._stopped = False
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -64,29 +69,43 @@ class LocalPoolDispatcher:
     def start(self) -> None:
         with self._lock:
             self._pool = self._new_pool()
+        self._submitter.start()
 
     def submit(self, job_id: int) -> None:
         with self._lock:
-            if self._stopped or self._pool is None or job_id in self._futures:
+            if self._stopped or job_id in self._futures:
                 return
-            try:
-                fut = self._pool.submit(run_job, job_id)
-            except BrokenProcessPool:
-                self._pool = self._new_pool()
-                fut = self._pool.submit(run_job, job_id)
-            self._futures[job_id] = fut
-        fut.add_done_callback(lambda f, j=job_id: self._done(j, f))
+            self._futures[job_id] = None
+        self._queue.put(job_id)
 
-    def _done(self, job_id: int, fut: Future[str]) -> None:
+    def _submit_loop(self) -> None:
+        # The pool starts worker processes inside submit(), in the calling thread, and the
+        # kernel sends PR_SET_PDEATHSIG when that *thread* ends. Submitting from this one
+        # long-lived thread keeps workers from being killed with a short-lived request thread.
+        while (job_id := self._queue.get()) is not None:
+            with self._lock:
+                if self._stopped or self._pool is None:
+                    return
+                pool = self._pool
+                try:
+                    fut = pool.submit(run_job, job_id)
+                except BrokenProcessPool:
+                    pool = self._pool = self._new_pool()
+                    fut = pool.submit(run_job, job_id)
+                self._futures[job_id] = fut
+            fut.add_done_callback(lambda f, j=job_id, p=pool: self._done(j, p, f))
+
+    def _done(self, job_id: int, pool: ProcessPoolExecutor, fut: Future[str]) -> None:
         with self._lock:
             self._futures.pop(job_id, None)
         exc = fut.exception() if not fut.cancelled() else None
         if isinstance(exc, BrokenProcessPool):
             log.error("a worker process died while job %s was in the pool", job_id)
             with self._lock:
-                if self._pool is not None and not self._stopped:
-                    broken, self._pool = self._pool, self._new_pool()
-                    broken.shutdown(wait=False, cancel_futures=True)
+                # Every future of a broken pool fails: rebuild once, for the first of them.
+                if self._pool is pool and not self._stopped:
+                    self._pool = self._new_pool()
+                    pool.shutdown(wait=False, cancel_futures=True)
             self._on_worker_lost()
         elif exc is not None:
             log.error("job %s raised outside the runner: %r", job_id, exc)
@@ -99,6 +118,9 @@ class LocalPoolDispatcher:
         with self._lock:
             self._stopped = True
             pool, self._pool = self._pool, None
+        self._queue.put(None)
+        if self._submitter.is_alive():
+            self._submitter.join(timeout=5)
         if pool is not None:
             # Jobs not started yet stay queued in the database for the next start.
             pool.shutdown(wait=True, cancel_futures=True)

@@ -5,6 +5,7 @@ load the job -> claim it -> decode inputs -> run the pipeline (progress, heartbe
 """
 
 import logging
+import math
 import threading
 import time
 from typing import Any
@@ -13,7 +14,7 @@ import cv2
 from sqlalchemy import update
 
 from app.context import Context
-from app.db.models import Artifact, FeatureResult, Job, utcnow
+from app.db.models import Artifact, FeatureResult, Job, RecipeFeature
 from app.images import InvalidImage, load_pixels
 from app.services.calibrations import get_calibration, to_measurement
 from app.services.jobs import get_job
@@ -22,10 +23,10 @@ from app.services.uploads import record_blob
 from app.settings import Settings
 from app.worker import lifecycle
 from app.worker.lifecycle import Claim
-from app.worker.webhooks import send_job_webhook
+from app.worker.webhooks import deliver_webhook
 from measurement.errors import MeasurementError
 from measurement.pipelines import get_pipeline
-from measurement.pipelines.base import InputImage, PipelineResult
+from measurement.pipelines.base import InputImage, MeasuredFeature, PipelineResult
 from measurement.tolerance import Tolerance, judge
 
 log = logging.getLogger(__name__)
@@ -70,7 +71,7 @@ def run_job(job_id: int) -> str:
         stop.set()
         beat.join()
     if status != "lost":
-        send_job_webhook(ctx, job_id)
+        deliver_webhook(ctx, job_id)  # first attempt at once; the supervisor retries
     return status
 
 
@@ -85,17 +86,20 @@ def _heartbeat(ctx: Context, claim: Claim, stop: threading.Event) -> None:
 def _execute(ctx: Context, claim: Claim) -> str:
     try:
         result, features, pipeline_version = _run_pipeline(ctx, claim)
+        stored = _store_results(ctx, claim, result, features, pipeline_version)
+        return "succeeded" if stored else "lost"
+    except lifecycle.ClaimLost:
+        log.warning("job %s was taken over by another runner; dropping this attempt", claim.job_id)
+        return "lost"
     except JobCancelled:
-        ok = lifecycle.end_unclaimed(
-            ctx.db, claim, "cancelled", "cancelled by request", "cancelled"
-        )
+        ok = lifecycle.end_claimed(ctx.db, claim, "cancelled", "cancelled by request", "cancelled")
         return "cancelled" if ok else "lost"
     except (MeasurementError, InvalidImage) as exc:
-        ok = lifecycle.end_unclaimed(ctx.db, claim, "failed", str(exc), _snake(type(exc).__name__))
+        ok = lifecycle.end_claimed(ctx.db, claim, "failed", str(exc), _snake(type(exc).__name__))
         return "failed" if ok else "lost"
     except Exception as exc:
         log.exception("job %s failed with an internal error", claim.job_id)
-        ok = lifecycle.end_unclaimed(
+        ok = lifecycle.end_claimed(
             ctx.db,
             claim,
             "failed",
@@ -103,7 +107,6 @@ def _execute(ctx: Context, claim: Claim) -> str:
             "internal_error",
         )
         return "failed" if ok else "lost"
-    return "succeeded" if _store_results(ctx, claim, result, features, pipeline_version) else "lost"
 
 
 def _run_pipeline(ctx: Context, claim: Claim) -> tuple[PipelineResult, list[FeatureResult], str]:
@@ -134,27 +137,37 @@ def _run_pipeline(ctx: Context, claim: Claim) -> tuple[PipelineResult, list[Feat
 
     progress(0.0, "loaded")
     result = pipeline.run(images, calibration, params, progress)
-    rows = []
-    for f in result.features:
-        row = FeatureResult(
-            name=f.name,
-            unit=f.unit,
-            measured=f.value,
-            uncertainty=f.uncertainty,
-            details=dict(f.details),
-        )
-        spec = specs.get(f.name)
-        if spec is not None:
-            j = judge(
-                f.value, f.uncertainty, Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol)
-            )
-            row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
-            row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
-        rows.append(row)
+    rows = [feature_row(f, specs.get(f.name)) for f in result.features]
     missing = set(specs) - {r.name for r in rows}
     if missing:
         raise MeasurementError(f"the pipeline did not measure {sorted(missing)}")
     return result, rows, pipeline.version
+
+
+def _json_safe(value: object) -> float | str:
+    if isinstance(value, str):
+        return value
+    v = float(value)  # type: ignore[arg-type]
+    return v if math.isfinite(v) else str(v)
+
+
+def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult:
+    """A stored result: the measured value judged against the recipe's tolerance, if any."""
+    if not math.isfinite(f.value):
+        raise MeasurementError(f"the pipeline produced no finite value for '{f.name}'")
+    u = None if f.uncertainty is None or not math.isfinite(f.uncertainty) else float(f.uncertainty)
+    row = FeatureResult(
+        name=f.name,
+        unit=f.unit,
+        measured=float(f.value),
+        uncertainty=u,
+        details={k: _json_safe(v) for k, v in f.details.items()},
+    )
+    if spec is not None:
+        j = judge(row.measured, u, Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol))
+        row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
+        row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
+    return row
 
 
 def _store_results(
@@ -186,15 +199,16 @@ def _store_results(
             update(Job)
             .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
             .values(
-                status="succeeded",
-                progress=1.0,
-                stage="done",
-                verdict=verdict,
-                finished_at=utcnow(),
-                stage_ms=dict(result.stage_ms),
-                pipeline_version=pipeline_version,
-                error=None,
-                error_code=None,
+                **lifecycle.ended(
+                    "succeeded",
+                    progress=1.0,
+                    stage="done",
+                    verdict=verdict,
+                    stage_ms={k: float(v) for k, v in result.stage_ms.items()},
+                    pipeline_version=pipeline_version,
+                    error=None,
+                    error_code=None,
+                )
             )
         ).rowcount
         if done != 1:

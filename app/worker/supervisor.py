@@ -1,16 +1,19 @@
 """Keeps the queue moving: releases jobs of dead runners and re-offers queued jobs.
 
 Runs in `cellgauge serve` and `cellgauge worker`: once at start (crash recovery), after a
-worker died, and every sweep_seconds (jobs committed by another process, lost submissions).
+worker died, and every sweep_seconds (jobs committed by another process, lost submissions,
+webhooks due for a retry).
 """
 
 import logging
 import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 from app.context import Context
 from app.worker import lifecycle
 from app.worker.dispatch import Dispatcher
+from app.worker.webhooks import deliver_webhook, due_webhooks
 
 log = logging.getLogger(__name__)
 DispatcherFactory = Callable[[Callable[[], None]], Dispatcher]
@@ -24,6 +27,7 @@ class Supervisor:
         self._stop = threading.Event()
         self.dispatcher = make_dispatcher(self.sweep)
         self._thread = threading.Thread(target=self._loop, name="job-sweeper", daemon=True)
+        self._webhooks = ThreadPoolExecutor(max_workers=2, thread_name_prefix="webhook")
 
     def start(self) -> None:
         self.dispatcher.start()
@@ -43,6 +47,8 @@ class Supervisor:
                 for job_id in lifecycle.queued_job_ids(self._ctx.db):
                     if job_id not in busy:
                         self.dispatcher.submit(job_id)
+                for job_id in due_webhooks(self._ctx):
+                    self._webhooks.submit(deliver_webhook, self._ctx, job_id)
             except Exception:
                 log.exception("sweep failed; retrying in %.0f s", s.sweep_seconds)
 
@@ -55,3 +61,4 @@ class Supervisor:
         self.dispatcher.stop()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
+        self._webhooks.shutdown(wait=False, cancel_futures=True)

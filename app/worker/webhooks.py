@@ -1,37 +1,71 @@
-"""The MES callback: POST the job summary to the job's webhook URL when it ends."""
+"""The MES callback: POST the job summary to the job's webhook URL once it has ended.
+
+An outbox on the job row: a final transition sets webhook_status = 'pending'. A delivery
+first claims the attempt in the database (so two processes never post the same attempt),
+then posts; failures are retried with doubling delays until webhook_max_attempts. A process
+that dies mid-delivery leaves the job pending; it is retried when its claim times out.
+"""
 
 import logging
-import time
+from datetime import timedelta
 
 import httpx
-from sqlalchemy import update
+from sqlalchemy import or_, select, update
 
 from app.context import Context
-from app.db.models import Job
+from app.db.models import Job, utcnow
 from app.services.jobs import get_job, job_summary
 
 log = logging.getLogger(__name__)
-RETRY_DELAYS = (0.0, 1.0, 3.0)
+CLAIM_SECONDS = 60.0
 
 
-def send_job_webhook(ctx: Context, job_id: int) -> None:
-    """Best effort, three tries; the outcome is stored in jobs.webhook_status."""
+def due_webhooks(ctx: Context) -> list[int]:
     with ctx.db.session() as s:
-        job = get_job(s, job_id)
-        url, body = job.webhook_url, job_summary(job)
-    if not url:
-        return
-    status = "not sent"
-    for delay in RETRY_DELAYS:
-        time.sleep(delay)
-        try:
-            r = httpx.post(url, json=body, timeout=ctx.settings.webhook_timeout_seconds)
-            status = f"HTTP {r.status_code}"
-            if r.is_success:
-                break
-        except httpx.HTTPError as exc:
-            status = f"error: {type(exc).__name__}: {exc}"[:200]
-    else:
-        log.warning("webhook for job %s failed: %s", job_id, status)
+        return list(
+            s.scalars(
+                select(Job.id).where(
+                    Job.webhook_status == "pending",
+                    or_(Job.webhook_next_at.is_(None), Job.webhook_next_at <= utcnow()),
+                )
+            )
+        )
+
+
+def deliver_webhook(ctx: Context, job_id: int) -> None:
+    """One delivery attempt, if one is due for this job."""
+    now = utcnow()
     with ctx.db.transaction() as s:
-        s.execute(update(Job).where(Job.id == job_id).values(webhook_status=status[:200]))
+        claimed = s.execute(
+            update(Job)
+            .where(
+                Job.id == job_id,
+                Job.webhook_status == "pending",
+                or_(Job.webhook_next_at.is_(None), Job.webhook_next_at <= now),
+            )
+            .values(
+                webhook_attempts=Job.webhook_attempts + 1,
+                webhook_next_at=now + timedelta(seconds=CLAIM_SECONDS),
+            )
+        ).rowcount
+        if claimed != 1:
+            return
+        job = get_job(s, job_id)
+        url, body, attempts = job.webhook_url, job_summary(job), job.webhook_attempts
+    try:
+        r = httpx.post(str(url), json=body, timeout=ctx.settings.webhook_timeout_seconds)
+        outcome, ok = f"HTTP {r.status_code}", r.is_success
+    except httpx.HTTPError as exc:
+        outcome, ok = f"{type(exc).__name__}: {exc}", False
+    settings = ctx.settings
+    values: dict[str, object]
+    if ok:
+        values = {"webhook_status": outcome[:200], "webhook_next_at": None}
+    elif attempts >= settings.webhook_max_attempts:
+        log.warning("webhook for job %s given up after %d attempts: %s", job_id, attempts, outcome)
+        values = {"webhook_status": f"failed: {outcome}"[:200], "webhook_next_at": None}
+    else:
+        delay = settings.webhook_retry_seconds * 2 ** (attempts - 1)
+        values = {"webhook_next_at": utcnow() + timedelta(seconds=delay)}
+    with ctx.db.transaction() as s:
+        s.execute(update(Job).where(Job.id == job_id).values(**values))

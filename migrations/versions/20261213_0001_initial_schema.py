@@ -2,7 +2,7 @@
 
 Revision ID: 0001
 Revises:
-Create Date: 2026-12-13 06:10:43.058291
+Create Date: 2026-12-13 06:39:57.380013
 """
 
 from collections.abc import Sequence
@@ -184,6 +184,8 @@ def upgrade() -> None:
         sa.Column("request_hash", sa.String(length=64), nullable=True),
         sa.Column("webhook_url", sa.String(length=2000), nullable=True),
         sa.Column("webhook_status", sa.String(length=200), nullable=True),
+        sa.Column("webhook_attempts", sa.Integer(), nullable=False),
+        sa.Column("webhook_next_at", app.db.models.UTCDateTime(timezone=True), nullable=True),
         sa.Column("created_at", app.db.models.UTCDateTime(timezone=True), nullable=False),
         sa.Column("started_at", app.db.models.UTCDateTime(timezone=True), nullable=True),
         sa.Column("finished_at", app.db.models.UTCDateTime(timezone=True), nullable=True),

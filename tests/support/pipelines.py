@@ -26,6 +26,7 @@ class SleepyParams:
     steps: int = 10
     crash: bool = False
     fail: bool = False
+    nan: bool = False
 
 
 def run(

@@ -22,7 +22,7 @@ from app.services.jobs import InputRef, JobFilter, JobRequest
 from app.services.rigs import get_rig
 from app.services.uploads import record_image, store_image_file
 from app.worker.supervisor import Supervisor
-from app.worker.webhooks import send_job_webhook
+from app.worker.webhooks import deliver_webhook
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -207,7 +207,7 @@ def cancel_job(job_id: int, ctx: CtxDep, background: BackgroundTasks) -> JobDeta
         job = jobs.cancel_job(s, job_id)
         status = job.status
     if status == "cancelled":
-        background.add_task(send_job_webhook, ctx, job_id)
+        background.add_task(deliver_webhook, ctx, job_id)
     with ctx.db.session() as s:
         return job_detail(jobs.get_job(s, job_id))
 

@@ -1,5 +1,6 @@
 from fastapi import APIRouter, status
 from pydantic import TypeAdapter
+from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep
 from app.api.schemas import PipelineFeatureOut, PipelineOut, RecipeIn, RecipeOut
@@ -33,7 +34,8 @@ def list_pipelines() -> list[PipelineOut]:
 @router.post("/recipes", status_code=status.HTTP_201_CREATED)
 def create_recipe(body: RecipeIn, ctx: CtxDep) -> RecipeOut:
     """A new immutable version of the recipe called ``name`` (version 1 for a new name)."""
-    with ctx.db.transaction() as s:
+
+    def work(s: Session) -> RecipeOut:
         recipe = recipes.create_recipe(
             s,
             name=body.name,
@@ -43,6 +45,8 @@ def create_recipe(body: RecipeIn, ctx: CtxDep) -> RecipeOut:
             description=body.description,
         )
         return RecipeOut.model_validate(recipe)
+
+    return ctx.db.retrying(work)
 
 
 @router.get("/recipes")

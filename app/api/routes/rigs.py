@@ -1,4 +1,5 @@
 from fastapi import APIRouter, status
+from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep
 from app.api.schemas import RigIn, RigOut
@@ -10,7 +11,8 @@ router = APIRouter(prefix="/rigs", tags=["rigs"])
 @router.post("", status_code=status.HTTP_201_CREATED)
 def create_rig(body: RigIn, ctx: CtxDep) -> RigOut:
     """A rig with 1, 2 or N cameras, each named by its role (c1, left/right, c1..cN)."""
-    with ctx.db.transaction() as s:
+
+    def work(s: Session) -> RigOut:
         rig = rigs.create_rig(
             s,
             name=body.name,
@@ -18,6 +20,8 @@ def create_rig(body: RigIn, ctx: CtxDep) -> RigOut:
             cameras=[c.model_dump() for c in body.cameras],
         )
         return RigOut.model_validate(rig)
+
+    return ctx.db.retrying(work)
 
 
 @router.get("")

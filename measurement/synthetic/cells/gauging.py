@@ -63,7 +63,7 @@ class GaugeBlock:
         )
         R = _rot_z(self.angle)
         base = local @ R.T + [self.x_mm, self.y_mm, self.slide_mm]
-        return np.vstack([base, base + [0.0, 0.0, h]])
+        return np.vstack([base, base + np.array([0.0, 0.0, h])])
 
     def surface(self) -> Box:
         w, h = GAUGE_BLOCK_SECTION
