@@ -48,6 +48,7 @@ def make_settings(data_dir: Path, **overrides: object) -> Settings:
         "sweep_seconds": 0.5,
         "heartbeat_seconds": 0.5,
         "pipeline_modules": TEST_PIPELINES,
+        "webhook_retry_seconds": 0.2,
     }
     return Settings(**(values | overrides))
 

@@ -3,7 +3,15 @@
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.conftest import counts, create_recipe, create_rig, disk_png, png, upload_job
+from tests.conftest import (
+    calibration_body,
+    counts,
+    create_recipe,
+    create_rig,
+    disk_png,
+    png,
+    upload_job,
+)
 
 
 @pytest.fixture(scope="module")
@@ -160,3 +168,47 @@ def test_upload_size_limit(tmp_path) -> None:  # type: ignore[no-untyped-def]
         assert_error(r, 413, "upload_too_large", "big.png", "0.01 MB")
         r = c.post("/api/v1/blobs", files=[("images", ("huge.png", b"\0" * 2_000_000))])
         assert_error(r, 413, "payload_too_large", "1 MB")
+
+
+def test_malformed_rig_and_calibration(client: TestClient, cell: dict) -> None:
+    r = client.post(
+        "/api/v1/rigs",
+        json={
+            "name": "dup",
+            "cameras": [
+                {"role": "c1", "width": 64, "height": 48},
+                {"role": "c1", "width": 64, "height": 48},
+            ],
+        },
+    )
+    assert_error(r, 422, "validation_error", "unique")
+    body = calibration_body(cell["rig"], activate=False)
+    body["result"]["cameras"]["c1"]["camera_matrix"] = [[1.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
+    r = client.post("/api/v1/calibrations/import", json=body)
+    assert_error(r, 422, "validation_error", "camera_matrix")
+    body = calibration_body(cell["rig"], activate=False)
+    body["result"]["reference_planes"]["c1"]["R_cam_plane"] = [[2.0, 0, 0], [0, 1, 0], [0, 0, 1]]
+    r = client.post("/api/v1/calibrations/import", json=body)
+    assert_error(r, 422, "invalid_calibration", "rotation")
+
+
+def test_tiny_png_is_rejected(client: TestClient, cell: dict) -> None:
+    from app.images import PNG_END
+
+    r = upload_job(client, cell["recipe"], cell["rig"], b"\x89PNG\r\n\x1a\n" + PNG_END, "t.png")
+    assert_error(r, 422, "invalid_image", "t.png")
+
+
+def test_chunked_body_over_the_limit_is_413(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    settings = make_settings(tmp_path, workers=0, max_request_mb=0.1)
+    with TestClient(create_app(settings)) as c:
+
+        def chunks():  # type: ignore[no-untyped-def]
+            for _ in range(50):
+                yield b"x" * 10_000
+
+        r = c.post("/api/v1/jobs", content=chunks(), headers={"content-type": "application/json"})
+        assert_error(r, 413, "payload_too_large", "0.1 MB")

@@ -2,13 +2,17 @@
 
 import json
 import threading
+import time
 from http.server import BaseHTTPRequestHandler, HTTPServer
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from app.context import Context
 from app.main import create_app
+from app.worker.local_pool import LocalPoolDispatcher
+from app.worker.supervisor import Supervisor
 from tests.conftest import create_recipe, create_rig, make_settings, png, upload_job, wait_for
 
 GREY = png(np.full((480, 640), 77, np.uint8))
@@ -88,13 +92,21 @@ def test_measurement_error_is_a_readable_reason(client: TestClient) -> None:
 
 
 def test_worker_crash_is_retried_then_failed(client: TestClient, rig: int) -> None:
-    """A job that kills its worker every time ends failed after max_attempts; others go on."""
-    crash = upload_job(client, sleepy(client, "crash", seconds=0.05, crash=True), rig, GREY).json()[
-        "id"
-    ]
-    job = wait_for(client, crash, timeout=60)
-    assert job["status"] == "failed" and job["error_code"] == "worker_lost"
-    assert job["attempts"] == 3 and "died 3 times" in job["error"]
+    """A job that kills its worker every time ends failed after max_attempts, and its webhook
+    still goes out (sent by the supervisor, not the dead worker); other jobs go on."""
+    with HookServer() as hook:
+        crash = upload_job(
+            client,
+            sleepy(client, "crash", seconds=0.05, crash=True),
+            rig,
+            GREY,
+            webhook_url=hook.url,
+        ).json()["id"]
+        job = wait_for(client, crash, timeout=60)
+        assert job["status"] == "failed" and job["error_code"] == "worker_lost"
+        assert job["attempts"] == 3 and "died 3 times" in job["error"]
+        assert wait_webhook(client, crash) == "HTTP 204"
+        assert [b["status"] for b in hook.received] == ["failed"]
     ok = wait_for(
         client,
         upload_job(client, sleepy(client, "after-crash", seconds=0.05), rig, GREY).json()["id"],
@@ -102,37 +114,98 @@ def test_worker_crash_is_retried_then_failed(client: TestClient, rig: int) -> No
     assert ok["status"] == "succeeded"
 
 
+def test_unstorable_result_fails_the_job_with_the_reason(client: TestClient, rig: int) -> None:
+    job = wait_for(
+        client,
+        upload_job(client, sleepy(client, "nan", seconds=0.05, nan=True), rig, GREY).json()["id"],
+    )
+    assert job["status"] == "failed" and job["attempts"] == 1
+    assert "no finite value for 'mean_grey'" in job["error"]
+
+
+def test_workers_outlive_the_thread_that_started_them(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The kernel's parent-death signal follows the thread that forked a worker: a worker
+    started from a short-lived thread must not die with it."""
+    with TestClient(create_app(make_settings(tmp_path, workers=0))) as c:
+        rig_id = create_rig(c, "threads", calibrated=False)
+        job_id = upload_job(c, sleepy(c, "t", seconds=1.5), rig_id, GREY).json()["id"]
+        settings = make_settings(tmp_path, workers=1)
+        ctx = Context.create(settings)
+        supervisor = Supervisor(ctx, lambda lost: LocalPoolDispatcher(settings, lost))
+        starter = threading.Thread(target=supervisor.start)
+        starter.start()
+        starter.join()  # the thread that submitted the job is gone now
+        try:
+            job = wait_for(c, job_id, timeout=30)
+        finally:
+            supervisor.stop()
+        assert job["status"] == "succeeded" and job["attempts"] == 1
+
+
+class HookServer:
+    """An MES stand-in on loopback that records webhook bodies; the first ``failures``
+    calls answer 500."""
+
+    def __init__(self, failures: int = 0) -> None:
+        self.received: list[dict] = []
+        outer = self
+
+        class Hook(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:
+                outer.received.append(
+                    json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                )
+                self.send_response(500 if len(outer.received) <= failures else 204)
+                self.end_headers()
+
+            def log_message(self, *args: object) -> None:
+                pass
+
+        self._server = HTTPServer(("127.0.0.1", 0), Hook)
+        self.url = f"http://127.0.0.1:{self._server.server_port}/mes/done"
+
+    def __enter__(self) -> "HookServer":
+        threading.Thread(target=self._server.serve_forever, daemon=True).start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._server.shutdown()
+
+
+def wait_webhook(client: TestClient, job_id: int, timeout: float = 20.0) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"]
+        if status != "pending":
+            return status
+        time.sleep(0.1)
+    raise AssertionError(f"webhook of job {job_id} still pending")
+
+
 def test_webhook_is_called_when_the_job_ends(client: TestClient, rig: int) -> None:
-    received: list[dict] = []
-
-    class Hook(BaseHTTPRequestHandler):
-        def do_POST(self) -> None:
-            received.append(json.loads(self.rfile.read(int(self.headers["Content-Length"]))))
-            self.send_response(204)
-            self.end_headers()
-
-        def log_message(self, *args: object) -> None:
-            pass
-
-    server = HTTPServer(("127.0.0.1", 0), Hook)
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    try:
-        url = f"http://127.0.0.1:{server.server_port}/mes/done"
+    with HookServer() as hook:
         job_id = upload_job(
             client,
             sleepy(client, "hooked", seconds=0.05),
             rig,
             GREY,
             part_serial="SN-HOOK",
-            webhook_url=url,
+            webhook_url=hook.url,
         ).json()["id"]
         wait_for(client, job_id)
-        for _ in range(100):
-            if client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"] != "pending":
-                break
-            threading.Event().wait(0.1)
-        assert received and received[0]["job_id"] == job_id
-        assert received[0]["verdict"] == "pass" and received[0]["part_serial"] == "SN-HOOK"
-        assert client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"] == "HTTP 204"
-    finally:
-        server.shutdown()
+        assert wait_webhook(client, job_id) == "HTTP 204"
+        assert len(hook.received) == 1 and hook.received[0]["job_id"] == job_id
+        assert hook.received[0]["verdict"] == "pass"
+        assert hook.received[0]["part_serial"] == "SN-HOOK"
+
+
+def test_webhook_is_retried_until_the_mes_answers(client: TestClient, rig: int) -> None:
+    with HookServer(failures=2) as hook:
+        job_id = upload_job(
+            client, sleepy(client, "hook-retry", seconds=0.05), rig, GREY, webhook_url=hook.url
+        ).json()["id"]
+        wait_for(client, job_id)
+        assert wait_webhook(client, job_id) == "HTTP 204"
+        assert len(hook.received) == 3  # two 500s, then delivered; never again after that
+        time.sleep(1.0)
+        assert len(hook.received) == 3

@@ -71,3 +71,32 @@ def test_sqlite_connection_settings(tmp_path) -> None:  # type: ignore[no-untype
         assert c.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
         assert c.exec_driver_sql("PRAGMA busy_timeout").scalar() == 30000
     db.dispose()
+
+
+def test_concurrent_upgrades_serialise(database_url: str, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A server and a worker starting together on a fresh database both come up."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    cmd = [
+        sys.executable,
+        "-m",
+        "app.cli",
+        "--data-dir",
+        str(tmp_path),
+        "--database-url",
+        database_url,
+        "db",
+        "upgrade",
+    ]
+    procs = [
+        subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for _ in range(3)
+    ]
+    outputs = [p.communicate(timeout=120)[0].decode() for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], outputs
+    engine = create_engine(database_url)
+    assert current_revision(engine) == head_revision()
+    engine.dispose()

@@ -46,7 +46,10 @@ def run(
     return PipelineResult(
         features=(
             MeasuredFeature(
-                "mean_grey", float(grey.mean()), "grey", float(grey.std() / np.sqrt(grey.size))
+                "mean_grey",
+                np.nan if params.nan else float(grey.mean()),
+                "grey",
+                float(grey.std() / np.sqrt(grey.size)),
             ),
         ),
         stage_ms={"sleep": params.seconds * 1e3},
