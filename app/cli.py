@@ -57,6 +57,26 @@ def db_upgrade(args: argparse.Namespace) -> None:
     print(f"database at the latest revision: {settings.sqlalchemy_url}")
 
 
+def synth(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from app.synth import write_scene
+    from measurement.synthetic.catalog import SynthOptions
+
+    opts = SynthOptions(
+        seed=args.seed,
+        scale=args.scale,
+        views=args.views,
+        cameras=args.cameras,
+        target=args.target,
+        poses=args.poses,
+        noise_sigma=args.noise,
+        blur_sigma=args.blur,
+        jpeg_quality=args.jpeg,
+    )
+    print(f"wrote {write_scene(args.scene, Path(args.out), opts)}")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="cellgauge", description=__doc__)
     parser.add_argument("--data-dir", dest="data_dir", help="default: ./data")
@@ -75,6 +95,24 @@ def main(argv: list[str] | None = None) -> None:
     p = sub.add_parser("worker", help="worker processes only, taking jobs from the database")
     p.add_argument("--workers", type=int)
     p.set_defaults(func=worker)
+
+    from measurement.synthetic.catalog import SCENES
+
+    p = sub.add_parser("synth", help="render a synthetic scene with exact ground truth")
+    p.add_argument("scene", choices=sorted(SCENES))
+    p.add_argument("--out", required=True, help="folder for the images and truth.json")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scale", type=float, default=1.0, help="sensor binning, e.g. 0.25")
+    p.add_argument("--views", type=int, default=15, help="calibration views")
+    p.add_argument("--cameras", type=int, default=1, help="calibration: 1, 2 or 3+ cameras")
+    p.add_argument(
+        "--target", default="chessboard", choices=["chessboard", "circles", "asymmetric_circles"]
+    )
+    p.add_argument("--poses", type=int, default=5, help="part poses or trajectory points")
+    p.add_argument("--noise", type=float, default=2.0, help="noise sigma, grey levels")
+    p.add_argument("--blur", type=float, default=0.8, help="PSF sigma, pixels")
+    p.add_argument("--jpeg", type=int, default=None, help="JPEG quality (default: PNG, lossless)")
+    p.set_defaults(func=synth)
 
     db = sub.add_parser("db", help="database maintenance")
     dbsub = db.add_subparsers(dest="db_command", required=True)

@@ -1,22 +1,24 @@
-"""A disk printed on (or cut through) a plane, seen by a calibrated camera.
-
-Image formation: each pixel integrates the scene over its area (supersampled near the rim,
-exact inside and outside), then Gaussian blur (PSF), additive Gaussian noise and rounding to
-8 or 16 bit. Pixel (x, y) covers [x - 0.5, x + 0.5] x [y - 0.5, y + 0.5]: the centre of the
-top-left pixel is (0, 0), the convention of the whole measurement library.
-"""
+"""A disk printed on (or cut through) a plane, seen by a calibrated camera: the scene of the
+circle_gauge pipeline, rendered by the common ray caster (measurement.synthetic.render)."""
 
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from measurement.camera import CameraIntrinsics, PlanePose, image_to_plane, plane_to_image
+from measurement.camera import CameraIntrinsics, PlanePose
+from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.capture import shoot
+from measurement.synthetic.patterns import Dots
+from measurement.synthetic.render import Scene
+from measurement.synthetic.sensor import SensorModel
+from measurement.synthetic.surfaces import Plane
 
 
 @dataclass(frozen=True)
 class PlaneDiskScene:
-    """Truth of one render: the disk (centre_mm (2,), radius_mm) on the plane Z = 0."""
+    """Truth of one render: the disk (centre_mm (2,), radius_mm) on the plane Z = 0; grey
+    levels in DN of the given bit depth."""
 
     camera: CameraIntrinsics
     plane: PlanePose
@@ -30,39 +32,26 @@ class PlaneDiskScene:
     supersample: int = 16
 
 
-def _coverage(scene: PlaneDiskScene) -> np.ndarray:
-    cam = scene.camera
-    ys, xs = np.mgrid[0 : cam.height, 0 : cam.width].astype(np.float64)
-    px = np.column_stack([xs.ravel(), ys.ravel()])
-    centre = np.asarray(scene.centre_mm, dtype=np.float64)
-    d = np.hypot(*(image_to_plane(px, cam, scene.plane) - centre).T) - scene.radius_mm
-    # Local plane scale (mm per px) from the rim's image, to bound the band that needs sampling.
-    rim = centre + scene.radius_mm * np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-    rim_px = plane_to_image(rim, cam, scene.plane)
-    mm_per_px = 2 * scene.radius_mm / max(np.ptp(rim_px[:, 0]), np.ptp(rim_px[:, 1]))
-    cover = (d < 0).astype(np.float64)
-    band = np.flatnonzero(np.abs(d) < 1.5 * mm_per_px)
-    n = scene.supersample
-    sub = (np.arange(n) + 0.5) / n - 0.5
-    sx, sy = np.meshgrid(sub, sub)
-    offsets = np.column_stack([sx.ravel(), sy.ravel()])
-    for chunk in np.array_split(band, max(1, len(band) // 4000)):
-        pts = (px[chunk, None, :] + offsets[None, :, :]).reshape(-1, 2)
-        dd = np.hypot(*(image_to_plane(pts, cam, scene.plane) - centre).T) - scene.radius_mm
-        cover[chunk] = (dd.reshape(len(chunk), -1) < 0).mean(axis=1)
-    return cover.reshape(cam.height, cam.width)
-
-
 def render_plane_disk(scene: PlaneDiskScene, rng: np.random.Generator) -> np.ndarray:
     """Render the scene: (H, W) uint8 or uint16 grey image."""
-    cover = _coverage(scene)
-    img = scene.background_level + (scene.disk_level - scene.background_level) * cover
-    if scene.blur_sigma_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    img = img + rng.normal(0.0, scene.noise_sigma, img.shape)
-    top = 255 if scene.bit_depth == 8 else 65535
-    dtype = np.uint8 if scene.bit_depth == 8 else np.uint16
-    return np.clip(np.round(img), 0, top).astype(dtype)
+    white = 255.0 if scene.bit_depth == 8 else 65535.0
+    disk = Dots(
+        np.array([scene.centre_mm], dtype=np.float64),
+        np.array([scene.radius_mm]),
+        scene.disk_level / white,
+        scene.background_level / white,
+    )
+    # the plane frame is the world frame here
+    R_world_cam = scene.plane.R_cam_plane.T
+    cam = RigCamera("c1", scene.camera, R_world_cam, -R_world_cam @ scene.plane.t_cam_plane)
+    sensor = SensorModel(
+        bit_depth=scene.bit_depth,
+        white_level=white,
+        blur_sigma_px=scene.blur_sigma_px,
+        noise_sigma_dn=scene.noise_sigma,
+    )
+    frames, _ = shoot(Scene([Plane(disk)]), [cam], sensor, rng, supersample=scene.supersample)
+    return frames["c1"]
 
 
 def demo_scene(

@@ -2,8 +2,8 @@
 
 Every pixel is first sampled at its centre; pixels whose neighbourhood changes value (an edge
 runs through it) are integrated by ``supersample`` x ``supersample`` samples spread evenly
-over the pixel's area [x - 0.5, x + 0.5] x [y - 0.5, y + 0.5]. Pixel (x, y) has its centre at
-(x, y): the convention of the whole library.
+over the pixel's area [x - 0.5, x + 0.5] x [y - 0.5, y + 0.5] (see :func:`area_samples`).
+Pixel (x, y) has its centre at (x, y): the convention of the whole library.
 
 Viewing rays come from the exact inverse of the lens model, evaluated on a coarse grid and
 interpolated with bicubic splines to pixel centres, then linearly (the local Jacobian)
@@ -75,6 +75,16 @@ class RayGrid:
         return np.stack([self._u(ys, xs), self._v(ys, xs)], axis=-1)
 
 
+def area_samples(n: int) -> np.ndarray:
+    """(n*n, 2) sample offsets (dx, dy) spread over a pixel [-0.5, 0.5]^2: a sheared grid
+    ("n-rooks") whose n*n x values and n*n y values are all distinct and evenly spaced, so an
+    edge aligned with the pixel grid is resolved to 1/n^2 px, not 1/n as on a square grid."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    dx = (i + (j + 0.5) / n) / n - 0.5
+    dy = (j + (i + 0.5) / n) / n - 0.5
+    return np.column_stack([dx.ravel(), dy.ravel()])
+
+
 def _directions(xy: np.ndarray) -> np.ndarray:
     d = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
@@ -121,8 +131,7 @@ def render_radiance(
     out = np.empty((intr.height, intr.width, scene.channels))
     depth = np.empty((intr.height, intr.width))
     n = supersample
-    sub = (np.arange(n) + 0.5) / n - 0.5
-    offsets = np.stack(np.meshgrid(sub, sub), axis=-1).reshape(-1, 2)  # (n*n, 2) as (dx, dy)
+    offsets = area_samples(n)
     xs_pad = np.arange(-1, intr.width + 1, dtype=np.float64)
     for y0 in range(0, intr.height, ROWS_PER_TILE):
         ys = np.arange(y0, min(y0 + ROWS_PER_TILE, intr.height), dtype=np.float64)

@@ -33,6 +33,7 @@ class Plane:
 
     height: optional deviation from flatness (plane coords -> mm along +z), e.g. a printed
     target that does not lie flat; found by fixed-point iteration along the ray.
+    see_through_nan: where the pattern returns NaN the plane is transparent (a cut-out).
     """
 
     pattern: Pattern
@@ -41,6 +42,7 @@ class Plane:
     extent: tuple[float, float, float, float] | None = None
     height: Callable[[np.ndarray], np.ndarray] | None = None
     channels: int = 1
+    see_through_nan: bool = False
 
     def intersect(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         o, d = _to_local(self.R_world_obj, self.t_world_obj, origin, dirs)
@@ -58,6 +60,10 @@ class Plane:
         value = np.zeros((len(t), self.channels))
         if ok.any():
             value[ok] = self.pattern(xy[ok])
+        if self.see_through_nan:
+            hole = np.isnan(value).any(axis=1)
+            ok &= ~hole
+            value[hole] = 0.0
         return np.where(ok, t, np.inf), value
 
 
