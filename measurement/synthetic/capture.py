@@ -5,6 +5,7 @@ from typing import Any
 
 import numpy as np
 
+from measurement.camera import project_points
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.render import Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel, expose
@@ -31,6 +32,11 @@ def camera_truth(cam: RigCamera) -> dict[str, Any]:
         "R_world_cam": cam.R_world_cam.tolist(),
         "t_world_cam": cam.t_world_cam.tolist(),
     }
+
+
+def image_points(cam: RigCamera, points_world: np.ndarray) -> list[list[float]]:
+    """Exact pixel positions (N, 2) of world points in ``cam`` (lens distortion applied)."""
+    return project_points(cam.world_to_cam(np.asarray(points_world)), cam.intrinsics).tolist()
 
 
 def shoot(

@@ -61,7 +61,12 @@ class Dots:
         return cKDTree(self.centres)
 
     def __call__(self, xy: np.ndarray) -> np.ndarray:
-        _, k = self._tree.query(xy, k=1)
+        reach = float(self.radii.max()) + max((b[3] for b in self.burrs), default=0.0)
+        out = np.full((len(xy), 1), self.background)
+        # points farther than any disk reaches end their search early (most of a plate)
+        dist, k = self._tree.query(xy, k=1, distance_upper_bound=reach * 1.0001)
+        near = np.isfinite(dist)
+        xy, k = xy[near], k[near]
         rel = xy - self.centres[k]
         r = np.hypot(rel[:, 0], rel[:, 1])
         limit = self.radii[k].astype(np.float64).copy()
@@ -71,7 +76,8 @@ class Dots:
                 da = np.angle(np.exp(1j * (angle - a0)))
                 bump = height * np.clip(1 - np.abs(da) / (width / 2), 0, None)
                 limit = np.where(k == idx, limit + bump, limit)
-        return np.where(r <= limit, self.dot, self.background)[:, None]
+        out[near, 0] = np.where(r <= limit, self.dot, self.background)
+        return out
 
 
 def blobs(
@@ -82,8 +88,10 @@ def blobs(
     def f(xy: np.ndarray) -> np.ndarray:
         v = base(xy).astype(np.float64).copy()
         for c, s, a in zip(centres, sigmas, amplitudes, strict=True):
-            d2 = ((xy - c) ** 2).sum(axis=1)
-            v += (a * np.exp(-d2 / (2 * s * s)))[:, None]
+            near = np.flatnonzero((np.abs(xy[:, 0] - c[0]) < 5 * s)
+                                  & (np.abs(xy[:, 1] - c[1]) < 5 * s))
+            d2 = ((xy[near] - c) ** 2).sum(axis=1)
+            v[near] += (a * np.exp(-d2 / (2 * s * s)))[:, None]
         return np.clip(v, 0.0, 1.0)
 
     return f
@@ -95,7 +103,7 @@ def noise_texture(
     mean: float = 0.5,
     contrast: float = 0.35,
     channels: int = 1,
-    octaves: int = 24,
+    octaves: int = 12,
 ) -> Callable[[np.ndarray], np.ndarray]:
     """Band-limited random texture: a sum of plane waves with random directions and phases,
     wavelengths from ``scale_mm`` to 8 x ``scale_mm`` (good texture for stereo matching)."""

@@ -3,10 +3,10 @@
 from dataclasses import dataclass
 from typing import Literal
 
-import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from measurement.camera import project_points
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.capture import Capture, camera_truth, shoot
 from measurement.synthetic.patterns import (
@@ -74,20 +74,7 @@ def _project(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Target points -> pixels (N, 2) and camera-frame depth (N,)."""
     p_cam = cam.world_to_cam(pts @ R_world_board.T + t_world_board)
-    rvec, _ = cv2.Rodrigues(np.eye(3))
-    if cam.intrinsics.model == "fisheye":
-        px, _ = cv2.fisheye.projectPoints(
-            p_cam.reshape(-1, 1, 3),
-            rvec,
-            np.zeros(3),
-            cam.intrinsics.camera_matrix,
-            cam.intrinsics.dist_coeffs,
-        )
-    else:
-        px, _ = cv2.projectPoints(
-            p_cam, rvec, np.zeros(3), cam.intrinsics.camera_matrix, cam.intrinsics.dist_coeffs
-        )
-    return px.reshape(-1, 2), p_cam[:, 2]
+    return project_points(p_cam, cam.intrinsics), p_cam[:, 2]
 
 
 def random_board_pose(

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from measurement.synthetic.cameras import IMX226, RigCamera, make_intrinsics, stereo_pair
-from measurement.synthetic.capture import Capture, camera_truth, shoot
+from measurement.synthetic.capture import Capture, camera_truth, image_points, shoot
 from measurement.synthetic.patterns import Dots, blobs
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
@@ -109,9 +109,7 @@ def station_pose(
 
 
 def _visible(cam: RigCamera, points_world: np.ndarray, margin: float) -> np.ndarray:
-    from measurement.camera import project_points
-
-    px = project_points(cam.world_to_cam(points_world), cam.intrinsics)
+    px = np.array(image_points(cam, points_world))
     w, h = cam.intrinsics.width, cam.intrinsics.height
     return (
         (px[:, 0] > margin)
@@ -150,6 +148,7 @@ def station_capture(
             "hole_diameter_mm": HOLE_DIAMETER,
             "holes_part_mm": centres.tolist(),
             "holes_world_mm": world.tolist(),
+            "holes_px": {c.role: image_points(c, world) for c in cams},
             "holes_seen_by_both": np.flatnonzero(seen).tolist(),
             "burrs": [list(b) for b in flaws.burrs],
         },
@@ -174,5 +173,6 @@ def circle_grid_capture(
             "cols": CIRCLE_GRID.cols,
             "rows": CIRCLE_GRID.rows,
             "centres_world_mm": (pts + t_wb).tolist(),
+            "centres_px": {c.role: image_points(c, pts + t_wb) for c in cams},
         },
     )

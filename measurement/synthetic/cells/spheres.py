@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from measurement.synthetic.cameras import ACA5472, RigCamera, look_at, make_intrinsics
-from measurement.synthetic.capture import Capture, camera_truth, shoot
+from measurement.synthetic.capture import Capture, camera_truth, image_points, shoot
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Sphere
@@ -124,5 +124,6 @@ def artefact_capture(
             "R_world_artefact": R_world_art.tolist(),
             "t_world_artefact": t_world_art.tolist(),
             "centres_world_mm": world.tolist(),
+            "centres_px": {c.role: image_points(c, world) for c in cams},
         },
     )

@@ -1,0 +1,16 @@
+"""python -m bench {render,circle} [--quick]"""
+
+import argparse
+
+from bench import circle, render
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench")
+    parser.add_argument("which", choices=["render", "circle"])
+    parser.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
+    args = parser.parse_args()
+    {"render": render.main, "circle": circle.main}[args.which](args.quick)
+
+
+main()
