@@ -6,13 +6,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from measurement.calibration.target import TargetSpec
 from measurement.synthetic.cameras import IMX226, RigCamera, look_at, make_intrinsics
 from measurement.synthetic.capture import Capture, shoot
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.cells import gauging, hole_plate, room, spheres
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
-from measurement.synthetic.targets import TargetSpec, calibration_views
+from measurement.synthetic.targets import calibration_views, target_surface
 
 SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
 
@@ -25,7 +26,10 @@ def chessboard_12mp(rng: np.random.Generator) -> object:
     target = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=15.0)
     cam = RigCamera("c1", intr, R, t)
     return shoot(
-        Scene([target.surface(np.eye(3), np.zeros(3))], background=(0.3,)), [cam], SENSOR, rng
+        Scene([target_surface(target, np.eye(3), np.zeros(3))], background=(0.3,)),
+        [cam],
+        SENSOR,
+        rng,
     )
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from app.synth import write_scene
+from measurement.calibration.target import TargetSpec
 from measurement.camera import CameraIntrinsics, undistort_points
 from measurement.synthetic.cameras import RigCamera, SensorSpec, make_intrinsics
 from measurement.synthetic.catalog import SynthOptions, calibration_rig
@@ -15,7 +16,7 @@ from measurement.synthetic.patterns import Dots
 from measurement.synthetic.render import RayGrid, Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel, expose
 from measurement.synthetic.surfaces import Plane
-from measurement.synthetic.targets import TargetSpec, calibration_views
+from measurement.synthetic.targets import calibration_views
 
 NOISE = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
 

@@ -6,11 +6,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from measurement.calibration.target import TargetKind, TargetSpec
 from measurement.synthetic.cameras import RigCamera, SensorSpec, make_intrinsics
 from measurement.synthetic.capture import Capture
 from measurement.synthetic.cells import flange, gauging, hole_plate, room, spheres
 from measurement.synthetic.sensor import SensorModel
-from measurement.synthetic.targets import TargetKind, TargetSpec, calibration_views
+from measurement.synthetic.targets import calibration_views
 
 CALIBRATION_SENSOR = SensorSpec(1280, 960, 3.75)
 

@@ -26,22 +26,6 @@ def chessboard(
     return f
 
 
-def chessboard_corners(cols: int, rows: int, pitch: float) -> np.ndarray:
-    """Inner corners (rows * cols, 3) mm in OpenCV's order: x fastest, z = 0."""
-    j, i = np.meshgrid(np.arange(cols), np.arange(rows))
-    return np.column_stack([j.ravel() * pitch, i.ravel() * pitch, np.zeros(j.size)])
-
-
-def circle_grid_centres(cols: int, rows: int, pitch: float, asymmetric: bool) -> np.ndarray:
-    """Dot centres (rows * cols, 3) mm in OpenCV's findCirclesGrid order, z = 0.
-
-    Asymmetric grids follow OpenCV's sample: centre (2 j + i mod 2) * pitch, i * pitch.
-    """
-    j, i = np.meshgrid(np.arange(cols), np.arange(rows))
-    x = (2 * j + i % 2) * pitch if asymmetric else j * pitch
-    return np.column_stack([x.ravel(), i.ravel() * pitch, np.zeros(j.size)]).astype(np.float64)
-
-
 @dataclass(frozen=True)
 class Dots:
     """Disks on a background; each disk's rim may carry burrs (radius bumps over an angle).
@@ -88,8 +72,9 @@ def blobs(
     def f(xy: np.ndarray) -> np.ndarray:
         v = base(xy).astype(np.float64).copy()
         for c, s, a in zip(centres, sigmas, amplitudes, strict=True):
-            near = np.flatnonzero((np.abs(xy[:, 0] - c[0]) < 5 * s)
-                                  & (np.abs(xy[:, 1] - c[1]) < 5 * s))
+            near = np.flatnonzero(
+                (np.abs(xy[:, 0] - c[0]) < 5 * s) & (np.abs(xy[:, 1] - c[1]) < 5 * s)
+            )
             d2 = ((xy[near] - c) ** 2).sum(axis=1)
             v[near] += (a * np.exp(-d2 / (2 * s * s)))[:, None]
         return np.clip(v, 0.0, 1.0)

@@ -1,72 +1,41 @@
 """Calibration targets (chessboards, circle grids) at random poses, for 1, 2 or 3+ cameras."""
 
-from dataclasses import dataclass
-from typing import Literal
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from measurement.calibration.target import TargetSpec
 from measurement.camera import project_points
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.capture import Capture, camera_truth, shoot
-from measurement.synthetic.patterns import (
-    Dots,
-    chessboard,
-    chessboard_corners,
-    circle_grid_centres,
-)
+from measurement.synthetic.patterns import Dots, chessboard
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Plane
 
-TargetKind = Literal["chessboard", "circles", "asymmetric_circles"]
 
+def target_surface(
+    target: TargetSpec,
+    R_world_board: np.ndarray,
+    t_world_board: np.ndarray,
+    flatness_mm: float = 0.0,
+) -> Plane:
+    """The printed target as a plane; flatness_mm: peak bow (a paraboloid, 0 at the centre)."""
+    if target.kind == "chessboard":
+        pattern = chessboard(target.cols, target.rows, target.pitch_mm)
+    else:
+        radius = target.dot_radius_mm or target.pitch_mm * 0.3
+        pts = target.object_points()[:, :2]
+        pattern = Dots(pts, np.full(len(pts), radius), dot=0.1, background=0.9)
+    height = None
+    x0, x1, y0, y1 = target.bounds()
+    if flatness_mm:
+        cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0) / 2
 
-@dataclass(frozen=True)
-class TargetSpec:
-    """cols x rows inner corners (chessboard) or dots (grids); pitch and dot radius in mm.
+        def height(xy: np.ndarray) -> np.ndarray:
+            r2 = ((xy[:, 0] - cx) ** 2 + (xy[:, 1] - cy) ** 2) / half**2
+            return flatness_mm * r2
 
-    flatness_mm: peak bow of the printed target (a paraboloid, 0 at the centre).
-    """
-
-    kind: TargetKind = "chessboard"
-    cols: int = 9
-    rows: int = 6
-    pitch_mm: float = 25.0
-    dot_radius_mm: float | None = None
-    flatness_mm: float = 0.0
-
-    def object_points(self) -> np.ndarray:
-        """(N, 3) mm in the target frame, in OpenCV's detection order."""
-        if self.kind == "chessboard":
-            return chessboard_corners(self.cols, self.rows, self.pitch_mm)
-        return circle_grid_centres(
-            self.cols, self.rows, self.pitch_mm, self.kind == "asymmetric_circles"
-        )
-
-    def bounds(self) -> tuple[float, float, float, float]:
-        """Board extent (xmin, xmax, ymin, ymax) with a margin of one pitch (two for dots)."""
-        pts = self.object_points()
-        m = self.pitch_mm * (2.0 if self.kind == "chessboard" else 1.5)
-        return (pts[:, 0].min() - m, pts[:, 0].max() + m, pts[:, 1].min() - m, pts[:, 1].max() + m)
-
-    def surface(self, R_world_board: np.ndarray, t_world_board: np.ndarray) -> Plane:
-        if self.kind == "chessboard":
-            pattern = chessboard(self.cols, self.rows, self.pitch_mm)
-        else:
-            radius = self.dot_radius_mm or self.pitch_mm * 0.3
-            pts = self.object_points()[:, :2]
-            pattern = Dots(pts, np.full(len(pts), radius), dot=0.1, background=0.9)
-        height = None
-        if self.flatness_mm:
-            x0, x1, y0, y1 = self.bounds()
-            cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0) / 2
-
-            def height(xy: np.ndarray) -> np.ndarray:
-                r2 = ((xy[:, 0] - cx) ** 2 + (xy[:, 1] - cy) ** 2) / half**2
-                return self.flatness_mm * r2
-
-        return Plane(pattern, R_world_board, t_world_board, extent=self.bounds(), height=height)
+    return Plane(pattern, R_world_board, t_world_board, extent=target.bounds(), height=height)
 
 
 def _project(
@@ -140,6 +109,7 @@ def calibration_views(
     rng: np.random.Generator,
     tilt_max_deg: float = 40.0,
     fill: tuple[float, float] = (0.35, 0.6),
+    flatness_mm: float = 0.0,
 ) -> list[Capture]:
     """``n_views`` captures of the target, each seen whole by every camera.
 
@@ -151,7 +121,10 @@ def calibration_views(
     for _ in range(n_views):
         R_wb, t_wb = random_board_pose(target, cameras, rng, fill, tilt_max_deg)
         frames, _ = shoot(
-            Scene([target.surface(R_wb, t_wb)], background=(0.3,)), cameras, sensor, rng
+            Scene([target_surface(target, R_wb, t_wb, flatness_mm)], background=(0.3,)),
+            cameras,
+            sensor,
+            rng,
         )
         truth = {
             "target": {
@@ -159,7 +132,7 @@ def calibration_views(
                 "cols": target.cols,
                 "rows": target.rows,
                 "pitch_mm": target.pitch_mm,
-                "flatness_mm": target.flatness_mm,
+                "flatness_mm": flatness_mm,
             },
             "object_points": pts.tolist(),
             "R_world_board": R_wb.tolist(),

@@ -8,12 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from measurement.calibration.target import TargetSpec
 from measurement.synthetic.cameras import IMX178, RigCamera, look_at, make_intrinsics
 from measurement.synthetic.capture import Capture, camera_truth, shoot
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Box, Cylinder, Plane, constant
-from measurement.synthetic.targets import TargetSpec
+from measurement.synthetic.targets import target_surface
 
 BACKLIGHT = 0.92
 PART = 0.04
@@ -129,7 +130,7 @@ def reference_plane_capture(
     pts = REFERENCE_TARGET.object_points()
     offset = -pts[:, :2].mean(axis=0)
     t_wb = np.array([offset[0], offset[1], thickness_mm])
-    board = REFERENCE_TARGET.surface(np.eye(3), t_wb)
+    board = target_surface(REFERENCE_TARGET, np.eye(3), t_wb)
     frames, _ = shoot(Scene([board, _backlight()], background=(0.02,)), [cam], sensor, rng)
     return Capture(
         frames,

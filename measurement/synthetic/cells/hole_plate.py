@@ -10,13 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from measurement.calibration.target import TargetSpec
 from measurement.synthetic.cameras import IMX226, RigCamera, make_intrinsics, stereo_pair
 from measurement.synthetic.capture import Capture, camera_truth, image_points, shoot
 from measurement.synthetic.patterns import Dots, blobs
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Plane
-from measurement.synthetic.targets import TargetSpec
+from measurement.synthetic.targets import target_surface
 
 PLATE_SIZE = (400.0, 135.0)
 HOLE_DIAMETER = 10.0
@@ -162,7 +163,10 @@ def circle_grid_capture(
     pts = CIRCLE_GRID.object_points()
     t_wb = np.r_[-pts[:, :2].mean(axis=0), 0.0]
     frames, _ = shoot(
-        Scene([CIRCLE_GRID.surface(np.eye(3), t_wb)], background=(0.02,)), list(cams), sensor, rng
+        Scene([target_surface(CIRCLE_GRID, np.eye(3), t_wb)], background=(0.02,)),
+        list(cams),
+        sensor,
+        rng,
     )
     return Capture(
         frames,

@@ -1,0 +1,63 @@
+"""Calibration target specifications and their object points (target frame, mm)."""
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from measurement.errors import InvalidInput
+
+TargetKind = Literal["chessboard", "circles", "asymmetric_circles"]
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """cols x rows inner corners (chessboard) or dots (grids), in OpenCV's patternSize order;
+    pitch and dot radius in mm; thickness: the target's height above the surface it lies on
+    (for reference-plane calibration)."""
+
+    kind: TargetKind = "chessboard"
+    cols: int = 9
+    rows: int = 6
+    pitch_mm: float = 25.0
+    thickness_mm: float = 0.0
+    dot_radius_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.cols < 2 or self.rows < 2:
+            raise InvalidInput("a target needs at least 2 x 2 points")
+        if self.pitch_mm <= 0 or self.thickness_mm < 0:
+            raise InvalidInput("pitch must be positive and thickness not negative")
+
+    @property
+    def pattern_size(self) -> tuple[int, int]:
+        return self.cols, self.rows
+
+    def object_points(self) -> np.ndarray:
+        """(rows * cols, 3) float64 mm, z = 0, in the order OpenCV's detectors report.
+
+        Chessboards: inner corner (j, i) at (j * pitch, i * pitch). Asymmetric grids follow
+        OpenCV's sample: (2 j + i mod 2) * pitch, i * pitch.
+        """
+        j, i = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
+        x = (
+            (2 * j + i % 2) * self.pitch_mm
+            if self.kind == "asymmetric_circles"
+            else (j * self.pitch_mm)
+        )
+        return np.column_stack([x.ravel(), i.ravel() * self.pitch_mm, np.zeros(j.size)]).astype(
+            np.float64
+        )
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Printed extent (xmin, xmax, ymin, ymax): the pattern plus a white margin."""
+        pts = self.object_points()
+        m = self.pitch_mm * (2.0 if self.kind == "chessboard" else 1.5)
+        return (pts[:, 0].min() - m, pts[:, 0].max() + m, pts[:, 1].min() - m, pts[:, 1].max() + m)
+
+    @property
+    def centrosymmetric(self) -> bool:
+        """A board that looks the same turned by 180 degrees: its orientation is ambiguous."""
+        if self.kind != "chessboard":
+            return self.kind == "circles"
+        return self.cols % 2 == 1 and self.rows % 2 == 1
