@@ -1,0 +1,128 @@
+"""Finding a calibration target in one image, with a reason when it cannot be used."""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from measurement.calibration.target import TargetSpec
+from measurement.errors import PatternNotFound
+from measurement.images import to_grey
+
+BORDER_PX = 4.0
+
+
+@dataclass(frozen=True)
+class Detection:
+    """points: (N, 2) float64 pixels in the order of ``TargetSpec.object_points``;
+    sharpness: a focus measure of the target region (larger is sharper)."""
+
+    points: np.ndarray
+    sharpness: float
+
+
+class TargetRejected(PatternNotFound):
+    """The target was not usable in this image; reason is one of not_found, partial."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def _grey8(pixels: np.ndarray) -> np.ndarray:
+    g = to_grey(pixels)
+    if g.max() > 255:
+        g = g * (255.0 / g.max())
+    return np.clip(g, 0, 255).astype(np.uint8)
+
+
+def _square_level(grey: np.ndarray, pts: np.ndarray, cols: int, first: int) -> float:
+    """Mean grey at the centre of the square spanned by corners first, first+1 and the two
+    below them (one row of ``cols`` corners further)."""
+    quad = pts[[first, first + 1, first + cols, first + cols + 1]]
+    x, y = quad.mean(axis=0)
+    return float(cv2.getRectSubPix(grey, (3, 3), (float(x), float(y))).mean())
+
+
+def _orient_chessboard(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) -> np.ndarray:
+    """Put the corners in the spec's order: the square spanned by the first 2 x 2 corners is
+    dark. Detectors may report a board turned by 180 degrees; the colour of that square,
+    compared with its neighbour along the row, tells which end the count started from."""
+    if target.centrosymmetric:
+        return pts
+    cols = target.cols
+    if _square_level(grey, pts, cols, 0) > _square_level(grey, pts, cols, 1):
+        return pts[::-1].copy()
+    return pts
+
+
+def _refine_corners(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) -> np.ndarray:
+    """Gradient-based corner refinement on a 23 x 23 px window (about one square for squares
+    under 20 px, by the median corner spacing). On rendered boards at noise 2 the corner
+    error falls from 0.067 px per axis (sector detector alone) to 0.039 / 0.027 / 0.019 px
+    with 7 / 11 / 23 px windows, also for 26-35 px squares; 23 x 23 is what OpenCV's sample
+    calibrations use."""
+    grid = pts.reshape(target.rows, target.cols, 2)
+    spacing = float(
+        np.median(
+            np.concatenate(
+                [
+                    np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel(),
+                    np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
+                ]
+            )
+        )
+    )
+    half = int(np.clip(0.55 * spacing, 2, 11))
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-5)
+    refined = cv2.cornerSubPix(
+        grey, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1), criteria
+    )
+    return refined.reshape(-1, 2).astype(np.float64)
+
+
+def sharpness(grey: np.ndarray, pts: np.ndarray) -> float:
+    """Variance of the Laplacian inside the target's bounding box."""
+    x0, y0 = np.floor(pts.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(pts.max(axis=0)).astype(int)
+    roi = grey[max(y0, 0) : y1 + 1, max(x0, 0) : x1 + 1]
+    return float(cv2.Laplacian(roi, cv2.CV_64F).var())
+
+
+def detect_target(pixels: np.ndarray, target: TargetSpec) -> Detection:
+    """Detect the target: chessboards with OpenCV's corner finders, refined by cornerSubPix;
+    circle grids with OpenCV's blob-based grid finder. Raises TargetRejected."""
+    grey = _grey8(pixels)
+    if target.kind == "chessboard":
+        # The classic finder first (fast, and what OpenCV's reference calibrations use), the
+        # sector-based one for the boards it misses (blur, strong tilt, uneven light).
+        ok, corners = cv2.findChessboardCorners(grey, target.pattern_size)
+        if not ok:
+            flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+            ok, corners = cv2.findChessboardCornersSB(grey, target.pattern_size, flags=flags)
+    else:
+        flags = (
+            cv2.CALIB_CB_ASYMMETRIC_GRID
+            if target.kind == "asymmetric_circles"
+            else cv2.CALIB_CB_SYMMETRIC_GRID
+        )
+        ok, corners = cv2.findCirclesGrid(grey, target.pattern_size, flags=flags)
+        if not ok:  # dark dots on white are the default; try the inverse print
+            ok, corners = cv2.findCirclesGrid(255 - grey, target.pattern_size, flags=flags)
+    if not ok or corners is None:
+        raise TargetRejected(
+            "not_found",
+            f"no {target.kind} of {target.cols} x {target.rows} found (check the pattern size "
+            "and that the whole target is in view)",
+        )
+    pts = corners.reshape(-1, 2).astype(np.float64)
+    h, w = grey.shape
+    if (
+        pts.min() < BORDER_PX
+        or (pts[:, 0] > w - 1 - BORDER_PX).any()
+        or (pts[:, 1] > h - 1 - BORDER_PX).any()
+    ):
+        raise TargetRejected("partial", "the target touches the image border")
+    if target.kind == "chessboard":
+        pts = _orient_chessboard(grey, _refine_corners(grey, pts, target), target)
+    return Detection(pts, sharpness(grey, pts))

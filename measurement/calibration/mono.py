@@ -1,0 +1,155 @@
+"""Single-camera calibration with automatic rejection of outlier views.
+
+Distortion models: ``pinhole`` (k1, k2, p1, p2), ``pinhole_k3`` (+ k3), ``rational``
+(k1..k6, p1, p2) and ``fisheye`` (Kannala-Brandt k1..k4).
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from measurement.camera import CameraIntrinsics
+from measurement.errors import DegenerateFit, InvalidInput
+
+DistortionModel = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]
+MIN_VIEWS = 4
+OUTLIER_FACTOR = 3.0  # a view whose RMS exceeds this many times the median is rejected
+OUTLIER_FLOOR_PX = 0.3  # ...unless it is below this (all views fine)
+CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+# names of OpenCV's stdDeviationsIntrinsics entries
+STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+
+
+@dataclass(frozen=True)
+class View:
+    """One usable observation: image points (N, 2) px of object points (N, 3) mm."""
+
+    name: str
+    image_points: np.ndarray
+    object_points: np.ndarray
+
+
+@dataclass(frozen=True)
+class RejectedView:
+    name: str
+    reason: str  # not_found | partial | blurred | residual_outlier | pair_mismatch
+    detail: str
+
+
+@dataclass(frozen=True)
+class MonoCalibration:
+    """intrinsics; per kept view: rms (px), residuals (N, 2) px (detected - reprojected),
+    pose R_cam_board (3, 3) and t_cam_board (3,) mm; std: standard deviations of the
+    intrinsic parameters by name (absent for fisheye); rms over all kept points."""
+
+    intrinsics: CameraIntrinsics
+    rms: float
+    views: tuple[str, ...]
+    view_rms: tuple[float, ...]
+    residuals: tuple[np.ndarray, ...]
+    R_cam_board: tuple[np.ndarray, ...]
+    t_cam_board: tuple[np.ndarray, ...]
+    std: dict[str, float] = field(default_factory=dict)
+    rejected: tuple[RejectedView, ...] = ()
+
+
+def _flags(model: DistortionModel) -> int:
+    return {
+        "pinhole": cv2.CALIB_FIX_K3,
+        "pinhole_k3": 0,
+        "rational": cv2.CALIB_RATIONAL_MODEL,
+        "fisheye": 0,
+    }[model]
+
+
+def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel) -> MonoCalibration:
+    obj = [v.object_points.astype(np.float32) for v in views]
+    img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
+    std: dict[str, float] = {}
+    if model == "fisheye":
+        flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        try:
+            _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(
+                [o.reshape(-1, 1, 3) for o in obj],
+                img,
+                size,
+                None,
+                None,
+                flags=flags,
+                criteria=CRITERIA,
+            )
+        except cv2.error as exc:
+            raise DegenerateFit(f"fisheye calibration failed: {exc.err}") from exc
+    else:
+        _, K, d, rvecs, tvecs, std_in, _, _ = cv2.calibrateCameraExtended(
+            obj, img, size, None, None, flags=_flags(model), criteria=CRITERIA
+        )
+        std = {n: float(s) for n, s in zip(STD_NAMES, std_in.ravel(), strict=False)}
+        std = {n: s for n, s in std.items() if s > 0}
+    d = d.ravel()
+    if model == "pinhole":
+        d = d[:5]
+    intr = CameraIntrinsics(K, d, size[0], size[1], "fisheye" if model == "fisheye" else "pinhole")
+    residuals, view_rms, Rs, ts = [], [], [], []
+    for v, rv, tv in zip(views, rvecs, tvecs, strict=True):
+        if model == "fisheye":
+            proj, _ = cv2.fisheye.projectPoints(v.object_points.reshape(-1, 1, 3), rv, tv, K, d)
+        else:
+            proj, _ = cv2.projectPoints(v.object_points, rv, tv, K, d)
+        r = v.image_points - proj.reshape(-1, 2)
+        residuals.append(r)
+        view_rms.append(float(np.sqrt((r**2).sum(axis=1).mean())))
+        Rs.append(cv2.Rodrigues(rv)[0])
+        ts.append(np.asarray(tv, dtype=np.float64).ravel())
+    all_r = np.concatenate(residuals)
+    return MonoCalibration(
+        intr,
+        float(np.sqrt((all_r**2).sum(axis=1).mean())),
+        tuple(v.name for v in views),
+        tuple(view_rms),
+        tuple(residuals),
+        tuple(Rs),
+        tuple(ts),
+        std,
+    )
+
+
+def calibrate_mono(
+    views: Sequence[View],
+    image_size: tuple[int, int],
+    model: DistortionModel = "pinhole_k3",
+    rejected: Sequence[RejectedView] = (),
+    reject_outliers: bool = True,
+) -> MonoCalibration:
+    """Calibrate, then (with reject_outliers) drop the worst view while it is a residual
+    outlier (RMS above OUTLIER_FACTOR x the median and above OUTLIER_FLOOR_PX) and re-solve.
+
+    image_size: (width, height). rejected: views already refused at detection, carried into
+    the result so the report lists every view.
+    """
+    if model not in ("pinhole", "pinhole_k3", "rational", "fisheye"):
+        raise InvalidInput(f"unknown distortion model '{model}'")
+    kept = list(views)
+    out = list(rejected)
+    while True:
+        if len(kept) < MIN_VIEWS:
+            raise DegenerateFit(
+                f"only {len(kept)} usable views (at least {MIN_VIEWS} needed): add views"
+            )
+        cal = _solve(kept, image_size, model)
+        rms = np.array(cal.view_rms)
+        worst = int(np.argmax(rms))
+        limit = max(OUTLIER_FACTOR * float(np.median(rms)), OUTLIER_FLOOR_PX)
+        if not reject_outliers or rms[worst] <= limit or len(kept) <= MIN_VIEWS:
+            return MonoCalibration(**{**cal.__dict__, "rejected": tuple(out)})
+        out.append(
+            RejectedView(
+                kept[worst].name,
+                "residual_outlier",
+                f"view RMS {rms[worst]:.3f} px against a median of {np.median(rms):.3f} px",
+            )
+        )
+        del kept[worst]

@@ -1,0 +1,129 @@
+"""The quality report: what a calibration's residuals, coverage, tilts and parameter
+uncertainties say, a verdict (good / usable / poor) with the rule that decided it, and advice.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from measurement.calibration.mono import MonoCalibration
+
+GRID = (8, 6)  # coverage cells across, down
+TILTED_DEG = 15.0
+REGIONS = (
+    "upper-left",
+    "top",
+    "upper-right",
+    "left",
+    "centre",
+    "right",
+    "lower-left",
+    "bottom",
+    "lower-right",
+)
+
+
+@dataclass(frozen=True)
+class Quality:
+    verdict: str  # good | usable | poor
+    rule: str
+    advice: tuple[str, ...]
+    rms: float
+    view_rms: dict[str, float]
+    tilt_deg: dict[str, float]
+    coverage: float  # fraction of GRID cells that hold a target point
+    coverage_grid: np.ndarray  # (rows, cols) point counts
+    std: dict[str, float]
+    rejected: tuple[tuple[str, str, str], ...]  # (view, reason, detail)
+
+
+def coverage_grid(points: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
+    """Counts of target points per cell of a GRID over the image; points: arrays (N, 2) px."""
+    cols, rows = GRID
+    grid = np.zeros((rows, cols), dtype=int)
+    if points:
+        p = np.concatenate(points)
+        ix = np.clip((p[:, 0] / size[0] * cols).astype(int), 0, cols - 1)
+        iy = np.clip((p[:, 1] / size[1] * rows).astype(int), 0, rows - 1)
+        np.add.at(grid, (iy, ix), 1)
+    return grid
+
+
+def tilt_deg(R_cam_board: np.ndarray) -> float:
+    """Angle between the target's normal and the optical axis."""
+    return float(np.degrees(np.arccos(min(abs(R_cam_board[2, 2]), 1.0))))
+
+
+def _uncovered_regions(grid: np.ndarray) -> list[str]:
+    rows, cols = grid.shape
+    out = []
+    for k, name in enumerate(REGIONS):
+        r, c = divmod(k, 3)
+        cell = grid[r * rows // 3 : (r + 1) * rows // 3, c * cols // 3 : (c + 1) * cols // 3]
+        if (cell > 0).mean() < 0.5:
+            out.append(name)
+    return out
+
+
+def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndarray]) -> Quality:
+    """Judge a mono calibration; points: the kept views' image points."""
+    grid = coverage_grid(points, size)
+    cover = float((grid > 0).mean())
+    tilts = {n: tilt_deg(R) for n, R in zip(cal.views, cal.R_cam_board, strict=True)}
+    tilted = sum(t > TILTED_DEG for t in tilts.values())
+    f = cal.intrinsics.camera_matrix[0, 0]
+    rel_f = cal.std.get("fx", 0.0) / f
+    n_views, n_rejected = len(cal.views), len(cal.rejected)
+    advice = [f"cover the {r} of the image" for r in _uncovered_regions(grid)]
+    if tilted < 3:
+        advice.append(
+            "add views tilted 20-45 degrees about both axes (only "
+            f"{tilted} views are tilted more than {TILTED_DEG:.0f} degrees)"
+        )
+    blurred = [r.name for r in cal.rejected if r.reason == "blurred"]
+    if blurred:
+        advice.append(f"retake the blurred views ({', '.join(blurred)})")
+    if cal.rms > 0.5:
+        advice.append(
+            f"check the target's print and flatness and the lens focus (RMS {cal.rms:.2f} px)"
+        )
+    rules_poor = [
+        (n_views < 6, f"only {n_views} usable views (6 or more needed)"),
+        (cal.rms > 1.0, f"RMS {cal.rms:.2f} px exceeds 1 px"),
+        (cover < 0.35, f"targets cover {cover:.0%} of the image (35 % or more needed)"),
+        (rel_f > 0.01, f"focal length uncertain by {rel_f:.2%} (1 % at most)"),
+    ]
+    rules_usable = [
+        (cover < 0.65, f"targets cover {cover:.0%} of the image (65 % for good)"),
+        (tilted < 3, f"{tilted} tilted views (3 or more for good)"),
+        (cal.rms > 0.5, f"RMS {cal.rms:.2f} px exceeds 0.5 px"),
+        (rel_f > 0.002, f"focal length uncertain by {rel_f:.2%} (0.2 % for good)"),
+        (
+            n_rejected > 0.3 * (n_views + n_rejected),
+            f"{n_rejected} of {n_views + n_rejected} views rejected",
+        ),
+    ]
+    verdict, rule = (
+        "good",
+        (
+            f"RMS {cal.rms:.3f} px, coverage {cover:.0%}, {tilted} tilted "
+            f"views, focal length uncertain by {rel_f:.3%}"
+        ),
+    )
+    for level, rules in (("usable", rules_usable), ("poor", rules_poor)):
+        fired = [text for cond, text in rules if cond]
+        if fired:
+            verdict, rule = level, "; ".join(fired)
+    return Quality(
+        verdict,
+        rule,
+        tuple(advice),
+        cal.rms,
+        dict(zip(cal.views, cal.view_rms, strict=True)),
+        tilts,
+        cover,
+        grid,
+        dict(cal.std),
+        tuple((r.name, r.reason, r.detail) for r in cal.rejected),
+    )

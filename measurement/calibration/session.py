@@ -1,0 +1,200 @@
+"""A whole calibration session: detect targets in every image, reject unusable views with
+the reason, calibrate each camera, then the pairs, check multi-camera loop closure, find the
+reference plane, and grade the result."""
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from measurement.calibration.detect import TargetRejected, detect_target
+from measurement.calibration.mono import (
+    DistortionModel,
+    MonoCalibration,
+    RejectedView,
+    View,
+    calibrate_mono,
+)
+from measurement.calibration.quality import Quality, assess
+from measurement.calibration.reference import reference_plane
+from measurement.calibration.stereo import StereoCalibration, calibrate_stereo, loop_closure
+from measurement.calibration.target import TargetSpec
+from measurement.camera import PlanePose
+from measurement.errors import InvalidInput
+from measurement.pipelines.base import Progress
+
+Mode = Literal["mono", "stereo", "multi", "reference_plane"]
+BLUR_FACTOR = 0.35  # a view whose sharpness is below this fraction of the median is blurred
+REFERENCE_PREFIX = "ref"
+ROW_ERROR_USABLE_PX, ROW_ERROR_POOR_PX = 0.2, 0.5
+LOOP_USABLE_DEG, LOOP_USABLE_MM = 0.1, 1.0
+VERDICTS = ("good", "usable", "poor")
+
+
+@dataclass(frozen=True)
+class Shot:
+    """One image of one camera; shots with the same ``key`` across cameras were taken
+    together (a stereo pair)."""
+
+    key: str
+    name: str
+    pixels: np.ndarray
+
+
+@dataclass(frozen=True)
+class CameraResult:
+    calibration: MonoCalibration
+    quality: Quality
+
+
+@dataclass(frozen=True)
+class SessionResult:
+    """cameras by role; stereo by (first role, other role), the other camera's pose in the
+    first one's frame; loop: (deg, mm) for 3+ cameras; reference planes by role."""
+
+    cameras: dict[str, CameraResult]
+    stereo: dict[tuple[str, str], StereoCalibration] = field(default_factory=dict)
+    loop: tuple[float, float] | None = None
+    reference_planes: dict[str, PlanePose] = field(default_factory=dict)
+    reference_rms: dict[str, float] = field(default_factory=dict)
+    verdict: str = "good"
+    rule: str = ""
+    advice: tuple[str, ...] = ()
+
+
+def _detect_all(
+    shots: Sequence[Shot], target: TargetSpec, progress: Progress, done: int, total: int
+) -> tuple[dict[str, View], list[RejectedView], dict]:
+    views: dict[str, View] = {}
+    rejected: list[RejectedView] = []
+    sharp: dict[str, float] = {}
+    obj = target.object_points()
+    for k, shot in enumerate(shots):
+        progress(0.6 * (done + k) / total, f"detecting targets ({done + k + 1}/{total})")
+        try:
+            det = detect_target(shot.pixels, target)
+        except TargetRejected as exc:
+            rejected.append(RejectedView(shot.name, exc.reason, str(exc)))
+            continue
+        views[shot.key] = View(shot.name, det.points, obj)
+        sharp[shot.key] = det.sharpness
+    if sharp:
+        median = float(np.median(list(sharp.values())))
+        for key, s in sharp.items():
+            if s < BLUR_FACTOR * median:
+                v = views.pop(key)
+                rejected.append(
+                    RejectedView(
+                        v.name,
+                        "blurred",
+                        f"sharpness {s:.0f} against a median of "
+                        f"{median:.0f}: out of focus or moving",
+                    )
+                )
+    return views, rejected, sharp
+
+
+def _worse(a: str, b: str) -> str:
+    return max(a, b, key=VERDICTS.index)
+
+
+def run_session(
+    shots: Mapping[str, Sequence[Shot]],
+    target: TargetSpec,
+    model: DistortionModel,
+    mode: Mode,
+    image_sizes: Mapping[str, tuple[int, int]],
+    progress: Progress,
+) -> SessionResult:
+    """shots: by camera role, first role first. In reference_plane mode, shots whose name
+    starts with 'ref' show the target lying on the measuring plane; they give the plane and
+    take no part in the intrinsics."""
+    roles = list(shots)
+    if mode in ("stereo", "multi") and len(roles) < 2:
+        raise InvalidInput(f"{mode} calibration needs images of at least 2 cameras")
+    if mode == "stereo" and len(roles) != 2:
+        raise InvalidInput(f"stereo calibration takes 2 cameras, got {len(roles)}")
+    total = sum(len(s) for s in shots.values())
+    done = 0
+    detected: dict[str, dict[str, View]] = {}
+    refused: dict[str, list[RejectedView]] = {}
+    for role in roles:
+        views, rejected, _ = _detect_all(shots[role], target, progress, done, total)
+        done += len(shots[role])
+        detected[role], refused[role] = views, rejected
+    result_cams: dict[str, CameraResult] = {}
+    planes: dict[str, PlanePose] = {}
+    plane_rms: dict[str, float] = {}
+    for k, role in enumerate(roles):
+        progress(0.6 + 0.3 * k / len(roles), f"calibrating camera {role}")
+        views = detected[role]
+        ref_keys = (
+            [key for key, v in views.items() if v.name.lower().startswith(REFERENCE_PREFIX)]
+            if mode == "reference_plane"
+            else []
+        )
+        intrinsic_views = [v for key, v in views.items() if key not in ref_keys]
+        cal = calibrate_mono(intrinsic_views, image_sizes[role], model, refused[role])
+        result_cams[role] = CameraResult(
+            cal,
+            assess(
+                cal,
+                image_sizes[role],
+                [v.image_points for v in intrinsic_views if v.name in cal.views],
+            ),
+        )
+        if mode == "reference_plane":
+            if not ref_keys:
+                raise InvalidInput(
+                    f"reference_plane calibration needs a view of camera '{role}' named "
+                    f"'{REFERENCE_PREFIX}...' showing the target on the measuring plane"
+                )
+            planes[role], plane_rms[role] = reference_plane(
+                views[ref_keys[-1]], cal.intrinsics, target.thickness_mm
+            )
+    stereo: dict[tuple[str, str], StereoCalibration] = {}
+    if len(roles) >= 2 and mode in ("stereo", "multi"):
+        progress(0.9, "calibrating camera pairs")
+        pairs_of = [(roles[0], r) for r in roles[1:]]
+        if len(roles) >= 3:
+            pairs_of.append((roles[1], roles[2]))
+        for a, b in pairs_of:
+            keys = sorted(set(detected[a]) & set(detected[b]))
+            pairs = [(detected[a][k], detected[b][k]) for k in keys]
+            stereo[(a, b)] = calibrate_stereo(
+                pairs, result_cams[a].calibration, result_cams[b].calibration
+            )
+    loop = None
+    if len(roles) >= 3 and mode == "multi":
+        s12, s13, s23 = (
+            stereo[(roles[0], roles[1])],
+            stereo[(roles[0], roles[2])],
+            stereo[(roles[1], roles[2])],
+        )
+        loop = loop_closure(s12.R, s12.t, s23.R, s23.t, s13.R, s13.t)
+    verdict, rules, advice = "good", [], []
+    for role, cam in result_cams.items():
+        verdict = _worse(verdict, cam.quality.verdict)
+        rules.append(f"{role}: {cam.quality.verdict} ({cam.quality.rule})")
+        advice += [f"{role}: {a}" for a in cam.quality.advice]
+    for (a, b), s in stereo.items():
+        level = (
+            "poor"
+            if s.row_error_rms > ROW_ERROR_POOR_PX
+            else "usable"
+            if s.row_error_rms > ROW_ERROR_USABLE_PX
+            else "good"
+        )
+        verdict = _worse(verdict, level)
+        rules.append(f"{a}-{b}: rectified row error {s.row_error_rms:.3f} px ({level})")
+    if loop is not None:
+        level = "usable" if loop[0] > LOOP_USABLE_DEG or loop[1] > LOOP_USABLE_MM else "good"
+        verdict = _worse(verdict, level)
+        rules.append(f"loop closure {loop[0]:.4f} deg, {loop[1]:.3f} mm ({level})")
+        if level != "good":
+            advice.append("pairwise calibrations disagree: add views seen by all cameras")
+    progress(1.0, "done")
+    return SessionResult(
+        result_cams, stereo, loop, planes, plane_rms, verdict, "; ".join(rules), tuple(advice)
+    )

@@ -1,0 +1,191 @@
+"""Stereo calibration of a camera pair, rectification, and how well rows line up after it."""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from measurement.calibration.mono import CRITERIA, MonoCalibration, RejectedView, View
+from measurement.errors import DegenerateFit
+
+PAIR_OUTLIER_FACTOR = 4.0
+PAIR_OUTLIER_FLOOR_PX = 1.0
+
+
+@dataclass(frozen=True)
+class StereoCalibration:
+    """R, t: the second camera's pose in the first one's frame as x2 = R @ x1 + t (mm), i.e.
+    R_c2_c1, t_c2_c1. Rectification R1, R2, P1, P2, Q as OpenCV's stereoRectify gives them.
+    row_error_rms: RMS of y_left - y_right of the calibration points after rectification."""
+
+    R: np.ndarray
+    t: np.ndarray
+    rms: float
+    baseline_mm: float
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    row_error_rms: float
+    pair_rms: dict[str, float]
+    rejected: tuple[RejectedView, ...]
+
+
+def _rectified_rows(
+    views1: Sequence[View],
+    views2: Sequence[View],
+    cal1: MonoCalibration,
+    cal2: MonoCalibration,
+    R1: np.ndarray,
+    R2: np.ndarray,
+    P1: np.ndarray,
+    P2: np.ndarray,
+) -> np.ndarray:
+    dy = []
+    for v1, v2 in zip(views1, views2, strict=True):
+        i1, i2 = cal1.intrinsics, cal2.intrinsics
+        r1 = cv2.undistortPoints(
+            v1.image_points.reshape(-1, 1, 2),
+            i1.camera_matrix,
+            i1.dist_coeffs,
+            None,
+            R1,
+            P1,
+            CRITERIA,
+        )
+        r2 = cv2.undistortPoints(
+            v2.image_points.reshape(-1, 1, 2),
+            i2.camera_matrix,
+            i2.dist_coeffs,
+            None,
+            R2,
+            P2,
+            CRITERIA,
+        )
+        dy.append(r1.reshape(-1, 2)[:, 1] - r2.reshape(-1, 2)[:, 1])
+    return np.concatenate(dy)
+
+
+def _pair_errors(
+    views1: Sequence[View],
+    views2: Sequence[View],
+    cal1: MonoCalibration,
+    cal2: MonoCalibration,
+    F: np.ndarray,
+) -> np.ndarray:
+    """Per pair: RMS distance (px) of the second view's points to their epipolar lines."""
+    out = []
+    for v1, v2 in zip(views1, views2, strict=True):
+        p1 = cv2.undistortPoints(
+            v1.image_points.reshape(-1, 1, 2),
+            cal1.intrinsics.camera_matrix,
+            cal1.intrinsics.dist_coeffs,
+            None,
+            None,
+            cal1.intrinsics.camera_matrix,
+        ).reshape(-1, 2)
+        p2 = cv2.undistortPoints(
+            v2.image_points.reshape(-1, 1, 2),
+            cal2.intrinsics.camera_matrix,
+            cal2.intrinsics.dist_coeffs,
+            None,
+            None,
+            cal2.intrinsics.camera_matrix,
+        ).reshape(-1, 2)
+        lines = cv2.computeCorrespondEpilines(p1.reshape(-1, 1, 2), 1, F).reshape(-1, 3)
+        d = np.abs((lines[:, :2] * p2).sum(axis=1) + lines[:, 2])
+        out.append(float(np.sqrt(np.mean(d**2))))
+    return np.array(out)
+
+
+def calibrate_stereo(
+    pairs: Sequence[tuple[View, View]], cal1: MonoCalibration, cal2: MonoCalibration
+) -> StereoCalibration:
+    """Extrinsics between two calibrated cameras from views of the target seen by both.
+
+    Intrinsics stay fixed (each camera's own calibration is better conditioned). Pairs whose
+    epipolar error is far above the others' (a mixed-up image order, a moved target) are
+    rejected with the reason and the pair solved again.
+    """
+    kept = list(pairs)
+    rejected: list[RejectedView] = []
+    i1, i2 = cal1.intrinsics, cal2.intrinsics
+    size = (i1.width, i1.height)
+    while True:
+        if len(kept) < 3:
+            raise DegenerateFit(f"only {len(kept)} usable view pairs (at least 3 needed)")
+        v1 = [a for a, _ in kept]
+        v2 = [b for _, b in kept]
+        rms, _, _, _, _, R, t, _, F = cv2.stereoCalibrate(
+            [v.object_points.astype(np.float32) for v in v1],
+            [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v1],
+            [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v2],
+            i1.camera_matrix,
+            i1.dist_coeffs,
+            i2.camera_matrix,
+            i2.dist_coeffs,
+            size,
+            flags=cv2.CALIB_FIX_INTRINSIC,
+            criteria=CRITERIA,
+        )
+        errors = _pair_errors(v1, v2, cal1, cal2, F)
+        worst = int(np.argmax(errors))
+        limit = max(PAIR_OUTLIER_FACTOR * float(np.median(errors)), PAIR_OUTLIER_FLOOR_PX)
+        if errors[worst] <= limit or len(kept) <= 3:
+            break
+        rejected.append(
+            RejectedView(
+                f"{v1[worst].name}+{v2[worst].name}",
+                "pair_mismatch",
+                f"epipolar error {errors[worst]:.2f} px against a median of "
+                f"{np.median(errors):.2f} px: the two images do not show the same target pose "
+                "(check the pairing of file names or order)",
+            )
+        )
+        del kept[worst]
+    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
+        i1.camera_matrix,
+        i1.dist_coeffs,
+        i2.camera_matrix,
+        i2.dist_coeffs,
+        size,
+        R,
+        t,
+        flags=cv2.CALIB_ZERO_DISPARITY,
+        alpha=0,
+    )
+    dy = _rectified_rows(v1, v2, cal1, cal2, R1, R2, P1, P2)
+    return StereoCalibration(
+        R,
+        t.ravel(),
+        float(rms),
+        float(np.linalg.norm(t)),
+        R1,
+        R2,
+        P1,
+        P2,
+        Q,
+        float(np.sqrt(np.mean(dy**2))),
+        {f"{a.name}+{b.name}": float(e) for (a, b), e in zip(kept, errors, strict=True)},
+        tuple(rejected),
+    )
+
+
+def loop_closure(
+    R12: np.ndarray,
+    t12: np.ndarray,
+    R23: np.ndarray,
+    t23: np.ndarray,
+    R13: np.ndarray,
+    t13: np.ndarray,
+) -> tuple[float, float]:
+    """Consistency of three pairwise calibrations (x_b = R_ab x_a + t_ab): the chained
+    c1 -> c2 -> c3 transform against the direct c1 -> c3 one, as (rotation deg, translation
+    mm) of their difference (paper 003's H3^1 ~ H2^1 H3^2 check)."""
+    R_chain = R23 @ R12
+    t_chain = R23 @ t12 + t23
+    dR = R_chain @ R13.T
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
+    return angle, float(np.linalg.norm(t_chain - t13))
