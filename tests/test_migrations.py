@@ -54,11 +54,39 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
             ),
             {"r": rig_id},
         )
+        c.execute(
+            text(
+                "INSERT INTO recipes (name, version, description, pipeline, pipeline_version, "
+                "params, created_at) VALUES ('r', 1, '', 'circle_gauge', '1.0', '{}', "
+                "CURRENT_TIMESTAMP)"
+            )
+        )
+        recipe_id = c.execute(text("SELECT id FROM recipes")).scalar_one()
+        c.execute(
+            text(
+                "INSERT INTO jobs (kind, recipe_id, rig_id, status, progress, stage, attempts, "
+                "cancel_requested, requester, webhook_attempts, created_at) VALUES "
+                "('measurement', :rec, :rig, 'succeeded', 1.0, 'done', 1, false, 'mes', 0, "
+                "CURRENT_TIMESTAMP)"
+            ),
+            {"rec": recipe_id, "rig": rig_id},
+        )
+        job_id = c.execute(text("SELECT id FROM jobs")).scalar_one()
+        c.execute(
+            text(
+                "INSERT INTO feature_results (job_id, name, unit, measured, details) "
+                "VALUES (:j, 'diameter', 'mm', 16.01, '{}')"
+            ),
+            {"j": job_id},
+        )
     upgrade(database_url)
     upgrade(database_url)  # every start runs it again
     with engine.connect() as c:
         assert c.execute(text("SELECT count(*) FROM rigs WHERE name = 'kept'")).scalar() == 1
         assert c.execute(text("SELECT count(*) FROM cameras")).scalar() == 1
+        # the jobs table is rebuilt by a batch migration on SQLite: children must survive
+        assert c.execute(text("SELECT requester FROM jobs")).scalar() == "mes"
+        assert c.execute(text("SELECT measured FROM feature_results")).scalar() == 16.01
     engine.dispose()
 
 

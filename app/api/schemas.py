@@ -72,22 +72,40 @@ class CalibrationResult(BaseModel):
     reference_planes: dict[str, PlaneCalibration] = {}
 
 
-class TargetSpec(BaseModel):
-    kind: Literal["chessboard", "circles", "asymmetric_circles", "charuco", "unknown"] = "unknown"
-    rows: int | None = Field(None, gt=0)
-    cols: int | None = Field(None, gt=0)
-    pitch_mm: float | None = Field(None, gt=0)
+CameraModelName = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]
+CalibrationMode = Literal["mono", "stereo", "multi", "reference_plane"]
+
+
+class TargetIn(BaseModel):
+    """cols x rows inner corners (chessboard) or dots (grids), OpenCV's patternSize order."""
+
+    kind: Literal["chessboard", "circles", "asymmetric_circles"] = "chessboard"
+    cols: int = Field(9, ge=2, le=100)
+    rows: int = Field(6, ge=2, le=100)
+    pitch_mm: float = Field(25.0, gt=0)
     thickness_mm: float = Field(0.0, ge=0)
+    dot_radius_mm: float | None = Field(None, gt=0)
 
 
-class CalibrationImport(BaseModel):
+class CalibrationIn(BaseModel):
     rig_id: int
     name: str = Field(min_length=1, max_length=200)
-    mode: Literal["mono", "stereo", "multi", "reference_plane"] = "mono"
-    camera_model: Literal["pinhole", "rational", "fisheye"] = "pinhole"
-    target: TargetSpec = TargetSpec()
+    mode: CalibrationMode = "mono"
+    camera_model: CameraModelName = "pinhole_k3"
+    target: TargetIn = TargetIn()
+
+
+class CalibrationImport(CalibrationIn):
     result: CalibrationResult
     activate: bool = False
+
+
+class CalibrationViewOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    index: int
+    camera_role: str
+    filename: str
+    blob_sha256: str
 
 
 class CalibrationOut(BaseModel):
@@ -105,6 +123,8 @@ class CalibrationOut(BaseModel):
     created_at: datetime
     result: dict[str, Any] | None
     quality: dict[str, Any] | None
+    views: list[CalibrationViewOut] = []
+    last_job: dict[str, Any] | None = None
 
 
 class FeatureIn(BaseModel):
@@ -240,10 +260,10 @@ class JobOut(BaseModel):
     verdict: str | None
     error: str | None
     error_code: str | None
-    recipe_id: int
-    recipe_name: str
-    recipe_version: int
-    pipeline: str
+    recipe_id: int | None
+    recipe_name: str | None
+    recipe_version: int | None
+    pipeline: str | None
     pipeline_version: str | None
     rig_id: int
     calibration_id: int | None

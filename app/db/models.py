@@ -198,8 +198,9 @@ class Job(Base):
         Index("ix_jobs_created_at", "created_at"),
     )
     id: Mapped[int] = mapped_column(primary_key=True)
-    kind: Mapped[str] = mapped_column(String(16), default="measurement")
-    recipe_id: Mapped[int] = mapped_column(
+    kind: Mapped[str] = mapped_column(String(16), default="measurement")  # | calibration
+    # measurement jobs run a recipe; calibration jobs compute the session in calibration_id
+    recipe_id: Mapped[int | None] = mapped_column(
         ForeignKey("recipes.id", ondelete="RESTRICT"), index=True
     )
     rig_id: Mapped[int] = mapped_column(ForeignKey("rigs.id", ondelete="RESTRICT"))
@@ -242,7 +243,7 @@ class Job(Base):
     artifacts: Mapped[list["Artifact"]] = relationship(
         order_by="Artifact.id", cascade="all, delete-orphan"
     )
-    recipe: Mapped[Recipe] = relationship()
+    recipe: Mapped[Recipe | None] = relationship()
 
 
 class JobInput(Base):

@@ -1,15 +1,18 @@
 """Calibration sessions: import, activation, and conversion for the pipelines."""
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from app.db.models import CalibrationSession, Rig
+from app.db.models import CalibrationSession, CalibrationView, Job, Rig
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.rigs import get_rig
 from measurement.camera import Calibration, CameraIntrinsics, PlanePose
+
+MIN_VIEWS_TO_RUN = 4
 
 
 def to_measurement(result: dict[str, Any]) -> Calibration:
@@ -169,3 +172,123 @@ def resolve_for_job(
             "missing_calibration",
         )
     return cal
+
+
+def create_session(
+    session: Session,
+    *,
+    rig_id: int,
+    name: str,
+    mode: str,
+    camera_model: str,
+    target: dict[str, Any],
+) -> CalibrationSession:
+    """A draft session, to which views are added before it is run."""
+    rig = get_rig(session, rig_id)
+    if mode in ("stereo", "multi") and len(rig.cameras) < 2:
+        raise Unprocessable(
+            f"{mode} calibration needs a rig with 2 or more cameras; "
+            f"'{rig.name}' has {len(rig.cameras)}",
+            "rig_too_small",
+        )
+    cal = CalibrationSession(
+        rig_id=rig_id,
+        name=name,
+        mode=mode,
+        camera_model=camera_model,
+        target=target,
+        source="computed",
+        status="draft",
+    )
+    session.add(cal)
+    session.flush()
+    return cal
+
+
+def role_of(filename: str, roles: list[str]) -> str | None:
+    """The camera role a file name starts with (left03.png -> left), longest role first."""
+    stem = Path(filename).stem.lower()
+    for role in sorted(roles, key=len, reverse=True):
+        if stem.startswith(role.lower()):
+            return role
+    return None
+
+
+def view_key(filename: str, role: str, index_in_role: int) -> str:
+    """What pairs views across cameras: the file name without its role prefix
+    (left03.png and right03.png share '03'), or the upload order when the name has none."""
+    stem = Path(filename).stem
+    if stem.lower().startswith(role.lower()):
+        rest = stem[len(role) :].strip("_-. ")
+        if rest:
+            return rest
+    return f"#{index_in_role}"
+
+
+def add_views(
+    session: Session,
+    cal: CalibrationSession,
+    images: list[tuple[str, str]],
+    roles: list[str] | None,
+) -> list[CalibrationView]:
+    """images: (file name, blob hash). roles: one per image, or None to read the role from
+    each file name's prefix (a one-camera rig needs neither)."""
+    if cal.status != "draft":
+        raise Conflict(
+            f"calibration {cal.id} is {cal.status}; views can only be added to a "
+            "draft (create a new session to recalibrate)",
+            "calibration_not_draft",
+        )
+    rig_roles = [c.role for c in get_rig(session, cal.rig_id).cameras]
+    if roles is not None and len(roles) != len(images):
+        raise Unprocessable(f"got {len(roles)} roles for {len(images)} images", "roles_mismatch")
+    start = len(cal.views)
+    added = []
+    for k, (filename, sha) in enumerate(images):
+        role = (
+            roles[k]
+            if roles is not None
+            else (rig_roles[0] if len(rig_roles) == 1 else role_of(filename, rig_roles))
+        )
+        if role is None or role not in rig_roles:
+            raise Unprocessable(
+                f"cannot tell which camera took '{filename}': name files after the camera "
+                f"role ({', '.join(rig_roles)}), e.g. '{rig_roles[0]}01.png', or send roles",
+                "unknown_camera_role",
+            )
+        view = CalibrationView(
+            index=start + k, camera_role=role, filename=filename, blob_sha256=sha
+        )
+        cal.views.append(view)
+        added.append(view)
+    session.flush()
+    return added
+
+
+def start_run(session: Session, cal: CalibrationSession) -> Job:
+    """Queue the job that computes ``cal`` (the caller commits, then dispatches)."""
+    if cal.status not in ("draft", "failed"):
+        raise Conflict(
+            f"calibration {cal.id} is {cal.status}; only a draft or failed session can be run",
+            "calibration_not_draft",
+        )
+    if len(cal.views) < MIN_VIEWS_TO_RUN:
+        raise Unprocessable(
+            f"calibration {cal.id} has {len(cal.views)} views; upload at "
+            f"least {MIN_VIEWS_TO_RUN} per camera first",
+            "too_few_views",
+        )
+    cal.status = "queued"
+    job = Job(kind="calibration", rig_id=cal.rig_id, calibration_id=cal.id)
+    session.add(job)
+    session.flush()
+    return job
+
+
+def latest_job(session: Session, calibration_id: int) -> Job | None:
+    return session.scalar(
+        select(Job)
+        .where(Job.kind == "calibration", Job.calibration_id == calibration_id)
+        .order_by(Job.id.desc())
+        .limit(1)
+    )

@@ -1,17 +1,18 @@
 """run_job(job_id): the one function every dispatch backend runs in a worker process.
 
-load the job -> claim it -> decode inputs -> run the pipeline (progress, heartbeat, cancel)
--> write results, artifacts and the final status in one guarded transaction -> webhook.
+load the job -> claim it -> do the work (a measurement pipeline, or a calibration session)
+with progress, heartbeat and cancel -> write its rows and the final status in one guarded
+transaction -> webhook.
 """
 
 import logging
 import math
 import threading
 import time
-from typing import Any
 
 import cv2
-from sqlalchemy import update
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
 
 from app.context import Context
 from app.db.models import Artifact, FeatureResult, Job, RecipeFeature
@@ -22,11 +23,13 @@ from app.services.recipes import validate_params
 from app.services.uploads import record_blob
 from app.settings import Settings
 from app.worker import lifecycle
+from app.worker.calibration_runner import calibrate
 from app.worker.lifecycle import Claim
+from app.worker.outcome import Outcome
 from app.worker.webhooks import deliver_webhook
 from measurement.errors import MeasurementError
 from measurement.pipelines import get_pipeline
-from measurement.pipelines.base import InputImage, MeasuredFeature, PipelineResult
+from measurement.pipelines.base import InputImage, MeasuredFeature, Progress
 from measurement.tolerance import Tolerance, judge
 
 log = logging.getLogger(__name__)
@@ -83,11 +86,29 @@ def _heartbeat(ctx: Context, claim: Claim, stop: threading.Event) -> None:
             log.exception("heartbeat for job %s failed", claim.job_id)
 
 
+def progress_reporter(ctx: Context, claim: Claim) -> Progress:
+    """Throttled progress into the job row; raises JobCancelled when cancel was asked for."""
+    last = 0.0
+
+    def progress(fraction: float, stage: str) -> None:
+        nonlocal last
+        now = time.monotonic()
+        if now - last < PROGRESS_INTERVAL_S and fraction < 1.0:
+            return
+        last = now
+        if lifecycle.report_progress(ctx.db, claim, fraction, stage):
+            raise JobCancelled()
+
+    return progress
+
+
 def _execute(ctx: Context, claim: Claim) -> str:
     try:
-        result, features, pipeline_version = _run_pipeline(ctx, claim)
-        stored = _store_results(ctx, claim, result, features, pipeline_version)
-        return "succeeded" if stored else "lost"
+        with ctx.db.session() as s:
+            kind = s.scalar(select(Job.kind).where(Job.id == claim.job_id))
+        work = calibrate if kind == "calibration" else measure
+        outcome = work(ctx, claim, progress_reporter(ctx, claim))
+        return "succeeded" if _finish(ctx, claim, outcome) else "lost"
     except lifecycle.ClaimLost:
         log.warning("job %s was taken over by another runner; dropping this attempt", claim.job_id)
         return "lost"
@@ -109,10 +130,35 @@ def _execute(ctx: Context, claim: Claim) -> str:
         return "failed" if ok else "lost"
 
 
-def _run_pipeline(ctx: Context, claim: Claim) -> tuple[PipelineResult, list[FeatureResult], str]:
+def _finish(ctx: Context, claim: Claim, outcome: Outcome) -> bool:
+    with ctx.db.transaction() as s:
+        done = s.execute(
+            update(Job)
+            .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
+            .values(
+                **lifecycle.ended(
+                    "succeeded",
+                    progress=1.0,
+                    stage="done",
+                    error=None,
+                    error_code=None,
+                    **outcome.values,
+                )
+            )
+        ).rowcount
+        if done != 1:
+            return False
+        outcome.write(s)
+    return True
+
+
+def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
+    """Run the job's recipe pipeline; judge each feature against the recipe's tolerance."""
     with ctx.db.session() as s:
         job = get_job(s, claim.job_id)
         recipe = job.recipe
+        if recipe is None:
+            raise MeasurementError(f"job {job.id} has no recipe")
         pipeline = get_pipeline(recipe.pipeline)
         params = validate_params(pipeline, recipe.params)
         specs = {f.name: f for f in recipe.features}
@@ -124,24 +170,45 @@ def _run_pipeline(ctx: Context, claim: Claim) -> tuple[PipelineResult, list[Feat
         InputImage(role, name, load_pixels(ctx.blobs.path(sha)), station)
         for role, name, station, sha in inputs
     ]
-    last = 0.0
-
-    def progress(fraction: float, stage: str) -> None:
-        nonlocal last
-        now = time.monotonic()
-        if now - last < PROGRESS_INTERVAL_S and fraction < 1.0:
-            return
-        last = now
-        if lifecycle.report_progress(ctx.db, claim, fraction, stage):
-            raise JobCancelled()
-
     progress(0.0, "loaded")
     result = pipeline.run(images, calibration, params, progress)
-    rows = [feature_row(f, specs.get(f.name)) for f in result.features]
-    missing = set(specs) - {r.name for r in rows}
+    features = [feature_row(f, specs.get(f.name)) for f in result.features]
+    missing = set(specs) - {r.name for r in features}
     if missing:
         raise MeasurementError(f"the pipeline did not measure {sorted(missing)}")
-    return result, rows, pipeline.version
+    artifacts = []
+    for overlay in result.overlays:
+        ok, png = cv2.imencode(".png", overlay.image)
+        if not ok:
+            raise RuntimeError(f"could not encode overlay {overlay.name}")
+        artifacts.append((overlay.name, ctx.blobs.put_bytes(png.tobytes()), len(png)))
+    toleranced = [f.passed for f in features if f.passed is not None]
+    verdict = None if not toleranced else ("pass" if all(toleranced) else "fail")
+
+    def write(s: Session) -> None:
+        for name, sha, size in artifacts:
+            record_blob(s, sha256=sha, size=size, media_type="image/png")
+            s.add(
+                Artifact(
+                    job_id=claim.job_id,
+                    kind="overlay",
+                    name=name,
+                    media_type="image/png",
+                    blob_sha256=sha,
+                )
+            )
+        for f in features:
+            f.job_id = claim.job_id
+            s.add(f)
+
+    return Outcome(
+        {
+            "verdict": verdict,
+            "pipeline_version": pipeline.version,
+            "stage_ms": {k: float(v) for k, v in result.stage_ms.items()},
+        },
+        write,
+    )
 
 
 def _json_safe(value: object) -> float | str:
@@ -168,63 +235,3 @@ def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult
         row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
         row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
     return row
-
-
-def _store_results(
-    ctx: Context,
-    claim: Claim,
-    result: PipelineResult,
-    features: list[FeatureResult],
-    pipeline_version: str,
-) -> bool:
-    artifacts: list[dict[str, Any]] = []
-    for overlay in result.overlays:
-        ok, png = cv2.imencode(".png", overlay.image)
-        if not ok:
-            raise RuntimeError(f"could not encode overlay {overlay.name}")
-        sha = ctx.blobs.put_bytes(png.tobytes())
-        artifacts.append(
-            {
-                "kind": "overlay",
-                "name": overlay.name,
-                "media_type": "image/png",
-                "blob_sha256": sha,
-                "size": len(png),
-            }
-        )
-    toleranced = [f.passed for f in features if f.passed is not None]
-    verdict = None if not toleranced else ("pass" if all(toleranced) else "fail")
-    with ctx.db.transaction() as s:
-        done = s.execute(
-            update(Job)
-            .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
-            .values(
-                **lifecycle.ended(
-                    "succeeded",
-                    progress=1.0,
-                    stage="done",
-                    verdict=verdict,
-                    stage_ms={k: float(v) for k, v in result.stage_ms.items()},
-                    pipeline_version=pipeline_version,
-                    error=None,
-                    error_code=None,
-                )
-            )
-        ).rowcount
-        if done != 1:
-            return False
-        for a in artifacts:
-            record_blob(s, sha256=a["blob_sha256"], size=a["size"], media_type=a["media_type"])
-            s.add(
-                Artifact(
-                    job_id=claim.job_id,
-                    kind=a["kind"],
-                    name=a["name"],
-                    media_type=a["media_type"],
-                    blob_sha256=a["blob_sha256"],
-                )
-            )
-        for f in features:
-            f.job_id = claim.job_id
-            s.add(f)
-    return True

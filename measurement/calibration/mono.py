@@ -136,8 +136,11 @@ def calibrate_mono(
     out = list(rejected)
     while True:
         if len(kept) < MIN_VIEWS:
+            why = "; ".join(f"{r.name}: {r.detail}" for r in out[:4])
+            more = f" (and {len(out) - 4} more)" if len(out) > 4 else ""
             raise DegenerateFit(
-                f"only {len(kept)} usable views (at least {MIN_VIEWS} needed): add views"
+                f"only {len(kept)} usable views (at least {MIN_VIEWS} needed)"
+                + (f"; rejected {why}{more}" if out else ": add views")
             )
         cal = _solve(kept, image_size, model)
         rms = np.array(cal.view_rms)

@@ -1,10 +1,97 @@
-from fastapi import APIRouter, status
+import json
+from typing import Annotated, Literal
 
-from app.api.deps import CtxDep, SessionDep
-from app.api.schemas import CalibrationImport, CalibrationOut
+from fastapi import APIRouter, File, Form, UploadFile, status
+from fastapi.responses import Response
+from sqlalchemy.orm import Session
+
+from app.api.deps import CtxDep, SessionDep, SupervisorDep
+from app.api.schemas import CalibrationImport, CalibrationIn, CalibrationOut
+from app.calibration_files import from_yaml, to_yaml
+from app.db.models import CalibrationSession
+from app.errors import Conflict, Unprocessable
 from app.services import calibrations
+from app.services.rigs import get_rig
+from app.services.uploads import record_image, store_image_file
 
 router = APIRouter(prefix="/calibrations", tags=["calibrations"])
+
+
+def calibration_out(s: Session, cal: CalibrationSession) -> CalibrationOut:
+    job = calibrations.latest_job(s, cal.id)
+    last = (
+        None
+        if job is None
+        else {
+            "id": job.id,
+            "status": job.status,
+            "progress": job.progress,
+            "stage": job.stage,
+            "error": job.error,
+        }
+    )
+    return CalibrationOut.model_validate(cal).model_copy(update={"last_job": last})
+
+
+@router.post("", status_code=status.HTTP_201_CREATED)
+def create_calibration(body: CalibrationIn, ctx: CtxDep) -> CalibrationOut:
+    """A draft session for a rig: target and camera model; then upload views and run it."""
+    with ctx.db.transaction() as s:
+        cal = calibrations.create_session(
+            s,
+            rig_id=body.rig_id,
+            name=body.name,
+            mode=body.mode,
+            camera_model=body.camera_model,
+            target=body.target.model_dump(),
+        )
+        return calibration_out(s, cal)
+
+
+@router.post("/{calibration_id}/views", status_code=status.HTTP_201_CREATED)
+def upload_views(
+    calibration_id: int,
+    ctx: CtxDep,
+    images: Annotated[list[UploadFile], File(description="Target images")],
+    roles: Annotated[
+        list[str] | None,
+        Form(
+            description="Camera role per image; default: from the file name's prefix "
+            "(left03.png, right03.png are one stereo view)"
+        ),
+    ] = None,
+) -> CalibrationOut:
+    stored = [
+        store_image_file(ctx.blobs, ctx.settings, f.file, f.filename or f"view{k}")
+        for k, f in enumerate(images)
+    ]
+    with ctx.db.transaction() as s:
+        for img in stored:
+            record_image(s, img)
+        cal = calibrations.get_calibration(s, calibration_id)
+        cameras = {c.role: c for c in get_rig(s, cal.rig_id).cameras}
+        views = calibrations.add_views(s, cal, [(i.filename, i.sha256) for i in stored], roles)
+        for v, img in zip(views, stored, strict=True):
+            cam = cameras[v.camera_role]
+            if (img.info.width, img.info.height) != (cam.width, cam.height):
+                raise Unprocessable(
+                    f"'{img.filename}' is {img.info.width}x{img.info.height} pixels but "
+                    f"camera '{cam.role}' is {cam.width}x{cam.height}",
+                    "image_size_mismatch",
+                )
+        return calibration_out(s, cal)
+
+
+@router.post("/{calibration_id}/run", status_code=status.HTTP_202_ACCEPTED)
+def run_calibration(calibration_id: int, ctx: CtxDep, supervisor: SupervisorDep) -> CalibrationOut:
+    """Compute the session as a job; follow it in ``last_job`` (or /api/v1/jobs/{id})."""
+    with ctx.db.transaction() as s:
+        job = calibrations.start_run(s, calibrations.get_calibration(s, calibration_id))
+        job_id = job.id
+    if supervisor is not None:
+        supervisor.dispatcher.submit(job_id)
+    with ctx.db.session() as s:
+        return calibration_out(s, calibrations.get_calibration(s, calibration_id))
 
 
 @router.post("/import", status_code=status.HTTP_201_CREATED)
@@ -21,23 +108,70 @@ def import_calibration(body: CalibrationImport, ctx: CtxDep) -> CalibrationOut:
             result=body.result.model_dump(),
             activate=body.activate,
         )
-        return CalibrationOut.model_validate(cal)
+        return calibration_out(s, cal)
+
+
+@router.post("/import-yaml", status_code=status.HTTP_201_CREATED)
+def import_calibration_yaml(
+    ctx: CtxDep,
+    rig_id: Annotated[int, Form()],
+    name: Annotated[str, Form(min_length=1, max_length=200)],
+    file: Annotated[UploadFile, File(description="OpenCV FileStorage YAML")],
+    activate: Annotated[bool, Form()] = False,
+) -> CalibrationOut:
+    """Import OpenCV FileStorage YAML (camera_matrix, distortion_coefficients, image_width,
+    image_height; role-prefixed for several cameras)."""
+    text = file.file.read(1_000_000).decode("utf-8", errors="replace")
+    with ctx.db.transaction() as s:
+        roles = [c.role for c in get_rig(s, rig_id).cameras]
+        try:
+            result = from_yaml(text, roles)
+        except ValueError as exc:
+            raise Unprocessable(f"'{file.filename}': {exc}", "invalid_calibration") from exc
+        cal = calibrations.import_calibration(
+            s,
+            rig_id=rig_id,
+            name=name,
+            mode="mono" if len(roles) == 1 else "multi",
+            camera_model=next(iter(result["cameras"].values()))["model"],
+            target={},
+            result=result,
+            activate=activate,
+        )
+        return calibration_out(s, cal)
 
 
 @router.get("")
 def list_calibrations(session: SessionDep, rig_id: int | None = None) -> list[CalibrationOut]:
-    return [
-        CalibrationOut.model_validate(c) for c in calibrations.list_calibrations(session, rig_id)
-    ]
+    return [calibration_out(session, c) for c in calibrations.list_calibrations(session, rig_id)]
 
 
 @router.get("/{calibration_id}")
 def get_calibration(calibration_id: int, session: SessionDep) -> CalibrationOut:
-    return CalibrationOut.model_validate(calibrations.get_calibration(session, calibration_id))
+    return calibration_out(session, calibrations.get_calibration(session, calibration_id))
+
+
+@router.get("/{calibration_id}/export")
+def export_calibration(
+    calibration_id: int, session: SessionDep, format: Literal["yaml", "json"] = "yaml"
+) -> Response:
+    """The result as OpenCV FileStorage YAML or as JSON (the stored result)."""
+    cal = calibrations.get_calibration(session, calibration_id)
+    if cal.result is None:
+        raise Conflict(
+            f"calibration {cal.id} is {cal.status}: it has no result yet", "calibration_not_ready"
+        )
+    name = f"calibration-{cal.id}.{'yml' if format == 'yaml' else 'json'}"
+    body = to_yaml(cal.result) if format == "yaml" else json.dumps(cal.result, indent=1)
+    return Response(
+        body,
+        media_type="application/x-yaml" if format == "yaml" else "application/json",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.post("/{calibration_id}/activate")
 def activate_calibration(calibration_id: int, ctx: CtxDep) -> CalibrationOut:
     """Make this the rig's active calibration: jobs use it unless they name another."""
     with ctx.db.transaction() as s:
-        return CalibrationOut.model_validate(calibrations.activate_calibration(s, calibration_id))
+        return calibration_out(s, calibrations.activate_calibration(s, calibration_id))

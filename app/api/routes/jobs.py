@@ -45,6 +45,8 @@ def _job_fields(job: Job) -> dict[str, object]:
         for name in JobOut.model_fields
         if name not in ("recipe_name", "recipe_version", "pipeline")
     }
+    if job.recipe is None:  # a calibration job
+        return fields | {"recipe_name": None, "recipe_version": None, "pipeline": None}
     return fields | {
         "recipe_name": job.recipe.name,
         "recipe_version": job.recipe.version,

@@ -1,0 +1,138 @@
+"""Calibration jobs: run a calibration session on its stored views and store the result and
+the quality report on the session."""
+
+from typing import Any
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session
+
+from app.context import Context
+from app.db.models import CalibrationSession
+from app.images import load_pixels
+from app.services.calibrations import from_measurement, get_calibration, view_key
+from app.services.jobs import get_job
+from app.services.rigs import get_rig
+from app.worker.lifecycle import Claim
+from app.worker.outcome import Outcome
+from measurement.calibration.session import SessionResult, Shot, run_session
+from measurement.calibration.target import TargetSpec
+from measurement.camera import Calibration
+from measurement.errors import MeasurementError
+from measurement.pipelines.base import Progress
+
+
+def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
+    with ctx.db.session() as s:
+        job = get_job(s, claim.job_id)
+        cal = get_calibration(s, job.calibration_id or 0)
+        cal_id, mode, model = cal.id, cal.mode, cal.camera_model
+        target = TargetSpec(**cal.target)
+        cameras = get_rig(s, cal.rig_id).cameras
+        sizes = {c.role: (c.width, c.height) for c in cameras}
+        views = [(v.camera_role, v.filename, v.blob_sha256) for v in cal.views]
+    _set_status(ctx, cal_id, "running")
+    shots: dict[str, list[Shot]] = {}
+    for role in sizes:  # the rig's camera order: the first camera is the reference
+        mine = [(name, sha) for r, name, sha in views if r == role]
+        if mine:
+            shots[role] = [
+                Shot(view_key(name, role, k), name, load_pixels(ctx.blobs.path(sha)))
+                for k, (name, sha) in enumerate(mine)
+            ]
+    try:
+        result = run_session(shots, target, model, mode, sizes, progress)  # type: ignore[arg-type]
+    except MeasurementError:
+        _set_status(ctx, cal_id, "failed")
+        raise
+    except BaseException:
+        _set_status(ctx, cal_id, "draft")  # cancelled or interrupted: it can be run again
+        raise
+    stored, quality = result_json(result), quality_json(result)
+
+    def write(s: Session) -> None:
+        s.execute(
+            update(CalibrationSession)
+            .where(CalibrationSession.id == cal_id)
+            .values(status="succeeded", result=stored, quality=quality, verdict=result.verdict)
+        )
+
+    return Outcome({}, write)
+
+
+def _set_status(ctx: Context, cal_id: int, status: str) -> None:
+    with ctx.db.transaction() as s:
+        s.execute(
+            update(CalibrationSession).where(CalibrationSession.id == cal_id).values(status=status)
+        )
+
+
+def result_json(r: SessionResult) -> dict[str, Any]:
+    """The stored result: cameras and reference planes (what measurement jobs use), plus each
+    further camera's pose in the first camera's frame and stereo rectification."""
+    cal = Calibration(
+        {role: c.calibration.intrinsics for role, c in r.cameras.items()}, r.reference_planes
+    )
+    out = from_measurement(cal)
+    out["extrinsics"] = {
+        b: {"reference": a, "R_cam_ref": s.R.tolist(), "t_cam_ref": s.t.tolist()}
+        for (a, b), s in r.stereo.items()
+        if a == next(iter(r.cameras))
+    }
+    out["stereo"] = {
+        f"{a}-{b}": {
+            "R": s.R.tolist(),
+            "t": s.t.tolist(),
+            "baseline_mm": s.baseline_mm,
+            "R1": s.R1.tolist(),
+            "R2": s.R2.tolist(),
+            "P1": s.P1.tolist(),
+            "P2": s.P2.tolist(),
+            "Q": s.Q.tolist(),
+        }
+        for (a, b), s in r.stereo.items()
+    }
+    return out
+
+
+def quality_json(r: SessionResult) -> dict[str, Any]:
+    cameras = {}
+    for role, c in r.cameras.items():
+        q, cal = c.quality, c.calibration
+        cameras[role] = {
+            "verdict": q.verdict,
+            "rule": q.rule,
+            "advice": list(q.advice),
+            "rms_px": q.rms,
+            "view_rms_px": q.view_rms,
+            "tilt_deg": q.tilt_deg,
+            "coverage": q.coverage,
+            "coverage_grid": q.coverage_grid.tolist(),
+            "std": q.std,
+            "rejected": [{"view": v, "reason": why, "detail": d} for v, why, d in q.rejected],
+            "residuals_px": {
+                v: res.tolist() for v, res in zip(cal.views, cal.residuals, strict=True)
+            },
+        }
+    stereo = {
+        f"{a}-{b}": {
+            "rms_px": s.rms,
+            "baseline_mm": s.baseline_mm,
+            "row_error_rms_px": s.row_error_rms,
+            "pair_rms_px": s.pair_rms,
+            "rejected": [
+                {"view": v.name, "reason": v.reason, "detail": v.detail} for v in s.rejected
+            ],
+        }
+        for (a, b), s in r.stereo.items()
+    }
+    out: dict[str, Any] = {
+        "verdict": r.verdict,
+        "rule": r.rule,
+        "advice": list(r.advice),
+        "cameras": cameras,
+        "stereo": stereo,
+        "reference_plane_rms_px": r.reference_rms,
+    }
+    if r.loop is not None:
+        out["loop_closure"] = {"rotation_deg": r.loop[0], "translation_mm": r.loop[1]}
+    return out
