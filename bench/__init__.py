@@ -1,1 +1,1 @@
-"""Benchmarks that print tables: `python -m bench render`, `python -m bench circle`."""
+"""Benchmarks that print tables: `python -m bench render|circle|calibration`."""

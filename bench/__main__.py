@@ -1,16 +1,18 @@
-"""python -m bench {render,circle} [--quick]"""
+"""python -m bench {render,circle,calibration} [--quick]"""
 
 import argparse
 
-from bench import circle, render
+from bench import calibration, circle, render
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m bench")
-    parser.add_argument("which", choices=["render", "circle"])
+    parser.add_argument("which", choices=["render", "circle", "calibration"])
     parser.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
     args = parser.parse_args()
-    {"render": render.main, "circle": circle.main}[args.which](args.quick)
+    {"render": render.main, "circle": circle.main, "calibration": calibration.main}[args.which](
+        args.quick
+    )
 
 
 main()

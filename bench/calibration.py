@@ -1,0 +1,137 @@
+"""Calibration accuracy against rendered truth (several seeds) and OpenCV's real sample."""
+
+import glob
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from measurement.calibration.detect import detect_target
+from measurement.calibration.mono import View, calibrate_mono
+from measurement.calibration.session import Shot, run_session
+from measurement.calibration.target import TargetSpec
+from measurement.camera import CameraIntrinsics, undistort_points
+from measurement.synthetic.catalog import calibration_rig
+from measurement.synthetic.sensor import SensorModel
+from measurement.synthetic.targets import calibration_views
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv-stereo-chessboard"
+SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+TARGET = TargetSpec()
+
+
+def displacement(cam: CameraIntrinsics, px: np.ndarray) -> np.ndarray:
+    """How far the lens model moves each pixel (N, 2): observed minus ideal pinhole pixel."""
+    xy = undistort_points(px, cam)
+    ideal = xy @ cam.camera_matrix[:2, :2].T + cam.camera_matrix[:2, 2]
+    return px - ideal
+
+
+def synthetic(seeds: int, n_views: int) -> None:
+    print(
+        f"Stereo rig 2 x 1280x960, 8 mm, chessboard 9x6 25 mm, {n_views} views, noise 2, "
+        f"blur 0.8, model k1 k2 p1 p2, {seeds} seeds"
+    )
+    print(
+        f"{'seed':>4} {'cam':>5} {'f err %':>8} {'cx err':>7} {'cy err':>7} {'err/std':>14} "
+        f"{'dist RMS':>8} {'worst':>6} {'RMS':>6} {'RMS/noise':>9}  baseline err %  row err"
+    )
+    for seed in range(seeds):
+        cams = calibration_rig(2)
+        views = calibration_views(
+            TARGET,
+            cams,
+            n_views,
+            SENSOR,
+            np.random.default_rng(seed),
+            tilt_max_deg=50,
+            fill=(0.45, 0.75),
+        )
+        shots = {
+            c.role: [
+                Shot(f"{k:02d}", f"{c.role}{k:02d}", v.frames[c.role]) for k, v in enumerate(views)
+            ]
+            for c in cams
+        }
+        res = run_session(
+            shots,
+            TARGET,
+            "pinhole",
+            "stereo",
+            {c.role: (1280, 960) for c in cams},
+            lambda f, s: None,
+        )
+        s = res.stereo[("left", "right")]
+        for cam in cams:
+            cal = res.cameras[cam.role].calibration
+            K, K0 = cal.intrinsics.camera_matrix, cam.intrinsics.camera_matrix
+            # detection noise from the truth -> the RMS noise alone would explain
+            det = np.concatenate(
+                [
+                    detect_target(v.frames[cam.role], TARGET).points
+                    - np.array(v.truth["image_points"][cam.role])
+                    for v in views
+                ]
+            )
+            n_obs = 2 * det.shape[0]
+            n_par = 8 + 6 * len(views)
+            expected = np.sqrt(2 * np.mean(det**2) * (1 - n_par / n_obs))
+            covered = np.concatenate([np.array(v.truth["image_points"][cam.role]) for v in views])
+            d = displacement(cal.intrinsics, covered) - displacement(cam.intrinsics, covered)
+            dn = np.linalg.norm(d, axis=1)
+            ratios = [
+                abs(K[i, j] - K0[i, j]) / cal.std[n]
+                for n, (i, j) in (("fx", (0, 0)), ("cx", (0, 2)), ("cy", (1, 2)))
+            ]
+            print(
+                f"{seed:4d} {cam.role:>5} {100 * (K[0, 0] / K0[0, 0] - 1):+8.4f} "
+                f"{K[0, 2] - K0[0, 2]:+7.3f} {K[1, 2] - K0[1, 2]:+7.3f} "
+                f"{' '.join(f'{r:4.1f}' for r in ratios):>14} {np.sqrt(np.mean(dn**2)):8.4f} "
+                f"{dn.max():6.3f} {cal.rms:6.4f} {cal.rms / expected:9.2f}  "
+                f"{100 * (s.baseline_mm / 120 - 1):+12.4f} {s.row_error_rms:8.4f}"
+            )
+
+
+def real() -> None:
+    files = sorted(glob.glob(str(REAL / "left*.jpg")))
+    views = [
+        View(Path(f).name, detect_target(cv2.imread(f, 0), TARGET).points, TARGET.object_points())
+        for f in files
+    ]
+    all_views = calibrate_mono(views, (640, 480), "pinhole_k3", reject_outliers=False)
+    cleaned = calibrate_mono(views, (640, 480), "pinhole_k3")
+    print(
+        "\nOpenCV sample, left camera (reference: fx 535.916, cx 342.283, cy 235.571, RMS 0.3926)"
+    )
+    for name, cal in (("all 13 views", all_views), ("outliers rejected", cleaned)):
+        K = cal.intrinsics.camera_matrix
+        rej = ", ".join(r.name for r in cal.rejected) or "none"
+        print(
+            f"  {name:18} fx {K[0, 0]:8.3f} fy {K[1, 1]:8.3f} cx {K[0, 2]:8.3f} "
+            f"cy {K[1, 2]:8.3f} RMS {cal.rms:.4f}  rejected: {rej}"
+        )
+    shots = {
+        side: [
+            Shot(Path(f).stem[-2:], Path(f).name, cv2.imread(f, 0))
+            for f in sorted(glob.glob(str(REAL / f"{side}*.jpg")))
+        ]
+        for side in ("left", "right")
+    }
+    res = run_session(
+        shots,
+        TARGET,
+        "pinhole_k3",
+        "stereo",
+        {"left": (640, 480), "right": (640, 480)},
+        lambda f, s: None,
+    )
+    s = res.stereo[("left", "right")]
+    print(
+        f"  stereo: RMS {s.rms:.3f} px, baseline {s.baseline_mm:.2f} mm, rectified row "
+        f"error {s.row_error_rms:.3f} px, verdict {res.verdict}"
+    )
+
+
+def main(quick: bool) -> None:
+    synthetic(1 if quick else 4, 15 if quick else 20)
+    real()
