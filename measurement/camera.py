@@ -97,6 +97,17 @@ def undistort_points(points_px: np.ndarray, camera: CameraIntrinsics) -> np.ndar
     return out.reshape(-1, 2)
 
 
+def rectify_points(
+    points_px: np.ndarray, camera: CameraIntrinsics, R: np.ndarray, P: np.ndarray
+) -> np.ndarray:
+    """Pixels (N, 2) -> pixels (N, 2) of the rectified image with rotation R (3, 3) and new
+    projection P (3, 4 or 3, 3): the point form of OpenCV's undistortPoints(..., R, P)."""
+    xy = undistort_points(points_px, camera)
+    ray = np.column_stack([xy, np.ones(len(xy))]) @ np.asarray(R).T
+    uvw = ray @ np.asarray(P)[:, :3].T
+    return uvw[:, :2] / uvw[:, 2:3]
+
+
 def project_points(points_cam: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
     """Camera-frame points (N, 3) in mm -> pixels (N, 2), distortion applied."""
     pts = np.ascontiguousarray(points_cam, dtype=np.float64).reshape(-1, 1, 3)

@@ -201,3 +201,25 @@ def test_three_cameras_close_the_loop() -> None:
     assert deg < 0.05 and mm < 0.5
     s13 = res.stereo[("c1", "c3")]
     assert abs(s13.baseline_mm - 120.0) < 0.5
+
+
+def test_fisheye_pair() -> None:
+    """1280 x 960 fisheye pair (measured: f 0.02 %, principal point 0.06 px, baseline
+    0.04 %, rectified rows 0.10 px; at 640 x 480 the boards get too small for this lens)."""
+    cams = calibration_rig(2, fisheye=True)
+    views = calibration_views(
+        TARGET, cams, 16, NOISE, np.random.default_rng(8), tilt_max_deg=45, fill=(0.45, 0.7)
+    )
+    shots = {
+        c.role: [
+            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
+        ]
+        for c in cams
+    }
+    res = run_session(shots, TARGET, "fisheye", "stereo", {c.role: SIZE for c in cams}, no_progress)
+    for cam in cams:
+        intr = res.cameras[cam.role].calibration.intrinsics
+        assert intr.model == "fisheye"
+        assert abs(intr.camera_matrix[0, 0] / cam.intrinsics.camera_matrix[0, 0] - 1) < 1e-3
+    s = res.stereo[("left", "right")]
+    assert abs(s.baseline_mm / 120.0 - 1) < 1e-3 and s.row_error_rms < 0.2

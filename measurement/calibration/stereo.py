@@ -7,7 +7,8 @@ import cv2
 import numpy as np
 
 from measurement.calibration.mono import CRITERIA, MonoCalibration, RejectedView, View
-from measurement.errors import DegenerateFit
+from measurement.camera import CameraIntrinsics, rectify_points, undistort_points
+from measurement.errors import DegenerateFit, InvalidInput
 
 PAIR_OUTLIER_FACTOR = 4.0
 PAIR_OUTLIER_FLOOR_PX = 1.0
@@ -43,28 +44,12 @@ def _rectified_rows(
     P1: np.ndarray,
     P2: np.ndarray,
 ) -> np.ndarray:
+    """y_left - y_right of every calibration point after rectification, px."""
     dy = []
     for v1, v2 in zip(views1, views2, strict=True):
-        i1, i2 = cal1.intrinsics, cal2.intrinsics
-        r1 = cv2.undistortPoints(
-            v1.image_points.reshape(-1, 1, 2),
-            i1.camera_matrix,
-            i1.dist_coeffs,
-            None,
-            R1,
-            P1,
-            CRITERIA,
-        )
-        r2 = cv2.undistortPoints(
-            v2.image_points.reshape(-1, 1, 2),
-            i2.camera_matrix,
-            i2.dist_coeffs,
-            None,
-            R2,
-            P2,
-            CRITERIA,
-        )
-        dy.append(r1.reshape(-1, 2)[:, 1] - r2.reshape(-1, 2)[:, 1])
+        r1 = rectify_points(v1.image_points, cal1.intrinsics, R1, P1)
+        r2 = rectify_points(v2.image_points, cal2.intrinsics, R2, P2)
+        dy.append(r1[:, 1] - r2[:, 1])
     return np.concatenate(dy)
 
 
@@ -73,31 +58,90 @@ def _pair_errors(
     views2: Sequence[View],
     cal1: MonoCalibration,
     cal2: MonoCalibration,
-    F: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
 ) -> np.ndarray:
-    """Per pair: RMS distance (px) of the second view's points to their epipolar lines."""
+    """Per pair: RMS distance (px in the second camera) of its points to the epipolar lines
+    of the first camera's points, from the essential matrix on ideal normalised points."""
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    E = tx @ R
+    f2 = cal2.intrinsics.camera_matrix[0, 0]
     out = []
     for v1, v2 in zip(views1, views2, strict=True):
-        p1 = cv2.undistortPoints(
-            v1.image_points.reshape(-1, 1, 2),
-            cal1.intrinsics.camera_matrix,
-            cal1.intrinsics.dist_coeffs,
-            None,
-            None,
-            cal1.intrinsics.camera_matrix,
-        ).reshape(-1, 2)
-        p2 = cv2.undistortPoints(
-            v2.image_points.reshape(-1, 1, 2),
-            cal2.intrinsics.camera_matrix,
-            cal2.intrinsics.dist_coeffs,
-            None,
-            None,
-            cal2.intrinsics.camera_matrix,
-        ).reshape(-1, 2)
-        lines = cv2.computeCorrespondEpilines(p1.reshape(-1, 1, 2), 1, F).reshape(-1, 3)
-        d = np.abs((lines[:, :2] * p2).sum(axis=1) + lines[:, 2])
-        out.append(float(np.sqrt(np.mean(d**2))))
+        x1 = np.column_stack(
+            [undistort_points(v1.image_points, cal1.intrinsics), np.ones(len(v1.image_points))]
+        )
+        x2 = np.column_stack(
+            [undistort_points(v2.image_points, cal2.intrinsics), np.ones(len(v2.image_points))]
+        )
+        lines = x1 @ E.T
+        d = np.abs((lines * x2).sum(axis=1)) / np.hypot(lines[:, 0], lines[:, 1])
+        out.append(float(np.sqrt(np.mean(d**2))) * f2)
     return np.array(out)
+
+
+def _solve_pair(
+    v1: Sequence[View], v2: Sequence[View], i1: CameraIntrinsics, i2: CameraIntrinsics
+) -> tuple[float, np.ndarray, np.ndarray]:
+    obj = [v.object_points.astype(np.float32).reshape(-1, 1, 3) for v in v1]
+    p1 = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v1]
+    p2 = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v2]
+    size = (i1.width, i1.height)
+    if i1.model == "fisheye":
+        out = cv2.fisheye.stereoCalibrate(
+            obj,
+            p1,
+            p2,
+            i1.camera_matrix,
+            i1.dist_coeffs,
+            i2.camera_matrix,
+            i2.dist_coeffs,
+            size,
+            flags=cv2.fisheye.CALIB_FIX_INTRINSIC,
+            criteria=CRITERIA,
+        )
+        return float(out[0]), out[5], out[6].ravel()
+    out = cv2.stereoCalibrate(
+        obj,
+        p1,
+        p2,
+        i1.camera_matrix,
+        i1.dist_coeffs,
+        i2.camera_matrix,
+        i2.dist_coeffs,
+        size,
+        flags=cv2.CALIB_FIX_INTRINSIC,
+        criteria=CRITERIA,
+    )
+    return float(out[0]), out[5], out[6].ravel()
+
+
+def _rectify(
+    i1: CameraIntrinsics, i2: CameraIntrinsics, R: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    size = (i1.width, i1.height)
+    if i1.model == "fisheye":
+        return cv2.fisheye.stereoRectify(
+            i1.camera_matrix,
+            i1.dist_coeffs,
+            i2.camera_matrix,
+            i2.dist_coeffs,
+            size,
+            R,
+            t.reshape(3, 1),
+            flags=cv2.CALIB_ZERO_DISPARITY,
+        )[:5]
+    return cv2.stereoRectify(
+        i1.camera_matrix,
+        i1.dist_coeffs,
+        i2.camera_matrix,
+        i2.dist_coeffs,
+        size,
+        R,
+        t.reshape(3, 1),
+        flags=cv2.CALIB_ZERO_DISPARITY,
+        alpha=0,
+    )[:5]
 
 
 def calibrate_stereo(
@@ -112,25 +156,15 @@ def calibrate_stereo(
     kept = list(pairs)
     rejected: list[RejectedView] = []
     i1, i2 = cal1.intrinsics, cal2.intrinsics
-    size = (i1.width, i1.height)
     while True:
         if len(kept) < 3:
             raise DegenerateFit(f"only {len(kept)} usable view pairs (at least 3 needed)")
         v1 = [a for a, _ in kept]
         v2 = [b for _, b in kept]
-        rms, _, _, _, _, R, t, _, F = cv2.stereoCalibrate(
-            [v.object_points.astype(np.float32) for v in v1],
-            [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v1],
-            [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v2],
-            i1.camera_matrix,
-            i1.dist_coeffs,
-            i2.camera_matrix,
-            i2.dist_coeffs,
-            size,
-            flags=cv2.CALIB_FIX_INTRINSIC,
-            criteria=CRITERIA,
-        )
-        errors = _pair_errors(v1, v2, cal1, cal2, F)
+        if i1.model != i2.model:
+            raise InvalidInput("both cameras of a pair need the same lens model")
+        rms, R, t = _solve_pair(v1, v2, i1, i2)
+        errors = _pair_errors(v1, v2, cal1, cal2, R, t)
         worst = int(np.argmax(errors))
         limit = max(PAIR_OUTLIER_FACTOR * float(np.median(errors)), PAIR_OUTLIER_FLOOR_PX)
         if errors[worst] <= limit or len(kept) <= 3:
@@ -145,22 +179,12 @@ def calibrate_stereo(
             )
         )
         del kept[worst]
-    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-        i1.camera_matrix,
-        i1.dist_coeffs,
-        i2.camera_matrix,
-        i2.dist_coeffs,
-        size,
-        R,
-        t,
-        flags=cv2.CALIB_ZERO_DISPARITY,
-        alpha=0,
-    )
+    R1, R2, P1, P2, Q = _rectify(i1, i2, R, t)
     dy = _rectified_rows(v1, v2, cal1, cal2, R1, R2, P1, P2)
     return StereoCalibration(
         R,
-        t.ravel(),
-        float(rms),
+        t,
+        rms,
         float(np.linalg.norm(t)),
         R1,
         R2,

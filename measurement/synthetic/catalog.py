@@ -37,20 +37,31 @@ class SynthOptions:
 
 
 def calibration_rig(
-    n_cameras: int, scale: float = 1.0, baseline_mm: float = 120.0
+    n_cameras: int, scale: float = 1.0, baseline_mm: float = 120.0, fisheye: bool = False
 ) -> list[RigCamera]:
-    """1, 2 or 3+ cameras of 1280 x 960 with 8 mm lenses; world frame = camera c1 (or left).
+    """1, 2 or 3+ cameras of 1280 x 960 with 8 mm lenses (2.7 mm Kannala-Brandt lenses, about
+    110 degrees across, with ``fisheye``); world frame = camera c1 (or left).
 
     Further cameras sit ``baseline_mm`` apart on a circle around c1's optical axis, each
     turned 6 degrees towards the common working volume 0.6 m ahead.
     """
-    intr = make_intrinsics(
-        CALIBRATION_SENSOR,
-        8.0,
-        dist_coeffs=(-0.12, 0.08, 0.0004, -0.0003, 0.0),
-        principal_offset_px=(6.0, -4.0),
-        scale=scale,
-    )
+    if fisheye:
+        intr = make_intrinsics(
+            CALIBRATION_SENSOR,
+            2.7,
+            dist_coeffs=(0.03, -0.01, 0.004, -0.001),
+            principal_offset_px=(6.0, -4.0),
+            model="fisheye",
+            scale=scale,
+        )
+    else:
+        intr = make_intrinsics(
+            CALIBRATION_SENSOR,
+            8.0,
+            dist_coeffs=(-0.12, 0.08, 0.0004, -0.0003, 0.0),
+            principal_offset_px=(6.0, -4.0),
+            scale=scale,
+        )
     roles = ["left", "right"] if n_cameras == 2 else [f"c{k + 1}" for k in range(n_cameras)]
     cams = [RigCamera(roles[0], intr, np.eye(3), np.zeros(3))]
     for k in range(1, n_cameras):
