@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from measurement.errors import InvalidInput
+from measurement.errors import DegenerateFit, InvalidInput
 
 # Blur sigma of a Gaussian-blurred step whose least-squares logistic fit has scale w: 1.68 w
 # (fitted to erf profiles of 17 samples, sigma 0.7-2 px: 1.65-1.68; slope matching gives 1.60).
@@ -162,3 +162,45 @@ def fit_edge_profiles(
         residual_rms=np.sqrt(cost / n),
         converged=converged,
     )
+
+
+@dataclass(frozen=True)
+class CoarseEllipse:
+    """Pixel ellipse: centre (2,), semi-axes (a, b), rotation phi (rad)."""
+
+    centre: np.ndarray
+    a: float
+    b: float
+    phi: float
+
+    def radius_at(self, theta: np.ndarray) -> np.ndarray:
+        t = theta - self.phi
+        return self.a * self.b / np.hypot(self.b * np.cos(t), self.a * np.sin(t))
+
+
+def locate_rim(
+    grey: np.ndarray, coarse: CoarseEllipse, half_length: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Subpixel rim points (N, 2) pixels and a validity mask (N,) from radial profiles.
+
+    About one ray per pixel of circumference keeps profiles nearly independent. Each point is
+    moved outwards by sigma^2 / (2 r): a blurred disk's half-level contour lies that far inside
+    its true edge.
+    """
+    r_min = min(coarse.a, coarse.b)
+    L = int(min(half_length, np.floor(0.5 * r_min)))
+    if L < 3:
+        raise DegenerateFit(f"feature of radius {r_min:.1f} px is too small for edge profiles")
+    n_rays = int(np.clip(2 * np.pi * np.sqrt(coarse.a * coarse.b), 32, 20000))
+    theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    dirs = np.column_stack([np.cos(theta), np.sin(theta)])
+    r0 = coarse.radius_at(theta)
+    offsets = np.arange(-L, L + 1, dtype=np.float64)
+    profiles = sample_profiles(grey, coarse.centre + dirs * r0[:, None], dirs, offsets)
+    fits = fit_edge_profiles(profiles, offsets)
+    contrast = np.median(fits.contrast[fits.converged]) if fits.converged.any() else 0.0
+    valid = fits.converged & (fits.contrast * np.sign(contrast) > 0.5 * abs(contrast))
+    r = r0 + fits.position
+    sigma = fits.width * LOGISTIC_TO_GAUSS_SIGMA
+    r_corrected = r + sigma**2 / (2 * r)
+    return coarse.centre + dirs * r_corrected[:, None], valid

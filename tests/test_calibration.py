@@ -223,3 +223,31 @@ def test_fisheye_pair() -> None:
         assert abs(intr.camera_matrix[0, 0] / cam.intrinsics.camera_matrix[0, 0] - 1) < 1e-3
     s = res.stereo[("left", "right")]
     assert abs(s.baseline_mm / 120.0 - 1) < 1e-3 and s.row_error_rms < 0.2
+
+
+def test_circle_grid_centres_are_corrected_for_perspective() -> None:
+    """Dot centres come from subpixel rims and an ellipse fit, then are moved from the
+    ellipse centre to the image of the dot's centre: 0.06 px from the truth before, under
+    0.01 px after; the principal point lands within 0.3 px."""
+    from measurement.calibration.mono import _ellipse_offsets
+
+    cam = calibration_rig(1)[0]
+    target = TargetSpec("circles", 7, 6, 20.0, dot_radius_mm=6.0)
+    views = calibration_views(
+        target, [cam], 14, NOISE, np.random.default_rng(3), tilt_max_deg=45, fill=(0.45, 0.7)
+    )
+    shots = [Shot(f"{k}", f"{k}.png", v.frames["c1"]) for k, v in enumerate(views)]
+    res = run_session({"c1": shots}, target, "pinhole", "mono", {"c1": SIZE}, no_progress)
+    cal = res.cameras["c1"].calibration
+    raw, corrected = [], []
+    for k, v in enumerate(views):
+        obs = detect_target(v.frames["c1"], target).points
+        truth = np.array(v.truth["image_points"]["c1"])
+        off = _ellipse_offsets(View(str(k), obs, target.object_points()), cal, k, 6.0)
+        raw.append(obs - truth)
+        corrected.append(obs - off - truth)
+    assert np.sqrt(np.mean(np.concatenate(raw) ** 2)) > 0.03
+    assert np.sqrt(np.mean(np.concatenate(corrected) ** 2)) < 0.01
+    K, K0 = cal.intrinsics.camera_matrix, cam.intrinsics.camera_matrix
+    assert np.hypot(K[0, 2] - K0[0, 2], K[1, 2] - K0[1, 2]) < 0.3
+    assert abs(K[0, 0] / K0[0, 0] - 1) < 2e-4

@@ -4,9 +4,11 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from measurement.calibration.target import TargetSpec
-from measurement.errors import PatternNotFound
+from measurement.edges import CoarseEllipse, locate_rim
+from measurement.errors import DegenerateFit, PatternNotFound
 from measurement.images import to_grey
 
 BORDER_PX = 4.0
@@ -81,6 +83,46 @@ def _refine_corners(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) -> np
     return refined.reshape(-1, 2).astype(np.float64)
 
 
+def _refine_dot(grey: np.ndarray, centre: np.ndarray, half: int) -> np.ndarray | None:
+    """The centre of one dot's image from subpixel rim points (logistic edge fits along rays)
+    and a direct ellipse fit; None where the dot is too small or not cleanly separated."""
+    x0, y0 = round(float(centre[0])) - half, round(float(centre[1])) - half
+    if x0 < 0 or y0 < 0 or x0 + 2 * half >= grey.shape[1] or y0 + 2 * half >= grey.shape[0]:
+        return None
+    roi = grey[y0 : y0 + 2 * half + 1, x0 : x0 + 2 * half + 1]
+    _, mask = cv2.threshold(roi, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    local = (float(centre[0] - x0), float(centre[1] - y0))
+    inside = [c for c in contours if len(c) >= 12 and cv2.pointPolygonTest(c, local, False) > 0]
+    if not inside:
+        return None
+    (cx, cy), (d1, d2), angle = cv2.fitEllipse(min(inside, key=cv2.contourArea))
+    coarse = CoarseEllipse(np.array([cx, cy]), d1 / 2, d2 / 2, np.deg2rad(angle))
+    if min(coarse.a, coarse.b) < 6:
+        return None
+    try:
+        rim, valid = locate_rim(roi.astype(np.float64), coarse, 6)
+    except DegenerateFit:
+        return None
+    if valid.sum() < 0.7 * len(valid):
+        return None
+    (ex, ey), _, _ = cv2.fitEllipseDirect(rim[valid].astype(np.float32))
+    return np.array([ex + x0, ey + y0])
+
+
+def _refine_dots(grey: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Blob centroids -> centres of the dots' image ellipses (see _refine_dot); dots that
+    cannot be refined keep the blob detector's centre."""
+    spacing = float(np.median(cKDTree(pts).query(pts, k=2)[0][:, 1]))
+    half = int(0.5 * spacing)
+    out = pts.copy()
+    for k, p in enumerate(pts):
+        refined = _refine_dot(grey, p, half)
+        if refined is not None:
+            out[k] = refined
+    return out
+
+
 def sharpness(grey: np.ndarray, pts: np.ndarray) -> float:
     """Variance of the Laplacian inside the target's bounding box."""
     x0, y0 = np.floor(pts.min(axis=0)).astype(int)
@@ -125,4 +167,6 @@ def detect_target(pixels: np.ndarray, target: TargetSpec) -> Detection:
         raise TargetRejected("partial", "the target touches the image border")
     if target.kind == "chessboard":
         pts = _orient_chessboard(grey, _refine_corners(grey, pts, target), target)
+    else:
+        pts = _refine_dots(grey, pts)
     return Detection(pts, sharpness(grey, pts))

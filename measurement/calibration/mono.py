@@ -11,7 +11,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from measurement.camera import CameraIntrinsics
+from measurement.camera import CameraIntrinsics, project_points
 from measurement.errors import DegenerateFit, InvalidInput
 
 DistortionModel = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]
@@ -117,18 +117,34 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
     )
 
 
+def _ellipse_offsets(view: View, cal: MonoCalibration, k: int, radius_mm: float) -> np.ndarray:
+    """(N, 2) px: where the centre of each dot's image ellipse lies relative to the image of
+    the dot's centre, for view k of ``cal`` (perspective and distortion both move it)."""
+    theta = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    ring = np.column_stack([np.cos(theta), np.sin(theta), np.zeros_like(theta)]) * radius_mm
+    pts = (view.object_points[:, None, :] + ring[None]).reshape(-1, 3)
+    R, t = cal.R_cam_board[k], cal.t_cam_board[k]
+    px = project_points(np.vstack([pts, view.object_points]) @ R.T + t, cal.intrinsics)
+    rim = px[: len(pts)].reshape(len(view.object_points), len(theta), 2)
+    centres = np.array([cv2.fitEllipseDirect(r.astype(np.float32))[0] for r in rim])
+    return centres - px[len(pts) :]
+
+
 def calibrate_mono(
     views: Sequence[View],
     image_size: tuple[int, int],
     model: DistortionModel = "pinhole_k3",
     rejected: Sequence[RejectedView] = (),
     reject_outliers: bool = True,
+    dot_radius_mm: float | None = None,
 ) -> MonoCalibration:
     """Calibrate, then (with reject_outliers) drop the worst view while it is a residual
     outlier (RMS above OUTLIER_FACTOR x the median and above OUTLIER_FLOOR_PX) and re-solve.
 
     image_size: (width, height). rejected: views already refused at detection, carried into
-    the result so the report lists every view.
+    the result so the report lists every view. dot_radius_mm (circle grids): the observed
+    ellipse centres are corrected to the images of the dot centres, with the calibration
+    itself, in two rounds (the ellipse centre is not the image of the circle's centre).
     """
     if model not in ("pinhole", "pinhole_k3", "rational", "fisheye"):
         raise InvalidInput(f"unknown distortion model '{model}'")
@@ -147,6 +163,17 @@ def calibrate_mono(
         worst = int(np.argmax(rms))
         limit = max(OUTLIER_FACTOR * float(np.median(rms)), OUTLIER_FLOOR_PX)
         if not reject_outliers or rms[worst] <= limit or len(kept) <= MIN_VIEWS:
+            observed = list(kept)
+            for _ in range(2 if dot_radius_mm else 0):
+                kept = [
+                    View(
+                        v.name,
+                        v.image_points - _ellipse_offsets(v, cal, k, dot_radius_mm),
+                        v.object_points,
+                    )
+                    for k, v in enumerate(observed)
+                ]
+                cal = _solve(kept, image_size, model)
             return MonoCalibration(**{**cal.__dict__, "rejected": tuple(out)})
         out.append(
             RejectedView(

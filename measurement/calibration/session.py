@@ -111,6 +111,8 @@ def run_session(
     starts with 'ref' show the target lying on the measuring plane; they give the plane and
     take no part in the intrinsics."""
     roles = list(shots)
+    # circle grids: correct ellipse centres to dot centres (needs the printed dot radius)
+    dot_radius = target.dot_radius_mm if target.kind != "chessboard" else None
     if mode in ("stereo", "multi") and len(roles) < 2:
         raise InvalidInput(f"{mode} calibration needs images of at least 2 cameras")
     if mode == "stereo" and len(roles) != 2:
@@ -135,7 +137,9 @@ def run_session(
             else []
         )
         intrinsic_views = [v for key, v in views.items() if key not in ref_keys]
-        cal = calibrate_mono(intrinsic_views, image_sizes[role], model, refused[role])
+        cal = calibrate_mono(
+            intrinsic_views, image_sizes[role], model, refused[role], dot_radius_mm=dot_radius
+        )
         result_cams[role] = CameraResult(
             cal,
             assess(

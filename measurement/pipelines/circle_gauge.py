@@ -14,8 +14,8 @@ import numpy as np
 from annotated_types import Ge, Gt, Interval
 
 from measurement.camera import Calibration, image_to_plane, plane_to_image
-from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, fit_edge_profiles, sample_profiles
-from measurement.errors import DegenerateFit, InvalidInput, PatternNotFound
+from measurement.edges import CoarseEllipse, locate_rim
+from measurement.errors import InvalidInput, PatternNotFound
 from measurement.fitting import CircleFit, fit_circle
 from measurement.images import to_display_bgr, to_grey
 from measurement.pipelines.base import (
@@ -60,20 +60,6 @@ class CircleGaugeParams:
             raise InvalidInput("min_radius_px must be smaller than max_radius_px")
 
 
-@dataclass(frozen=True)
-class CoarseEllipse:
-    """Pixel ellipse: centre (2,), semi-axes (a, b), rotation phi (rad)."""
-
-    centre: np.ndarray
-    a: float
-    b: float
-    phi: float
-
-    def radius_at(self, theta: np.ndarray) -> np.ndarray:
-        t = theta - self.phi
-        return self.a * self.b / np.hypot(self.b * np.cos(t), self.a * np.sin(t))
-
-
 def find_coarse_circle(grey: np.ndarray, params: CircleGaugeParams) -> CoarseEllipse:
     """The most circular blob of the accepted size that does not touch the window border."""
     g8 = cv2.normalize(grey, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
@@ -105,34 +91,6 @@ def find_coarse_circle(grey: np.ndarray, params: CircleGaugeParams) -> CoarseEll
         )
     (cx, cy), (d1, d2), angle = cv2.fitEllipse(best[1])
     return CoarseEllipse(np.array([cx, cy]), d1 / 2, d2 / 2, np.deg2rad(angle))
-
-
-def locate_rim(
-    grey: np.ndarray, coarse: CoarseEllipse, half_length: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Subpixel rim points (N, 2) pixels and a validity mask (N,) from radial profiles.
-
-    About one ray per pixel of circumference keeps profiles nearly independent. Each point is
-    moved outwards by sigma^2 / (2 r): a blurred disk's half-level contour lies that far inside
-    its true edge.
-    """
-    r_min = min(coarse.a, coarse.b)
-    L = int(min(half_length, np.floor(0.5 * r_min)))
-    if L < 3:
-        raise DegenerateFit(f"feature of radius {r_min:.1f} px is too small for edge profiles")
-    n_rays = int(np.clip(2 * np.pi * np.sqrt(coarse.a * coarse.b), 32, 20000))
-    theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
-    dirs = np.column_stack([np.cos(theta), np.sin(theta)])
-    r0 = coarse.radius_at(theta)
-    offsets = np.arange(-L, L + 1, dtype=np.float64)
-    profiles = sample_profiles(grey, coarse.centre + dirs * r0[:, None], dirs, offsets)
-    fits = fit_edge_profiles(profiles, offsets)
-    contrast = np.median(fits.contrast[fits.converged]) if fits.converged.any() else 0.0
-    valid = fits.converged & (fits.contrast * np.sign(contrast) > 0.5 * abs(contrast))
-    r = r0 + fits.position
-    sigma = fits.width * LOGISTIC_TO_GAUSS_SIGMA
-    r_corrected = r + sigma**2 / (2 * r)
-    return coarse.centre + dirs * r_corrected[:, None], valid
 
 
 def fit_rim_on_plane(points_mm: np.ndarray) -> tuple[CircleFit, np.ndarray]:
