@@ -251,3 +251,33 @@ def test_circle_grid_centres_are_corrected_for_perspective() -> None:
     K, K0 = cal.intrinsics.camera_matrix, cam.intrinsics.camera_matrix
     assert np.hypot(K[0, 2] - K0[0, 2], K[1, 2] - K0[1, 2]) < 0.3
     assert abs(K[0, 0] / K0[0, 0] - 1) < 2e-4
+
+
+def test_charuco_partial_views_calibrate_a_pair() -> None:
+    """ChArUco corners are identified by their markers, so views that show part of the board
+    count, and a stereo pair uses the corners both cameras saw."""
+    target = TargetSpec("charuco", 9, 6, 25.0)
+    cams = calibration_rig(2, scale=0.5)
+    views = calibration_views(
+        target, cams, 10, NOISE, np.random.default_rng(12), tilt_max_deg=40, fill=(0.45, 0.7)
+    )
+    cut = views[0].frames["left"].copy()
+    cut[:, :250] = 90  # the left part of the board hidden in one image
+    shots = {
+        c.role: [
+            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
+        ]
+        for c in cams
+    }
+    shots["left"][0] = Shot("00", "left00.png", cut)
+    partial = detect_target(cut, target)
+    assert 6 <= len(partial.ids) < 54
+    truth = np.array(views[0].truth["image_points"]["left"])[partial.ids]
+    assert np.abs(partial.points - truth).max() < 0.3
+    res = run_session(
+        shots, target, "pinhole", "stereo", {c.role: (640, 480) for c in cams}, no_progress
+    )
+    K = res.cameras["left"].calibration.intrinsics.camera_matrix
+    assert abs(K[0, 0] / cams[0].intrinsics.camera_matrix[0, 0] - 1) < 3e-3
+    assert "left00.png" in res.cameras["left"].calibration.views
+    assert abs(res.stereo[("left", "right")].baseline_mm - 120.0) < 0.5

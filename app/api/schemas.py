@@ -77,14 +77,20 @@ CalibrationMode = Literal["mono", "stereo", "multi", "reference_plane"]
 
 
 class TargetIn(BaseModel):
-    """cols x rows inner corners (chessboard) or dots (grids), OpenCV's patternSize order."""
+    """cols x rows inner corners (chessboard, ChArUco) or dots (grids), OpenCV's patternSize
+    order. ChArUco boards: OpenCV's CharucoBoard with the 5x5 dictionary of 100 markers."""
 
-    kind: Literal["chessboard", "circles", "asymmetric_circles"] = "chessboard"
+    kind: Literal["chessboard", "circles", "asymmetric_circles", "charuco"] = "chessboard"
     cols: int = Field(9, ge=2, le=100)
     rows: int = Field(6, ge=2, le=100)
     pitch_mm: float = Field(25.0, gt=0)
     thickness_mm: float = Field(0.0, ge=0)
-    dot_radius_mm: float | None = Field(None, gt=0)
+    dot_radius_mm: float | None = Field(
+        None, gt=0, description="Circle grids: corrects the perspective shift of dot centres"
+    )
+    marker_mm: float | None = Field(
+        None, gt=0, description="ChArUco marker side (default 0.7 x pitch)"
+    )
 
 
 class CalibrationIn(BaseModel):

@@ -12,6 +12,7 @@ from measurement.errors import DegenerateFit, PatternNotFound
 from measurement.images import to_grey
 
 BORDER_PX = 4.0
+MIN_CHARUCO_CORNERS = 6
 
 
 @dataclass(frozen=True)
@@ -21,6 +22,7 @@ class Detection:
 
     points: np.ndarray
     sharpness: float
+    ids: np.ndarray | None = None  # ChArUco: which object point each image point is
 
 
 class TargetRejected(PatternNotFound):
@@ -131,10 +133,39 @@ def sharpness(grey: np.ndarray, pts: np.ndarray) -> float:
     return float(cv2.Laplacian(roi, cv2.CV_64F).var())
 
 
+def _detect_charuco(grey: np.ndarray, target: TargetSpec) -> Detection:
+    """ChArUco corners by marker id: partial views are fine, corners near the border are
+    dropped. ids (N,) index TargetSpec.object_points()."""
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(target.charuco_board()).detectBoard(grey)
+    if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+        found = 0 if ids is None else len(ids)
+        raise TargetRejected(
+            "not_found",
+            f"only {found} ChArUco corners found (at least "
+            f"{MIN_CHARUCO_CORNERS} needed): check the board, its dictionary "
+            "(5x5, 100 markers) and the focus",
+        )
+    pts = corners.reshape(-1, 2).astype(np.float64)
+    ids = ids.ravel()
+    h, w = grey.shape
+    keep = (
+        (pts[:, 0] >= BORDER_PX)
+        & (pts[:, 1] >= BORDER_PX)
+        & (pts[:, 0] <= w - 1 - BORDER_PX)
+        & (pts[:, 1] <= h - 1 - BORDER_PX)
+    )
+    if keep.sum() < MIN_CHARUCO_CORNERS:
+        raise TargetRejected("partial", "too few ChArUco corners away from the image border")
+    pts, ids = pts[keep], ids[keep]
+    return Detection(pts, sharpness(grey, pts), ids)
+
+
 def detect_target(pixels: np.ndarray, target: TargetSpec) -> Detection:
     """Detect the target: chessboards with OpenCV's corner finders, refined by cornerSubPix;
     circle grids with OpenCV's blob-based grid finder. Raises TargetRejected."""
     grey = _grey8(pixels)
+    if target.kind == "charuco":
+        return _detect_charuco(grey, target)
     if target.kind == "chessboard":
         # The classic finder first (fast, and what OpenCV's reference calibrations use), the
         # sector-based one for the boards it misses (blur, strong tilt, uneven light).

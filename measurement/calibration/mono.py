@@ -25,11 +25,13 @@ STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "
 
 @dataclass(frozen=True)
 class View:
-    """One usable observation: image points (N, 2) px of object points (N, 3) mm."""
+    """One usable observation: image points (N, 2) px of object points (N, 3) mm; ids (N,):
+    which target points they are, where a view may show part of the target (ChArUco)."""
 
     name: str
     image_points: np.ndarray
     object_points: np.ndarray
+    ids: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,8 @@ def _detect_all(
         except TargetRejected as exc:
             rejected.append(RejectedView(shot.name, exc.reason, str(exc)))
             continue
-        views[shot.key] = View(shot.name, det.points, obj)
+        pts_obj = obj if det.ids is None else obj[det.ids]
+        views[shot.key] = View(shot.name, det.points, pts_obj, det.ids)
         sharp[shot.key] = det.sharpness
     if sharp:
         median = float(np.median(list(sharp.values())))
@@ -93,6 +94,18 @@ def _detect_all(
                     )
                 )
     return views, rejected, sharp
+
+
+def common_points(a: View, b: View) -> tuple[View, View]:
+    """The two views restricted to the target points both cameras saw (all of them, for
+    targets that must be seen whole)."""
+    if a.ids is None or b.ids is None:
+        return a, b
+    shared, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
+    return (
+        View(a.name, a.image_points[ia], a.object_points[ia], shared),
+        View(b.name, b.image_points[ib], b.object_points[ib], shared),
+    )
 
 
 def _worse(a: str, b: str) -> str:
@@ -165,7 +178,8 @@ def run_session(
             pairs_of.append((roles[1], roles[2]))
         for a, b in pairs_of:
             keys = sorted(set(detected[a]) & set(detected[b]))
-            pairs = [(detected[a][k], detected[b][k]) for k in keys]
+            pairs = [common_points(detected[a][k], detected[b][k]) for k in keys]
+            pairs = [p for p in pairs if len(p[0].image_points) >= 6]
             stereo[(a, b)] = calibrate_stereo(
                 pairs, result_cams[a].calibration, result_cams[b].calibration
             )

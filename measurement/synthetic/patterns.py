@@ -104,3 +104,20 @@ def noise_texture(
         return v[:, None] * tint[None, :]
 
     return f
+
+
+def bitmap(image: np.ndarray, px_per_mm: float, dark: float = 0.1, light: float = 0.9) -> Pattern:
+    """A printed grey bitmap (H, W) uint8 with its top-left corner at the plane origin;
+    nearest-pixel lookup (print at a fine resolution); light outside the print."""
+    levels = dark + (light - dark) * (image.astype(np.float64) / 255.0)
+    h, w = image.shape
+
+    def f(xy: np.ndarray) -> np.ndarray:
+        u = np.floor(xy[:, 0] * px_per_mm).astype(np.intp)
+        v = np.floor(xy[:, 1] * px_per_mm).astype(np.intp)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        out = np.full(len(xy), light)
+        out[inside] = levels[v[inside], u[inside]]
+        return out[:, None]
+
+    return f

@@ -7,10 +7,12 @@ from measurement.calibration.target import TargetSpec
 from measurement.camera import project_points
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.capture import Capture, camera_truth, shoot
-from measurement.synthetic.patterns import Dots, chessboard
+from measurement.synthetic.patterns import Dots, bitmap, chessboard
 from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Plane
+
+CHARUCO_PX_PER_MM = 12.0  # print resolution of rendered ChArUco boards
 
 
 def target_surface(
@@ -22,6 +24,13 @@ def target_surface(
     """The printed target as a plane; flatness_mm: peak bow (a paraboloid, 0 at the centre)."""
     if target.kind == "chessboard":
         pattern = chessboard(target.cols, target.rows, target.pitch_mm)
+    elif target.kind == "charuco":
+        ppm = CHARUCO_PX_PER_MM
+        size = (
+            round((target.cols + 1) * target.pitch_mm * ppm),
+            round((target.rows + 1) * target.pitch_mm * ppm),
+        )
+        pattern = bitmap(target.charuco_board().generateImage(size, marginSize=0), ppm)
     else:
         radius = target.dot_radius_mm or target.pitch_mm * 0.3
         pts = target.object_points()[:, :2]
