@@ -10,7 +10,7 @@ from measurement.calibration.detect import detect_target
 from measurement.calibration.mono import View, calibrate_mono
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
-from measurement.camera import CameraIntrinsics, undistort_points
+from measurement.camera import CameraIntrinsics, project_points, undistort_points
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
@@ -27,19 +27,30 @@ def displacement(cam: CameraIntrinsics, px: np.ndarray) -> np.ndarray:
     return px - ideal
 
 
-def synthetic(seeds: int, n_views: int) -> None:
+def detection_error(cal, k: int, view, role: str) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """(N, 2) detected minus true image points, as the calibration used them (circle-grid
+    centres after their perspective correction): residual + (reprojected - truth)."""
+    reprojected = project_points(
+        np.array(view.truth["object_points"]) @ cal.R_cam_board[k].T + cal.t_cam_board[k],
+        cal.intrinsics,
+    )
+    return cal.residuals[k] + reprojected - np.array(view.truth["image_points"][role])
+
+
+def synthetic(target: TargetSpec, seeds: int, n_views: int) -> None:
     print(
-        f"Stereo rig 2 x 1280x960, 8 mm, chessboard 9x6 25 mm, {n_views} views, noise 2, "
-        f"blur 0.8, model k1 k2 p1 p2, {seeds} seeds"
+        f"\nStereo rig 2 x 1280x960, 8 mm, {target.kind} {target.cols}x{target.rows} "
+        f"{target.pitch_mm:g} mm, {n_views} views, noise 2, blur 0.8, model k1 k2 p1 p2, "
+        f"{seeds} seeds"
     )
     print(
-        f"{'seed':>4} {'cam':>5} {'f err %':>8} {'cx err':>7} {'cy err':>7} {'err/std':>14} "
+        f"{'seed':>4} {'cam':>5} {'f err %':>8} {'cx err':>7} {'cy err':>7} {'|err|/std':>14} "
         f"{'dist RMS':>8} {'worst':>6} {'RMS':>6} {'RMS/noise':>9}  baseline err %  row err"
     )
     for seed in range(seeds):
         cams = calibration_rig(2)
         views = calibration_views(
-            TARGET,
+            target,
             cams,
             n_views,
             SENSOR,
@@ -55,7 +66,7 @@ def synthetic(seeds: int, n_views: int) -> None:
         }
         res = run_session(
             shots,
-            TARGET,
+            target,
             "pinhole",
             "stereo",
             {c.role: (1280, 960) for c in cams},
@@ -65,16 +76,14 @@ def synthetic(seeds: int, n_views: int) -> None:
         for cam in cams:
             cal = res.cameras[cam.role].calibration
             K, K0 = cal.intrinsics.camera_matrix, cam.intrinsics.camera_matrix
-            # detection noise from the truth -> the RMS noise alone would explain
+            # the RMS that detection noise alone explains: 2-D noise less the fitted share
             det = np.concatenate(
                 [
-                    detect_target(v.frames[cam.role], TARGET).points
-                    - np.array(v.truth["image_points"][cam.role])
-                    for v in views
+                    detection_error(cal, k, views[int(name[-2:])], cam.role)
+                    for k, name in enumerate(cal.views)
                 ]
             )
-            n_obs = 2 * det.shape[0]
-            n_par = 8 + 6 * len(views)
+            n_obs, n_par = 2 * len(det), 8 + 6 * len(cal.views)
             expected = np.sqrt(2 * np.mean(det**2) * (1 - n_par / n_obs))
             covered = np.concatenate([np.array(v.truth["image_points"][cam.role]) for v in views])
             d = displacement(cal.intrinsics, covered) - displacement(cam.intrinsics, covered)
@@ -133,5 +142,6 @@ def real() -> None:
 
 
 def main(quick: bool) -> None:
-    synthetic(1 if quick else 4, 15 if quick else 20)
+    for target in (TARGET, TargetSpec("circles", 7, 6, 20.0, dot_radius_mm=6.0)):
+        synthetic(target, 1 if quick else 4, 15 if quick else 20)
     real()

@@ -156,7 +156,7 @@ def fit_edge_profiles(
     converged = settled & (p[:, 2] > s[0]) & (p[:, 2] < s[-1]) & (p[:, 3] < 0.25 * (s[-1] - s[0]))
     return EdgeFits(
         position=p[:, 2],
-        position_std=np.sqrt(sigma2 * cov_ss),
+        position_std=np.sqrt(np.maximum(sigma2 * cov_ss, 0.0)),
         width=p[:, 3],
         contrast=p[:, 1],
         residual_rms=np.sqrt(cost / n),

@@ -1,5 +1,6 @@
 """Calibration sessions: import, activation, and conversion for the pipelines."""
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -205,24 +206,33 @@ def create_session(
     return cal
 
 
+def _tokens(filename: str) -> list[str]:
+    return [t for t in re.split(r"[_\-. ]+", Path(filename).stem) if t]
+
+
 def role_of(filename: str, roles: list[str]) -> str | None:
-    """The camera role a file name starts with (left03.png -> left), longest role first."""
-    stem = Path(filename).stem.lower()
-    for role in sorted(roles, key=len, reverse=True):
-        if stem.startswith(role.lower()):
+    """The camera role a file name carries: as a word of its own (view03_left.png) or as
+    its prefix (left03.png), longest role first."""
+    words = [t.lower() for t in _tokens(filename)]
+    by_length = sorted(roles, key=len, reverse=True)
+    for role in by_length:
+        if role.lower() in words:
             return role
-    return None
+    stem = Path(filename).stem.lower()
+    return next((r for r in by_length if stem.startswith(r.lower())), None)
 
 
 def view_key(filename: str, role: str, index_in_role: int) -> str:
-    """What pairs views across cameras: the file name without its role prefix
-    (left03.png and right03.png share '03'), or the upload order when the name has none."""
+    """What pairs views across cameras: the file name without its role (left03.png and
+    right03.png share '03', view03_left.png and view03_right.png 'view03'), or the upload
+    order when nothing is left."""
+    tokens = _tokens(filename)
+    words = [t for t in tokens if t.lower() != role.lower()]
+    if len(words) < len(tokens):
+        return "_".join(words) or f"#{index_in_role}"
     stem = Path(filename).stem
-    if stem.lower().startswith(role.lower()):
-        rest = stem[len(role) :].strip("_-. ")
-        if rest:
-            return rest
-    return f"#{index_in_role}"
+    rest = stem[len(role) :].strip("_-. ") if stem.lower().startswith(role.lower()) else ""
+    return rest or f"#{index_in_role}"
 
 
 def add_views(
