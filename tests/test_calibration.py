@@ -20,7 +20,16 @@ from measurement.synthetic.targets import calibration_views
 
 NOISE = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
 TARGET = TargetSpec()
+# the project's shared material lies beside the repository (../shared), in CI as well
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv-stereo-chessboard"
+
+
+@pytest.fixture(autouse=True)
+def _real_data_present(request: pytest.FixtureRequest) -> None:
+    if "real" in request.node.name or "pattern_size" in request.node.name:
+        assert (REAL / "left01.jpg").is_file(), f"OpenCV's sample images not found in {REAL}"
+
+
 SIZE = (1280, 960)
 
 
