@@ -68,9 +68,13 @@ def from_yaml(text: str, roles: list[str]) -> dict[str, Any]:
                 "height": int(fs.getNode(prefix + "image_height").real()),
                 "model": model_node.string() if not model_node.empty() else "pinhole",
             }
+            if cameras[role]["width"] <= 0 or cameras[role]["height"] <= 0:
+                raise ValueError(f"{prefix}image_width and {prefix}image_height are missing")
             R = fs.getNode(f"{role}_R_cam_plane").mat()
             if R is not None:
                 t = fs.getNode(f"{role}_t_cam_plane").mat()
+                if t is None:
+                    raise ValueError(f"{role}_R_cam_plane is given without {role}_t_cam_plane")
                 planes[role] = {"R_cam_plane": R.tolist(), "t_cam_plane": t.ravel().tolist()}
         fs.release()
     if not cameras:

@@ -164,3 +164,65 @@ def test_bad_calibration_requests(client: TestClient, stereo_rig: int) -> None:
     ).json()["id"]
     r = client.post("/api/v1/calibrations", json={"rig_id": mono, "name": "x", "mode": "stereo"})
     assert r.status_code == 422 and r.json()["code"] == "rig_too_small"
+
+
+def test_cancelled_calibration_can_run_again(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    with TestClient(create_app(make_settings(tmp_path, workers=0))) as c:
+        rig = c.post(
+            "/api/v1/rigs",
+            json={"name": "r", "cameras": [{"role": "c1", "width": 64, "height": 48}]},
+        ).json()["id"]
+        cal_id = c.post("/api/v1/calibrations", json={"rig_id": rig, "name": "x"}).json()["id"]
+        grey = [(f"c1_{k}.png", png(np.full((48, 64), 10 * k, np.uint8))) for k in range(4)]
+        assert upload(c, cal_id, grey).status_code == 201
+        job = c.post(f"/api/v1/calibrations/{cal_id}/run").json()["last_job"]
+        assert c.get(f"/api/v1/calibrations/{cal_id}").json()["status"] == "queued"
+        assert c.post(f"/api/v1/jobs/{job['id']}/cancel").json()["status"] == "cancelled"
+        assert c.get(f"/api/v1/calibrations/{cal_id}").json()["status"] == "draft"
+        assert c.post(f"/api/v1/calibrations/{cal_id}/run").status_code == 202
+
+
+def test_targets_and_views_are_checked(client: TestClient, stereo_rig: int) -> None:
+    r = client.post(
+        "/api/v1/calibrations",
+        json={
+            "rig_id": stereo_rig,
+            "name": "bad",
+            "target": {"kind": "charuco", "cols": 9, "rows": 6, "pitch_mm": 10, "marker_mm": 30},
+        },
+    )
+    assert r.status_code == 422 and "marker_mm" in r.json()["detail"]
+    r = client.post(
+        "/api/v1/calibrations",
+        json={
+            "rig_id": stereo_rig,
+            "name": "bad",
+            "target": {"kind": "chessboard", "dot_radius_mm": 3},
+        },
+    )
+    assert r.status_code == 422 and "dot_radius_mm" in r.json()["detail"]
+    cal_id = client.post(
+        "/api/v1/calibrations", json={"rig_id": stereo_rig, "name": "dups"}
+    ).json()["id"]
+    image = png(np.zeros((480, 640), np.uint8))
+    r = upload(client, cal_id, [("left_01.png", image), ("left-01.png", image)])
+    assert r.status_code == 422 and r.json()["code"] == "duplicate_view"
+    r = client.post(
+        "/api/v1/calibrations/import-yaml",
+        data={"rig_id": stereo_rig, "name": "y"},
+        files={
+            "file": (
+                "c.yml",
+                b"%YAML:1.0\n---\nleft_camera_matrix: !!opencv-matrix\n"
+                b"   rows: 3\n   cols: 3\n   dt: d\n   data: [1000., 0., 320., "
+                b"0., 1000., 240., 0., 0., 1.]\nleft_image_width: 640\n"
+                b"left_image_height: 480\nleft_R_cam_plane: !!opencv-matrix\n"
+                b"   rows: 3\n   cols: 3\n   dt: d\n   data: [1., 0., 0., 0., "
+                b"1., 0., 0., 0., 1.]\n",
+            )
+        },
+    )
+    assert r.status_code == 422 and "left_t_cam_plane" in r.json()["detail"]

@@ -290,3 +290,12 @@ def test_charuco_partial_views_calibrate_a_pair() -> None:
     assert abs(K[0, 0] / cams[0].intrinsics.camera_matrix[0, 0] - 1) < 3e-3
     assert "left00.png" in res.cameras["left"].calibration.views
     assert abs(res.stereo[("left", "right")].baseline_mm - 120.0) < 0.5
+
+
+def test_board_symmetry() -> None:
+    """Turned by 180 degrees, a board of (cols + 1) x (rows + 1) squares keeps its colours
+    exactly when cols + rows is even: then colour cannot fix the corner order."""
+    assert not TargetSpec(cols=9, rows=6).centrosymmetric
+    assert TargetSpec(cols=8, rows=6).centrosymmetric
+    assert TargetSpec(cols=9, rows=7).centrosymmetric
+    assert not TargetSpec("charuco", 8, 6, 20.0).centrosymmetric

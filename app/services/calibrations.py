@@ -11,7 +11,9 @@ from sqlalchemy.orm import Session
 from app.db.models import CalibrationSession, CalibrationView, Job, Rig
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.rigs import get_rig
+from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, CameraIntrinsics, PlanePose
+from measurement.errors import InvalidInput
 
 MIN_VIEWS_TO_RUN = 4
 
@@ -186,6 +188,10 @@ def create_session(
 ) -> CalibrationSession:
     """A draft session, to which views are added before it is run."""
     rig = get_rig(session, rig_id)
+    try:
+        TargetSpec(**target)
+    except (InvalidInput, TypeError) as exc:
+        raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
     if mode in ("stereo", "multi") and len(rig.cameras) < 2:
         raise Unprocessable(
             f"{mode} calibration needs a rig with 2 or more cameras; "
@@ -266,6 +272,14 @@ def add_views(
                 f"role ({', '.join(rig_roles)}), e.g. '{rig_roles[0]}01.png', or send roles",
                 "unknown_camera_role",
             )
+        mine = [v for v in cal.views if v.camera_role == role]
+        key = view_key(filename, role, len(mine))
+        if key in {view_key(v.filename, role, n) for n, v in enumerate(mine)}:
+            raise Unprocessable(
+                f"'{filename}' pairs as view '{key}' of camera '{role}', which that camera "
+                "already has: give each view its own name",
+                "duplicate_view",
+            )
         view = CalibrationView(
             index=start + k, camera_role=role, filename=filename, blob_sha256=sha
         )
@@ -282,10 +296,20 @@ def start_run(session: Session, cal: CalibrationSession) -> Job:
             f"calibration {cal.id} is {cal.status}; only a draft or failed session can be run",
             "calibration_not_draft",
         )
-    if len(cal.views) < MIN_VIEWS_TO_RUN:
+    counts = {c.role: 0 for c in get_rig(session, cal.rig_id).cameras}
+    for v in cal.views:
+        counts[v.camera_role] += 1
+    needed = (
+        counts
+        if cal.mode in ("stereo", "multi")
+        else {r: n for r, n in counts.items() if n} or counts
+    )
+    short = {r: n for r, n in needed.items() if n < MIN_VIEWS_TO_RUN}
+    if short:
+        have = ", ".join(f"{r}: {n}" for r, n in short.items())
         raise Unprocessable(
-            f"calibration {cal.id} has {len(cal.views)} views; upload at "
-            f"least {MIN_VIEWS_TO_RUN} per camera first",
+            f"calibration {cal.id} needs at least {MIN_VIEWS_TO_RUN} views per "
+            f"camera (has {have}): upload more views first",
             "too_few_views",
         )
     cal.status = "queued"

@@ -15,7 +15,7 @@ from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibrations import resolve_for_job
 from app.services.recipes import pipeline_or_422
 from app.services.rigs import get_rig
-from app.worker.lifecycle import ended
+from app.worker.lifecycle import ended, settle_calibration
 
 
 @dataclass(frozen=True)
@@ -182,7 +182,9 @@ def cancel_job(session: Session, job_id: int) -> Job:
         .where(Job.id == job_id, Job.status == "queued")
         .values(**ended("cancelled", error="cancelled by request", error_code="cancelled"))
     ).rowcount
-    if not done:
+    if done:
+        settle_calibration(session, [job_id], "cancelled")
+    else:
         done = session.execute(
             update(Job)
             .where(Job.id == job_id, Job.status == "running")

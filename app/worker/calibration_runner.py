@@ -17,7 +17,6 @@ from app.worker.outcome import Outcome
 from measurement.calibration.session import SessionResult, Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration
-from measurement.errors import MeasurementError
 from measurement.pipelines.base import Progress
 
 
@@ -26,7 +25,7 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         job = get_job(s, claim.job_id)
         cal = get_calibration(s, job.calibration_id or 0)
         cal_id, mode, model = cal.id, cal.mode, cal.camera_model
-        target = TargetSpec(**cal.target)
+        target = TargetSpec(**cal.target)  # checked when the session was created
         cameras = get_rig(s, cal.rig_id).cameras
         sizes = {c.role: (c.width, c.height) for c in cameras}
         views = [(v.camera_role, v.filename, v.blob_sha256) for v in cal.views]
@@ -39,14 +38,7 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
                 Shot(view_key(name, role, k), name, load_pixels(ctx.blobs.path(sha)))
                 for k, (name, sha) in enumerate(mine)
             ]
-    try:
-        result = run_session(shots, target, model, mode, sizes, progress)  # type: ignore[arg-type]
-    except MeasurementError:
-        _set_status(ctx, cal_id, "failed")
-        raise
-    except BaseException:
-        _set_status(ctx, cal_id, "draft")  # cancelled or interrupted: it can be run again
-        raise
+    result = run_session(shots, target, model, mode, sizes, progress)  # type: ignore[arg-type]
     stored, quality = result_json(result), quality_json(result)
 
     def write(s: Session) -> None:

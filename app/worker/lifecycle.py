@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import case, select, update
+from sqlalchemy.orm import Session
 
 from app.db.engine import Database
-from app.db.models import Job, utcnow
+from app.db.models import CalibrationSession, Job, utcnow
 
 
 def _start_time(pid: int) -> str | None:
@@ -101,17 +102,32 @@ def heartbeat(db: Database, c: Claim) -> None:
         )
 
 
+def settle_calibration(s: Session, job_ids: Any, job_status: str) -> None:
+    """A calibration job that ended without a result hands its session back: cancelled ->
+    draft (run it again), failed -> failed (fix the views, run again). Same transaction."""
+    s.execute(
+        update(CalibrationSession)
+        .where(
+            CalibrationSession.id.in_(
+                select(Job.calibration_id).where(Job.id.in_(job_ids), Job.kind == "calibration")
+            ),
+            CalibrationSession.status.in_(("queued", "running")),
+        )
+        .values(status="draft" if job_status == "cancelled" else "failed")
+    )
+
+
 def end_claimed(db: Database, c: Claim, status: str, error: str, code: str) -> bool:
     """Mark the claimed job failed or cancelled; False if the claim was lost meanwhile."""
     with db.transaction() as s:
-        return (
-            s.execute(
-                update(Job)
-                .where(Job.id == c.job_id, Job.claim_token == c.token, Job.status == "running")
-                .values(**ended(status, error=error, error_code=code))
-            ).rowcount
-            == 1
-        )
+        done = s.execute(
+            update(Job)
+            .where(Job.id == c.job_id, Job.claim_token == c.token, Job.status == "running")
+            .values(**ended(status, error=error, error_code=code))
+        ).rowcount
+        if done == 1:
+            settle_calibration(s, [c.job_id], status)
+        return done == 1
 
 
 def _runner_is_gone(worker: str | None, heartbeat_at: Any, lease: timedelta) -> bool:
@@ -167,14 +183,21 @@ def release_orphans(db: Database, *, lease_seconds: float, max_attempts: int) ->
                 .where(Job.id == job_id, Job.status == "running", Job.claim_token == token)
                 .values(**values)
             ).rowcount
+            if done == 1 and values["status"] != "queued":
+                settle_calibration(s, [job_id], values["status"])
         if done == 1 and values["status"] == "queued":
             requeued.append(job_id)
     with db.transaction() as s:
-        s.execute(
-            update(Job)
-            .where(Job.status == "queued", Job.cancel_requested.is_(True))
-            .values(**ended("cancelled", error="cancelled by request", error_code="cancelled"))
+        stuck = list(
+            s.scalars(select(Job.id).where(Job.status == "queued", Job.cancel_requested.is_(True)))
         )
+        if stuck:
+            s.execute(
+                update(Job)
+                .where(Job.id.in_(stuck), Job.status == "queued")
+                .values(**ended("cancelled", error="cancelled by request", error_code="cancelled"))
+            )
+            settle_calibration(s, stuck, "cancelled")
     return requeued
 
 

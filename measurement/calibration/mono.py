@@ -54,6 +54,7 @@ class MonoCalibration:
     residuals: tuple[np.ndarray, ...]
     R_cam_board: tuple[np.ndarray, ...]
     t_cam_board: tuple[np.ndarray, ...]
+    points: tuple[np.ndarray, ...] = ()  # image points as solved (circle grids: corrected)
     std: dict[str, float] = field(default_factory=dict)
     rejected: tuple[RejectedView, ...] = ()
 
@@ -115,6 +116,7 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
         tuple(residuals),
         tuple(Rs),
         tuple(ts),
+        tuple(v.image_points for v in views),
         std,
     )
 

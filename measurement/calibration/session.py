@@ -96,6 +96,17 @@ def _detect_all(
     return views, rejected, sharp
 
 
+def _as_solved(views: dict[str, View], cal: MonoCalibration) -> dict[str, View]:
+    """The views the camera's calibration kept, with the image points it solved with
+    (circle grids: corrected to the dot centres), keyed like ``views``."""
+    index = {name: k for k, name in enumerate(cal.views)}
+    return {
+        key: View(v.name, cal.points[index[v.name]], v.object_points, v.ids)
+        for key, v in views.items()
+        if v.name in index
+    }
+
+
 def common_points(a: View, b: View) -> tuple[View, View]:
     """The two views restricted to the target points both cameras saw (all of them, for
     targets that must be seen whole)."""
@@ -125,7 +136,7 @@ def run_session(
     take no part in the intrinsics."""
     roles = list(shots)
     # circle grids: correct ellipse centres to dot centres (needs the printed dot radius)
-    dot_radius = target.dot_radius_mm if target.kind != "chessboard" else None
+    dot_radius = target.dot_radius_mm if target.kind in ("circles", "asymmetric_circles") else None
     if mode in ("stereo", "multi") and len(roles) < 2:
         raise InvalidInput(f"{mode} calibration needs images of at least 2 cameras")
     if mode == "stereo" and len(roles) != 2:
@@ -177,8 +188,12 @@ def run_session(
         if len(roles) >= 3:
             pairs_of.append((roles[1], roles[2]))
         for a, b in pairs_of:
-            keys = sorted(set(detected[a]) & set(detected[b]))
-            pairs = [common_points(detected[a][k], detected[b][k]) for k in keys]
+            used_a, used_b = (
+                _as_solved(detected[a], result_cams[a].calibration),
+                _as_solved(detected[b], result_cams[b].calibration),
+            )
+            keys = sorted(set(used_a) & set(used_b))
+            pairs = [common_points(used_a[k], used_b[k]) for k in keys]
             pairs = [p for p in pairs if len(p[0].image_points) >= 6]
             stereo[(a, b)] = calibrate_stereo(
                 pairs, result_cams[a].calibration, result_cams[b].calibration

@@ -33,6 +33,19 @@ class TargetSpec:
             raise InvalidInput("a target needs at least 2 x 2 points")
         if self.pitch_mm <= 0 or self.thickness_mm < 0:
             raise InvalidInput("pitch must be positive and thickness not negative")
+        if self.dot_radius_mm is not None and (
+            self.kind not in ("circles", "asymmetric_circles")
+            or not 0 < self.dot_radius_mm < self.pitch_mm / 2
+        ):
+            raise InvalidInput(
+                "dot_radius_mm belongs to circle grids and must be below half the pitch"
+            )
+        if self.marker_mm is not None and (
+            self.kind != "charuco" or not 0 < self.marker_mm < self.pitch_mm
+        ):
+            raise InvalidInput(
+                "marker_mm belongs to ChArUco boards and must be below the square size (pitch_mm)"
+            )
 
     @property
     def pattern_size(self) -> tuple[int, int]:
@@ -78,4 +91,6 @@ class TargetSpec:
             return False  # the markers name every corner
         if self.kind != "chessboard":
             return self.kind == "circles"
-        return self.cols % 2 == 1 and self.rows % 2 == 1
+        # (cols + 1) x (rows + 1) squares: turning by 180 degrees keeps each square's colour
+        # exactly when cols + rows is even
+        return (self.cols + self.rows) % 2 == 0
