@@ -87,20 +87,22 @@ def _solve_pair(
     p1 = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v1]
     p2 = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in v2]
     size = (i1.width, i1.height)
-    if i1.model == "fisheye":
-        out = cv2.fisheye.stereoCalibrate(
-            obj,
-            p1,
-            p2,
-            i1.camera_matrix,
-            i1.dist_coeffs,
-            i2.camera_matrix,
-            i2.dist_coeffs,
-            size,
-            flags=cv2.fisheye.CALIB_FIX_INTRINSIC,
-            criteria=CRITERIA,
-        )
-        return float(out[0]), out[5], out[6].ravel()
+    fisheye = i1.model == "fisheye"
+    solve = cv2.fisheye.stereoCalibrate if fisheye else cv2.stereoCalibrate
+    flags = cv2.fisheye.CALIB_FIX_INTRINSIC if fisheye else cv2.CALIB_FIX_INTRINSIC
+    out = solve(
+        obj,
+        p1,
+        p2,
+        i1.camera_matrix,
+        i1.dist_coeffs,
+        i2.camera_matrix,
+        i2.dist_coeffs,
+        size,
+        flags=flags,
+        criteria=CRITERIA,
+    )
+    return float(out[0]), out[5], out[6].ravel()
     out = cv2.stereoCalibrate(
         obj,
         p1,
