@@ -80,3 +80,165 @@ def fit_circle(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> Ci
         covariance=cov,
         residuals=res,
     )
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """A 2-D line through ``point`` (2,) along unit ``direction`` (2,) (total least squares).
+
+    residuals: (N,) signed orthogonal distances; covariance: (2, 2) of (angle rad, offset
+    along the normal at the centroid) from the residual scatter.
+    """
+
+    point: np.ndarray
+    direction: np.ndarray
+    covariance: np.ndarray
+    residuals: np.ndarray
+
+    @property
+    def residual_rms(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals**2)))
+
+
+def fit_line(points: np.ndarray) -> LineFit:
+    """Orthogonal-distance line through points (N, 2); DegenerateFit if they coincide."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 3:
+        raise DegenerateFit(f"a line fit needs at least 3 points, got {len(p)}")
+    c = p.mean(axis=0)
+    q = p - c
+    _, sv, vt = np.linalg.svd(q, full_matrices=False)
+    if sv[0] == 0:
+        raise DegenerateFit("all points coincide")
+    direction, normal = vt[0], vt[1]
+    res = q @ normal
+    along = q @ direction
+    s2 = res @ res / max(len(p) - 2, 1)
+    # d(res)/d(angle) = -along, d(res)/d(offset) = -1 (the centroid makes them orthogonal)
+    J = np.column_stack([along, np.ones(len(p))])
+    cov = s2 * np.linalg.inv(J.T @ J)
+    return LineFit(c, direction, cov, res)
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    """Plane n . x + d = 0 with unit normal ``normal`` (3,), through ``centroid`` (3,);
+    residuals (N,) signed distances; covariance (3, 3) of (tilt about the plane's first and
+    second in-plane axes in rad, offset along the normal), from the residual scatter."""
+
+    normal: np.ndarray
+    d: float
+    centroid: np.ndarray
+    covariance: np.ndarray
+    residuals: np.ndarray
+
+    @property
+    def residual_rms(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals**2)))
+
+
+def fit_plane(points: np.ndarray) -> PlaneFit:
+    """Least-squares plane through points (N, 3); DegenerateFit for collinear points."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) < 4:
+        raise DegenerateFit(f"a plane fit needs at least 4 points, got {len(p)}")
+    c = p.mean(axis=0)
+    q = p - c
+    _, sv, vt = np.linalg.svd(q, full_matrices=False)
+    if sv[1] < 1e-9 * max(sv[0], 1e-300):
+        raise DegenerateFit("points are collinear: no plane through them")
+    n = vt[2]
+    res = q @ n
+    u, v = q @ vt[0], q @ vt[1]
+    J = np.column_stack([u, v, np.ones(len(p))])
+    cov = (res @ res / max(len(p) - 3, 1)) * np.linalg.inv(J.T @ J)
+    return PlaneFit(n, float(-n @ c), c, cov, res)
+
+
+def fit_plane_ransac(
+    points: np.ndarray,
+    threshold: float,
+    rng: np.random.Generator,
+    confidence: float = 0.999,
+    max_iter: int = 2000,
+) -> tuple[PlaneFit, np.ndarray]:
+    """RANSAC plane (adaptive stopping) refined by least squares on its inliers.
+
+    threshold: inlier distance (same unit as the points). Returns the fit and the inlier mask.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) < 4:
+        raise DegenerateFit(f"a plane fit needs at least 4 points, got {len(p)}")
+    best = np.zeros(len(p), dtype=bool)
+    needed, it = max_iter, 0
+    while it < min(needed, max_iter):
+        it += 1
+        a, b, c = p[rng.choice(len(p), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-12:
+            continue
+        n /= norm
+        inliers = np.abs((p - a) @ n) <= threshold
+        if inliers.sum() > best.sum():
+            best = inliers
+            w = best.mean()
+            needed = int(np.ceil(np.log(1 - confidence) / np.log(max(1 - w**3, 1e-12))))
+    if best.sum() < 4:
+        raise DegenerateFit("no plane supported by at least 4 points within the threshold")
+    fit = fit_plane(p[best])
+    return fit, np.abs(p @ fit.normal + fit.d) <= threshold
+
+
+@dataclass(frozen=True)
+class SphereFit:
+    """centre (3,), radius; covariance (4, 4) of (cx, cy, cz, r); residuals (N,) radial."""
+
+    centre: np.ndarray
+    radius: float
+    covariance: np.ndarray
+    residuals: np.ndarray
+
+    @property
+    def residual_rms(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals**2)))
+
+
+def fit_sphere(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> SphereFit:
+    """Sphere through points (N, 3): linear start, geometric Gauss-Newton refinement."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) < 5:
+        raise DegenerateFit(f"a sphere fit needs at least 5 points, got {len(p)}")
+    mean = p.mean(axis=0)
+    scale = np.sqrt(((p - mean) ** 2).sum(axis=1).mean())
+    if scale == 0:
+        raise DegenerateFit("all points coincide")
+    q = (p - mean) / scale
+    A = np.column_stack([q, np.ones(len(q))])
+    sol, _, rank, sv = np.linalg.lstsq(A, -(q**2).sum(axis=1), rcond=None)
+    if rank < 4 or sv[-1] / sv[0] < 1e-9:
+        raise DegenerateFit("points are coplanar: no sphere through them")
+    c = -0.5 * sol[:3]
+    r2 = c @ c - sol[3]
+    if r2 <= 0:
+        raise DegenerateFit("algebraic sphere fit has no real radius")
+    params = np.r_[c, np.sqrt(r2)]
+    for _ in range(max_iter):
+        diff = q - params[:3]
+        dist = np.linalg.norm(diff, axis=1)
+        J = np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
+        step, *_ = np.linalg.lstsq(J, -(dist - params[3]), rcond=None)
+        params += step
+        if np.abs(step).max() < tol:
+            break
+    else:
+        raise NotConverged("geometric sphere fit did not converge")
+    diff = q - params[:3]
+    dist = np.linalg.norm(diff, axis=1)
+    res = (dist - params[3]) * scale
+    J = np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
+    JTJ = J.T @ J
+    if np.linalg.cond(JTJ) > 1e12:
+        raise DegenerateFit("the points cover too little of the sphere")
+    cov = (res @ res / max(len(p) - 4, 1)) * np.linalg.inv(JTJ)
+    return SphereFit(params[:3] * scale + mean, float(params[3] * scale), cov, res)
