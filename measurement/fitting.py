@@ -25,61 +25,76 @@ class CircleFit:
         return float(np.sqrt(np.mean(self.residuals**2)))
 
 
-def fit_circle(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> CircleFit:
-    """Least-squares circle through points (N, 2): algebraic start, geometric Gauss-Newton.
+def _fit_round(
+    p: np.ndarray, shape: str, flat: str, short: str, max_iter: int, tol: float
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """Circle (D = 2) or sphere (D = 3) through points p (N, D): the algebraic (Kasa) solve on
+    centred, scaled data, then Gauss-Newton on orthogonal distances.
 
-    Data are centred and scaled before the algebraic solve; the refinement minimises the sum
-    of squared orthogonal distances. Raises DegenerateFit for fewer than 4 points, collinear
-    points or an arc too short to fix the radius.
+    Returns centre (D,), radius, covariance (D + 1, D + 1) of (centre, radius) from the
+    residual scatter, and the signed radial residuals (N,). ``flat``/``short`` name the
+    degenerate cases in the DegenerateFit messages.
     """
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(p) < 4:
-        raise DegenerateFit(f"a circle fit needs at least 4 points, got {len(p)}")
+    dim = p.shape[1]
+    if len(p) < dim + 2:
+        raise DegenerateFit(f"a {shape} fit needs at least {dim + 2} points, got {len(p)}")
     mean = p.mean(axis=0)
     scale = np.sqrt(((p - mean) ** 2).sum(axis=1).mean())
     if scale == 0:
         raise DegenerateFit("all points coincide")
     q = (p - mean) / scale
-    # Kasa: x^2 + y^2 + D x + E y + F = 0
+    # |x|^2 + a . x + b = 0, linear in (a, b)
     A = np.column_stack([q, np.ones(len(q))])
-    rhs = -(q**2).sum(axis=1)
-    sol, _, rank, sv = np.linalg.lstsq(A, rhs, rcond=None)
-    if rank < 3 or sv[-1] / sv[0] < 1e-9:
-        raise DegenerateFit("points are collinear: no circle through them")
-    c = -0.5 * sol[:2]
-    r2 = c @ c - sol[2]
+    sol, _, rank, sv = np.linalg.lstsq(A, -(q**2).sum(axis=1), rcond=None)
+    if rank < dim + 1 or sv[-1] / sv[0] < 1e-9:
+        raise DegenerateFit(flat)
+    c = -0.5 * sol[:dim]
+    r2 = c @ c - sol[dim]
     if r2 <= 0:
-        raise DegenerateFit("algebraic circle fit has no real radius")
-    params = np.array([c[0], c[1], np.sqrt(r2)])
-    for _ in range(max_iter):
-        diff = q - params[:2]
-        dist = np.hypot(diff[:, 0], diff[:, 1])
+        raise DegenerateFit(f"algebraic {shape} fit has no real radius")
+    params = np.r_[c, np.sqrt(r2)]
+
+    def residuals_and_jacobian() -> tuple[np.ndarray, np.ndarray]:
+        diff = q - params[:dim]
+        dist = np.linalg.norm(diff, axis=1)
         if np.any(dist == 0):
-            raise DegenerateFit("a point lies at the circle centre")
-        res = dist - params[2]
-        J = np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
+            raise DegenerateFit(f"a point lies at the {shape} centre")
+        return dist - params[dim], np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
+
+    for _ in range(max_iter):
+        res, J = residuals_and_jacobian()
         step, *_ = np.linalg.lstsq(J, -res, rcond=None)
         params += step
         if np.abs(step).max() < tol:
             break
     else:
-        raise NotConverged("geometric circle fit did not converge")
-    diff = q - params[:2]
-    dist = np.hypot(diff[:, 0], diff[:, 1])
-    res = (dist - params[2]) * scale
-    J = np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
+        raise NotConverged(f"geometric {shape} fit did not converge")
+    res, J = residuals_and_jacobian()
+    res = res * scale
     JTJ = J.T @ J
     if np.linalg.cond(JTJ) > 1e12:
-        raise DegenerateFit("the arc is too short to determine the circle")
-    dof = max(len(p) - 3, 1)
+        raise DegenerateFit(short)
     # J is dimensionless (unit vectors), so the scaling drops out of (J^T J)^-1.
-    cov = (res @ res / dof) * np.linalg.inv(JTJ)
-    return CircleFit(
-        centre=params[:2] * scale + mean,
-        radius=float(params[2] * scale),
-        covariance=cov,
-        residuals=res,
+    cov = (res @ res / max(len(p) - dim - 1, 1)) * np.linalg.inv(JTJ)
+    return params[:dim] * scale + mean, float(params[dim] * scale), cov, res
+
+
+def fit_circle(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> CircleFit:
+    """Least-squares circle through points (N, 2): algebraic start, geometric Gauss-Newton.
+
+    Raises DegenerateFit for fewer than 4 points, collinear points or an arc too short to
+    fix the radius.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    centre, radius, cov, res = _fit_round(
+        p,
+        "circle",
+        "points are collinear: no circle through them",
+        "the arc is too short to determine the circle",
+        max_iter,
+        tol,
     )
+    return CircleFit(centre=centre, radius=radius, covariance=cov, residuals=res)
 
 
 @dataclass(frozen=True)
@@ -207,38 +222,12 @@ class SphereFit:
 def fit_sphere(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> SphereFit:
     """Sphere through points (N, 3): linear start, geometric Gauss-Newton refinement."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(p) < 5:
-        raise DegenerateFit(f"a sphere fit needs at least 5 points, got {len(p)}")
-    mean = p.mean(axis=0)
-    scale = np.sqrt(((p - mean) ** 2).sum(axis=1).mean())
-    if scale == 0:
-        raise DegenerateFit("all points coincide")
-    q = (p - mean) / scale
-    A = np.column_stack([q, np.ones(len(q))])
-    sol, _, rank, sv = np.linalg.lstsq(A, -(q**2).sum(axis=1), rcond=None)
-    if rank < 4 or sv[-1] / sv[0] < 1e-9:
-        raise DegenerateFit("points are coplanar: no sphere through them")
-    c = -0.5 * sol[:3]
-    r2 = c @ c - sol[3]
-    if r2 <= 0:
-        raise DegenerateFit("algebraic sphere fit has no real radius")
-    params = np.r_[c, np.sqrt(r2)]
-    for _ in range(max_iter):
-        diff = q - params[:3]
-        dist = np.linalg.norm(diff, axis=1)
-        J = np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
-        step, *_ = np.linalg.lstsq(J, -(dist - params[3]), rcond=None)
-        params += step
-        if np.abs(step).max() < tol:
-            break
-    else:
-        raise NotConverged("geometric sphere fit did not converge")
-    diff = q - params[:3]
-    dist = np.linalg.norm(diff, axis=1)
-    res = (dist - params[3]) * scale
-    J = np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
-    JTJ = J.T @ J
-    if np.linalg.cond(JTJ) > 1e12:
-        raise DegenerateFit("the points cover too little of the sphere")
-    cov = (res @ res / max(len(p) - 4, 1)) * np.linalg.inv(JTJ)
-    return SphereFit(params[:3] * scale + mean, float(params[3] * scale), cov, res)
+    centre, radius, cov, res = _fit_round(
+        p,
+        "sphere",
+        "points are coplanar: no sphere through them",
+        "the points cover too little of the sphere",
+        max_iter,
+        tol,
+    )
+    return SphereFit(centre, radius, cov, res)
