@@ -13,8 +13,6 @@ from typing import Any
 import cv2
 import numpy as np
 
-CAMERA_KEYS = ("camera_matrix", "distortion_coefficients", "image_width", "image_height")
-
 
 def to_yaml(result: dict[str, Any]) -> str:
     with tempfile.TemporaryDirectory() as d:

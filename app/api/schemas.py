@@ -8,12 +8,6 @@ from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator
 Role = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Camera role: c1, left, right, c2...")
 
 
-class ErrorBody(BaseModel):
-    detail: str
-    code: str
-    fields: list[dict[str, Any]] | None = None
-
-
 class CameraIn(BaseModel):
     role: str = Role
     width: int = Field(gt=0, le=100_000)

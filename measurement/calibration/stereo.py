@@ -103,19 +103,6 @@ def _solve_pair(
         criteria=CRITERIA,
     )
     return float(out[0]), out[5], out[6].ravel()
-    out = cv2.stereoCalibrate(
-        obj,
-        p1,
-        p2,
-        i1.camera_matrix,
-        i1.dist_coeffs,
-        i2.camera_matrix,
-        i2.dist_coeffs,
-        size,
-        flags=cv2.CALIB_FIX_INTRINSIC,
-        criteria=CRITERIA,
-    )
-    return float(out[0]), out[5], out[6].ravel()
 
 
 def _rectify(

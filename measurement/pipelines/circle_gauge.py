@@ -94,7 +94,8 @@ def find_coarse_circle(grey: np.ndarray, params: CircleGaugeParams) -> CoarseEll
 
 
 def fit_rim_on_plane(points_mm: np.ndarray) -> tuple[CircleFit, np.ndarray]:
-    """Circle fit with one round of 4-sigma (robust) outlier rejection; returns fit and inliers."""
+    """Circle fit with up to two rounds of 4-sigma (robust) outlier rejection; returns the fit
+    and the inlier mask."""
     keep = np.ones(len(points_mm), dtype=bool)
     fit = fit_circle(points_mm)
     for _ in range(2):

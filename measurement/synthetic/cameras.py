@@ -55,14 +55,6 @@ class RigCamera:
     R_world_cam: np.ndarray
     t_world_cam: np.ndarray
 
-    @property
-    def R_cam_world(self) -> np.ndarray:
-        return self.R_world_cam.T
-
-    @property
-    def t_cam_world(self) -> np.ndarray:
-        return -self.R_world_cam.T @ self.t_world_cam
-
     def world_to_cam(self, points_world: np.ndarray) -> np.ndarray:
         """(N, 3) world points -> (N, 3) camera-frame points."""
         return (np.asarray(points_world) - self.t_world_cam) @ self.R_world_cam

@@ -77,10 +77,6 @@ class PlateFlaws:
         )
         return cls(burrs, defects, highlights)
 
-    @classmethod
-    def none(cls) -> "PlateFlaws":
-        return cls((), np.zeros((0, 2)), np.zeros((0, 2)))
-
 
 def plate_surface(R_world_part: np.ndarray, t_world_part: np.ndarray, flaws: PlateFlaws) -> Plane:
     centres = hole_centres()
