@@ -62,10 +62,9 @@ def _orient_chessboard(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) ->
 
 def _refine_corners(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) -> np.ndarray:
     """Gradient-based corner refinement on a 23 x 23 px window (about one square for squares
-    under 20 px, by the median corner spacing). On rendered boards at noise 2 the corner
-    error falls from 0.067 px per axis (sector detector alone) to 0.039 / 0.027 / 0.019 px
-    with 7 / 11 / 23 px windows, also for 26-35 px squares; 23 x 23 is what OpenCV's sample
-    calibrations use."""
+    under 20 px, by the median corner spacing). On rendered boards it roughly halves the
+    sector detector's corner error, also for 26-35 px squares, and larger windows did better
+    than smaller ones; 23 x 23 is what OpenCV's sample calibrations use."""
     grid = pts.reshape(target.rows, target.cols, 2)
     spacing = float(
         np.median(
