@@ -1,5 +1,6 @@
 """Geometric fits that return parameters, residual RMS and parameter covariance."""
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,11 +26,65 @@ class CircleFit:
         return float(np.sqrt(np.mean(self.residuals**2)))
 
 
+def _centred_scaled(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points p (N, D) -> (q, mean, scale) with q = (p - mean) / scale of unit RMS radius."""
+    mean = p.mean(axis=0)
+    scale = float(np.sqrt(((p - mean) ** 2).sum(axis=1).mean()))
+    if scale == 0:
+        raise DegenerateFit("all points coincide")
+    return (p - mean) / scale, mean, scale
+
+
+ResidualsAndJacobian = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray] | None]
+
+
+def _levenberg_marquardt(
+    fun: ResidualsAndJacobian, params: np.ndarray, max_iter: int, tol: float, shape: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimise |res(params)|^2 from params (P,); fun returns (res (N,), J (N, P)), or None
+    where the parameters leave the model's domain (the step is then refused).
+
+    Returns the parameters, residuals and Jacobian at the minimum. Starts close to
+    Gauss-Newton (small Marquardt damping, shrunk after every accepted step); stops when a
+    step's largest component is below tol, NotConverged after max_iter trials.
+    """
+    start = fun(params)
+    if start is None:
+        raise DegenerateFit(f"the algebraic {shape} start lies outside the model")
+    res, J = start
+    lam = 1e-3
+    for _ in range(max_iter):
+        damping = np.sqrt(lam * np.diag(J.T @ J))
+        step, *_ = np.linalg.lstsq(
+            np.vstack([J, np.diag(damping)]), np.r_[-res, np.zeros(len(params))], rcond=None
+        )
+        if np.abs(step).max() < tol:
+            return params, res, J
+        trial = fun(params + step)
+        if trial is not None and trial[0] @ trial[0] <= res @ res:
+            params, (res, J) = params + step, trial
+            lam *= 0.1
+        else:
+            lam *= 10.0
+    raise NotConverged(f"geometric {shape} fit did not converge in {max_iter} iterations")
+
+
+def _covariance(res: np.ndarray, J: np.ndarray, short: str) -> np.ndarray:
+    """(P, P) parameter covariance sigma^2 (J^T J)^-1, sigma^2 from residuals (N,).
+
+    Raises DegenerateFit(short) where J^T J is too ill-conditioned to invert.
+    """
+    JTJ = J.T @ J
+    if np.linalg.cond(JTJ) > 1e12:
+        raise DegenerateFit(short)
+    return (res @ res / max(len(res) - J.shape[1], 1)) * np.linalg.inv(JTJ)
+
+
 def _fit_round(
     p: np.ndarray, shape: str, flat: str, short: str, max_iter: int, tol: float
 ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Circle (D = 2) or sphere (D = 3) through points p (N, D): the algebraic (Kasa) solve on
-    centred, scaled data, then Gauss-Newton on orthogonal distances.
+    centred, scaled data, then Levenberg-Marquardt on orthogonal distances.
 
     Returns centre (D,), radius, covariance (D + 1, D + 1) of (centre, radius) from the
     residual scatter, and the signed radial residuals (N,). ``flat``/``short`` name the
@@ -38,11 +93,7 @@ def _fit_round(
     dim = p.shape[1]
     if len(p) < dim + 2:
         raise DegenerateFit(f"a {shape} fit needs at least {dim + 2} points, got {len(p)}")
-    mean = p.mean(axis=0)
-    scale = np.sqrt(((p - mean) ** 2).sum(axis=1).mean())
-    if scale == 0:
-        raise DegenerateFit("all points coincide")
-    q = (p - mean) / scale
+    q, mean, scale = _centred_scaled(p)
     # |x|^2 + a . x + b = 0, linear in (a, b)
     A = np.column_stack([q, np.ones(len(q))])
     sol, _, rank, sv = np.linalg.lstsq(A, -(q**2).sum(axis=1), rcond=None)
@@ -52,31 +103,20 @@ def _fit_round(
     r2 = c @ c - sol[dim]
     if r2 <= 0:
         raise DegenerateFit(f"algebraic {shape} fit has no real radius")
-    params = np.r_[c, np.sqrt(r2)]
 
-    def residuals_and_jacobian() -> tuple[np.ndarray, np.ndarray]:
+    def residuals_and_jacobian(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         diff = q - params[:dim]
         dist = np.linalg.norm(diff, axis=1)
         if np.any(dist == 0):
             raise DegenerateFit(f"a point lies at the {shape} centre")
         return dist - params[dim], np.column_stack([-diff / dist[:, None], -np.ones(len(q))])
 
-    for _ in range(max_iter):
-        res, J = residuals_and_jacobian()
-        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
-        params += step
-        if np.abs(step).max() < tol:
-            break
-    else:
-        raise NotConverged(f"geometric {shape} fit did not converge")
-    res, J = residuals_and_jacobian()
-    res = res * scale
-    JTJ = J.T @ J
-    if np.linalg.cond(JTJ) > 1e12:
-        raise DegenerateFit(short)
+    params, res, J = _levenberg_marquardt(
+        residuals_and_jacobian, np.r_[c, np.sqrt(r2)], max_iter, tol, shape
+    )
     # J is dimensionless (unit vectors), so the scaling drops out of (J^T J)^-1.
-    cov = (res @ res / max(len(p) - dim - 1, 1)) * np.linalg.inv(JTJ)
-    return params[:dim] * scale + mean, float(params[dim] * scale), cov, res
+    cov = _covariance(res * scale, J, short)
+    return params[:dim] * scale + mean, float(params[dim] * scale), cov, res * scale
 
 
 def fit_circle(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> CircleFit:
