@@ -1,6 +1,6 @@
 """Camera models and the mappings between pixels, rays and a measuring plane."""
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -10,6 +10,9 @@ import numpy as np
 from measurement.errors import InvalidInput
 
 CameraModel = Literal["pinhole", "fisheye"]
+# Intrinsic parameter names; k1..k4 are the Kannala-Brandt coefficients for fisheye lenses.
+PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2")
+PINHOLE_DIST_ORDER = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")  # OpenCV's order
 
 
 @dataclass(frozen=True)
@@ -18,6 +21,8 @@ class CameraIntrinsics:
 
     camera_matrix: (3, 3) float64, pixels.  dist_coeffs: (n,) float64 in OpenCV order
     (k1, k2, p1, p2[, k3[, k4, k5, k6]]) for ``pinhole``, (k1, k2, k3, k4) for ``fisheye``.
+    covariance: (p, p) covariance of the parameters the calibration estimated, named in order
+    by ``covariance_params`` (from PARAMETER_NAMES), or None when unknown.
     """
 
     camera_matrix: np.ndarray
@@ -25,6 +30,8 @@ class CameraIntrinsics:
     width: int
     height: int
     model: CameraModel = "pinhole"
+    covariance: np.ndarray | None = None
+    covariance_params: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         K = np.asarray(self.camera_matrix, dtype=np.float64)
@@ -37,6 +44,45 @@ class CameraIntrinsics:
             raise InvalidInput(f"pinhole model takes 4, 5, 8, 12 or 14 coefficients, got {d.size}")
         object.__setattr__(self, "camera_matrix", K)
         object.__setattr__(self, "dist_coeffs", d)
+        if self.covariance is not None:
+            cov = np.asarray(self.covariance, dtype=np.float64)
+            n = len(self.covariance_params)
+            if cov.shape != (n, n) or not set(self.covariance_params) <= set(PARAMETER_NAMES):
+                raise InvalidInput(
+                    f"camera covariance must be {n}x{n} over parameters from {PARAMETER_NAMES}"
+                )
+            object.__setattr__(self, "covariance", cov)
+
+    def parameters(self, names: Sequence[str]) -> np.ndarray:
+        """Values (len(names),) of the named parameters (see PARAMETER_NAMES)."""
+        return np.array([self._flat()[PARAMETER_NAMES.index(n)] for n in names])
+
+    def with_parameters(self, names: Sequence[str], values: np.ndarray) -> "CameraIntrinsics":
+        """A copy with the named parameters set to ``values`` (covariance dropped)."""
+        flat = self._flat()
+        for n, v in zip(names, values, strict=True):
+            flat[PARAMETER_NAMES.index(n)] = v
+        K = np.array([[flat[0], 0.0, flat[2]], [0.0, flat[1], flat[3]], [0.0, 0.0, 1.0]])
+        K[0, 1] = self.camera_matrix[0, 1]
+        if self.model == "fisheye":
+            d = flat[4:8]
+        else:
+            d = self.dist_coeffs.copy()  # coefficients past k6 (prism, tilt) stay as they are
+            for i, name in enumerate(PINHOLE_DIST_ORDER[: d.size]):
+                d[i] = flat[PARAMETER_NAMES.index(name)]
+        return CameraIntrinsics(K, d, self.width, self.height, self.model)
+
+    def _flat(self) -> np.ndarray:
+        """(fx, fy, cx, cy, k1, k2, k3, k4, k5, k6, p1, p2), zeros where the model has none."""
+        K = self.camera_matrix
+        flat = np.zeros(len(PARAMETER_NAMES))
+        flat[:4] = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        if self.model == "fisheye":
+            flat[4:8] = self.dist_coeffs
+        else:
+            for name, v in zip(PINHOLE_DIST_ORDER, self.dist_coeffs, strict=False):
+                flat[PARAMETER_NAMES.index(name)] = v
+        return flat
 
 
 @dataclass(frozen=True)
@@ -44,10 +90,14 @@ class PlanePose:
     """Pose of a measuring plane: ``x_cam = R_cam_plane @ x_plane + t_cam_plane`` (mm).
 
     The plane is Z = 0 of its own frame; points on it are (X, Y) in millimetres.
+    covariance: (p + 6, p + 6) joint covariance of the camera's estimated parameters (in its
+    ``covariance_params`` order) followed by the pose: a rotation-vector increment (3, rad;
+    ``R' = Rodrigues(rvec(R) + d)``) and the translation (3, mm); None when unknown.
     """
 
     R_cam_plane: np.ndarray
     t_cam_plane: np.ndarray
+    covariance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         R = np.asarray(self.R_cam_plane, dtype=np.float64)
@@ -58,6 +108,19 @@ class PlanePose:
             raise InvalidInput("plane rotation R_cam_plane is not a proper rotation matrix")
         object.__setattr__(self, "R_cam_plane", R)
         object.__setattr__(self, "t_cam_plane", t)
+        if self.covariance is not None:
+            object.__setattr__(self, "covariance", np.asarray(self.covariance, dtype=np.float64))
+
+    def raised(self, height_mm: float) -> "PlanePose":
+        """The parallel plane ``height_mm`` nearer the camera, same X, Y axes (no covariance)."""
+        camera_z = (-self.R_cam_plane.T @ self.t_cam_plane)[2]
+        shift = np.array([0.0, 0.0, np.sign(camera_z) * height_mm])
+        return PlanePose(self.R_cam_plane, self.t_cam_plane + self.R_cam_plane @ shift)
+
+    def perturbed(self, delta: np.ndarray) -> "PlanePose":
+        """The pose moved by ``delta`` (6,): rotation-vector increment (rad), translation (mm)."""
+        rvec = cv2.Rodrigues(self.R_cam_plane)[0].ravel() + delta[:3]
+        return PlanePose(cv2.Rodrigues(rvec)[0], self.t_cam_plane + delta[3:])
 
 
 @dataclass(frozen=True)
@@ -66,6 +129,18 @@ class Calibration:
 
     cameras: Mapping[str, CameraIntrinsics]
     reference_planes: Mapping[str, PlanePose] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for role, plane in self.reference_planes.items():
+            if plane.covariance is None:
+                continue
+            cam = self.cameras.get(role)
+            n = 6 + (len(cam.covariance_params) if cam is not None else 0)
+            if cam is None or cam.covariance is None or plane.covariance.shape != (n, n):
+                raise InvalidInput(
+                    f"reference plane '{role}': its covariance must be {n}x{n}, joint with "
+                    "the camera's parameter covariance"
+                )
 
     def camera(self, role: str) -> CameraIntrinsics:
         if role not in self.cameras:

@@ -54,11 +54,22 @@ class CameraCalibration(BaseModel):
     width: int = Field(gt=0)
     height: int = Field(gt=0)
     model: Literal["pinhole", "fisheye"] = "pinhole"
+    covariance: list[list[float]] | None = Field(
+        None, description="covariance of the estimated parameters named by covariance_params"
+    )
+    covariance_params: list[str] = Field(
+        [], description="fx, fy, cx, cy and the distortion coefficients the covariance covers"
+    )
 
 
 class PlaneCalibration(BaseModel):
     R_cam_plane: list[Row3] = Field(min_length=3, max_length=3)
     t_cam_plane: list[float] = Field(min_length=3, max_length=3, description="mm")
+    covariance: list[list[float]] | None = Field(
+        None,
+        description="joint covariance of the camera's parameters, then rotation vector (rad) "
+        "and translation (mm) of the plane pose",
+    )
 
 
 class CalibrationResult(BaseModel):

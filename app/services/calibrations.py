@@ -27,32 +27,54 @@ def to_measurement(result: dict[str, Any]) -> Calibration:
             width=c["width"],
             height=c["height"],
             model=c["model"],
+            covariance=_matrix(c.get("covariance")),
+            covariance_params=tuple(c.get("covariance_params", ())),
         )
         for role, c in result["cameras"].items()
     }
     planes = {
-        role: PlanePose(np.array(p["R_cam_plane"]), np.array(p["t_cam_plane"]))
+        role: PlanePose(
+            np.array(p["R_cam_plane"]), np.array(p["t_cam_plane"]), _matrix(p.get("covariance"))
+        )
         for role, p in result.get("reference_planes", {}).items()
     }
     return Calibration(cameras=cameras, reference_planes=planes)
 
 
+def _matrix(value: list[list[float]] | None) -> np.ndarray | None:
+    return None if value is None else np.array(value, dtype=np.float64)
+
+
+def _camera_json(c: CameraIntrinsics) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "camera_matrix": c.camera_matrix.tolist(),
+        "dist_coeffs": c.dist_coeffs.tolist(),
+        "width": c.width,
+        "height": c.height,
+        "model": c.model,
+    }
+    if c.covariance is not None:
+        out["covariance"] = c.covariance.tolist()
+        out["covariance_params"] = list(c.covariance_params)
+    return out
+
+
+def _plane_json(p: PlanePose) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "R_cam_plane": p.R_cam_plane.tolist(),
+        "t_cam_plane": p.t_cam_plane.tolist(),
+    }
+    if p.covariance is not None:
+        out["covariance"] = p.covariance.tolist()
+    return out
+
+
 def from_measurement(calibration: Calibration) -> dict[str, Any]:
     """The library's Calibration -> result JSON (the inverse of :func:`to_measurement`)."""
     return {
-        "cameras": {
-            role: {
-                "camera_matrix": c.camera_matrix.tolist(),
-                "dist_coeffs": c.dist_coeffs.tolist(),
-                "width": c.width,
-                "height": c.height,
-                "model": c.model,
-            }
-            for role, c in calibration.cameras.items()
-        },
+        "cameras": {role: _camera_json(c) for role, c in calibration.cameras.items()},
         "reference_planes": {
-            role: {"R_cam_plane": p.R_cam_plane.tolist(), "t_cam_plane": p.t_cam_plane.tolist()}
-            for role, p in calibration.reference_planes.items()
+            role: _plane_json(p) for role, p in calibration.reference_planes.items()
         },
     }
 

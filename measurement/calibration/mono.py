@@ -5,12 +5,13 @@ Distortion models: ``pinhole`` (k1, k2, p1, p2), ``pinhole_k3`` (+ k3), ``ration
 """
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import cv2
 import numpy as np
 
+from measurement.calibration.covariance import free_parameters, intrinsics_covariance
 from measurement.camera import CameraIntrinsics, project_points
 from measurement.errors import DegenerateFit, InvalidInput
 
@@ -107,6 +108,10 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
         view_rms.append(float(np.sqrt((r**2).sum(axis=1).mean())))
         Rs.append(cv2.Rodrigues(rv)[0])
         ts.append(np.asarray(tv, dtype=np.float64).ravel())
+    if model != "fisheye":
+        free = free_parameters(d.size, fix_k3=model == "pinhole")
+        cov = intrinsics_covariance(intr, free, [v.object_points for v in views], Rs, ts, residuals)
+        intr = replace(intr, covariance=cov, covariance_params=free)
     all_r = np.concatenate(residuals)
     return MonoCalibration(
         intr,

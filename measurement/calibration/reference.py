@@ -7,6 +7,7 @@ plane is the target's own plane moved by the thickness away from the camera.
 import cv2
 import numpy as np
 
+from measurement.calibration.covariance import plane_covariance
 from measurement.calibration.mono import CRITERIA, View
 from measurement.camera import CameraIntrinsics, PlanePose
 from measurement.errors import NotConverged
@@ -38,5 +39,10 @@ def reference_plane(
     if camera.model == "fisheye":
         rms *= float(camera.camera_matrix[0, 0])
     camera_z = (-R.T @ t)[2]  # the camera's side of the target, in target coordinates
-    away = -np.sign(camera_z)
-    return PlanePose(R, t + R @ np.array([0.0, 0.0, away * thickness_mm])), rms
+    drop = np.array([0.0, 0.0, -np.sign(camera_z) * thickness_mm])
+    t_plane = t + R @ drop
+    cov = None
+    if camera.covariance is not None:
+        residuals = img - proj.reshape(-1, 2)
+        cov = plane_covariance(camera, obj - drop, R, t_plane, residuals)
+    return PlanePose(R, t_plane, cov), rms
