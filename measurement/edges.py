@@ -1,12 +1,12 @@
-"""Subpixel edge location from intensity profiles: a logistic edge model fitted by LM.
+"""Subpixel edge location from intensity profiles: a logistic edge model fitted per profile.
 
 The model of one profile sampled at offsets s (pixels along the edge normal) is
 
     f(s) = a + b / (1 + exp(-(s - s0) / w))
 
 (the paper-001 form ``(p2 - p1) / (1 + 10^((p3 - s) p4)) + p1`` with natural units). The fit
-is vectorised: thousands of profiles share one Levenberg-Marquardt loop with a damping factor
-per profile.
+is vectorised: thousands of profiles share one Gauss-Newton loop in which the levels a, b are
+eliminated in closed form (variable projection), leaving a 2 x 2 system per profile.
 """
 
 from dataclasses import dataclass
@@ -41,21 +41,28 @@ class EdgeFits:
 
 
 def sample_bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a 2-D image at float pixel coordinates (any matching shapes).
+    """Bilinear samples (float64, the shape of x) of a 2-D image at float pixel coordinates.
 
-    Pure float64 arithmetic: cv2.remap quantises positions to 1/32 px, too coarse here.
+    Pure float64 arithmetic: cv2.remap quantises positions to 1/32 px, too coarse here. Only
+    the four neighbours of each sample are converted, never the whole (maybe 8-bit) image.
     Coordinates outside the image are clamped to the border.
     """
-    img = np.asarray(image, dtype=np.float64)
+    img = np.asarray(image)
+    if img.ndim != 2 or min(img.shape) < 2:
+        raise InvalidInput(f"expected a 2-D image of at least 2 x 2 pixels, got {img.shape}")
     h, w = img.shape
     x = np.clip(x, 0.0, w - 1.0)
     y = np.clip(y, 0.0, h - 1.0)
-    x0 = np.minimum(np.floor(x).astype(np.intp), w - 2)
-    y0 = np.minimum(np.floor(y).astype(np.intp), h - 2)
+    # truncation is floor for these non-negative values
+    x0 = np.minimum(x.astype(np.intp), w - 2)
+    y0 = np.minimum(y.astype(np.intp), h - 2)
     fx = x - x0
     fy = y - y0
-    top = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    bottom = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    flat = img.ravel()
+    i = y0 * w + x0
+    # each product with a float64 weight promotes an integer pixel before any subtraction
+    top = flat[i] * (1 - fx) + flat[i + 1] * fx
+    bottom = flat[i + w] * (1 - fx) + flat[i + w + 1] * fx
     return top * (1 - fy) + bottom * fy
 
 
@@ -74,92 +81,133 @@ def sample_profiles(
     return sample_bilinear(image, xs, ys)
 
 
-def _logistic(s: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Model values (M, S) and Jacobian (M, S, 4) for parameters p = (a, b, s0, w), (M, 4)."""
-    a, b, s0, w = (p[:, i : i + 1] for i in range(4))
-    z = np.clip((s[None, :] - s0) / w, -50.0, 50.0)
-    g = 1.0 / (1.0 + np.exp(-z))
-    dg = g * (1.0 - g)
-    J = np.empty((*g.shape, 4))
-    J[..., 0] = 1.0
-    J[..., 1] = g
-    J[..., 2] = -b * dg / w
-    J[..., 3] = -b * dg * z / w
-    return a + b * g, J
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise inner products (M,) of two (M, S) arrays."""
+    return np.einsum("ms,ms->m", u, v)
+
+
+@dataclass(frozen=True)
+class _Linearisation:
+    """The logistic model at (s0, w) with a and b eliminated, each array (M,).
+
+    a, b: the least-squares levels for this (s0, w); cost: sum of squared residuals;
+    step_s0, step_w: the Gauss-Newton step of the reduced problem; var_s0: the (s0, s0)
+    element of the inverse normal matrix of all four parameters (the variance per unit noise).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    cost: np.ndarray
+    step_s0: np.ndarray
+    step_w: np.ndarray
+    var_s0: np.ndarray
+
+
+def _linearise(
+    y: np.ndarray, y_sum: np.ndarray, s: np.ndarray, s0: np.ndarray, w: np.ndarray
+) -> _Linearisation:
+    """Variable projection (Kaufman's form) of the logistic fit of profiles y (M, S).
+
+    The model a + b g is linear in (a, b) given g = 1 / (1 + exp(-(s - s0) / w)), so a and b
+    are solved in closed form and only (s0, w) iterate: a 2 x 2 system per profile, written
+    out from row sums instead of batched 4 x 4 solves.
+    """
+    n = s.size
+    z = (s[None, :] - s0[:, None]) / w[:, None]
+    with np.errstate(over="ignore"):
+        g = 1.0 / (1.0 + np.exp(-z))
+    # normal equations of the columns (1, g): [[n, sg], [sg, sgg]]
+    sg, sgg = g.sum(axis=1), _dot(g, g)
+    det = n * sgg - sg**2
+    b = (n * _dot(g, y) - sg * y_sum) / det
+    a = (y_sum - b * sg) / n
+    r = y - a[:, None] - b[:, None] * g
+    # df/ds0 = c u and df/dw = c v with c = -b / w
+    u = g - g * g
+    v = u * z
+    su, sgu, sv, sgv = u.sum(axis=1), _dot(g, u), v.sum(axis=1), _dot(g, v)
+
+    def in_span(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """p^T L (L^T L)^-1 L^T q for L = (1, g), from p's and q's sums (p0, p1), (q0, q1)."""
+        return (p0 * (sgg * q0 - sg * q1) + p1 * (n * q1 - sg * q0)) / det
+
+    # Gram matrix of (u, v) projected off span(1, g); r is already orthogonal to that span
+    A = _dot(u, u) - in_span(su, sgu, su, sgu)
+    B = _dot(u, v) - in_span(su, sgu, sv, sgv)
+    C = _dot(v, v) - in_span(sv, sgv, sv, sgv)
+    D = A * C - B**2
+    c = -b / w
+    ur, vr = _dot(u, r), _dot(v, r)
+    return _Linearisation(
+        a=a,
+        b=b,
+        cost=_dot(r, r),
+        step_s0=(C * ur - B * vr) / (c * D),
+        step_w=(A * vr - B * ur) / (c * D),
+        var_s0=C / (c**2 * D),
+    )
+
+
+def _start(y: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Starting (s0, w), each (M,): the steepest step refined by a 3-point parabola, and the
+    width whose logistic slope b / (4 w) matches that step."""
+    m, n = y.shape
+    k = max(2, n // 6)
+    rise = y[:, -k:].mean(axis=1) - y[:, :k].mean(axis=1)
+    d = np.diff(y, axis=1) * np.sign(rise)[:, None]
+    rows = np.arange(m)
+    j = np.clip(np.argmax(d, axis=1), 1, n - 3)
+    dm, d0, dp = d[rows, j - 1], d[rows, j], d[rows, j + 1]
+    curvature = dm - 2 * d0 + dp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vertex = np.clip(np.where(curvature < 0, 0.5 * (dm - dp) / curvature, 0.0), -0.5, 0.5)
+        step = s[j + 1] - s[j]
+        s0 = 0.5 * (s[j] + s[j + 1]) + vertex * step
+        w = np.clip(np.abs(rise) * step / (4 * d0), 0.2, 0.25 * (s[-1] - s[0]))
+    return s0, np.where(np.isfinite(w), w, 0.2)
 
 
 def fit_edge_profiles(
-    profiles: np.ndarray, offsets: np.ndarray, max_iter: int = 40, tol: float = 1e-7
+    profiles: np.ndarray, offsets: np.ndarray, max_iter: int = 10, tol: float = 1e-4
 ) -> EdgeFits:
     """Fit the logistic edge model to each row of ``profiles`` (M, S) sampled at ``offsets`` (S,).
 
-    Starts from the profile's end levels and its steepest gradient; stops a profile when its
-    edge position moves less than ``tol`` pixels.
+    Gauss-Newton on (s0, w) with the levels a, b eliminated (variable projection), all
+    profiles in step; each step is limited to 1 px in s0 and a factor 2 in w. Stops when every
+    profile's next step in s0 is below ``tol`` pixels (about 4-6 iterations from the start).
     """
     y = np.asarray(profiles, dtype=np.float64)
     s = np.asarray(offsets, dtype=np.float64)
     if y.ndim != 2 or y.shape[1] != s.size or s.size < 6:
         raise InvalidInput("profiles must be (M, S) with S >= 6 samples matching the offsets")
-    m, n = y.shape
-    k = max(2, n // 6)
-    a0 = y[:, :k].mean(axis=1)
-    b0 = y[:, -k:].mean(axis=1) - a0
-    grad = np.abs(np.diff(y, axis=1))
-    i = np.argmax(grad, axis=1)
-    s0 = 0.5 * (s[i] + s[i + 1])
-    p = np.column_stack([a0, b0, s0, np.full(m, 0.7)])
-    lam = np.full(m, 1e-3)
-    f, J = _logistic(s, p)
-    cost = ((f - y) ** 2).sum(axis=1)
-    active = np.ones(m, dtype=bool)
-    settled = np.zeros(m, dtype=bool)
-    eye = np.eye(4)
-    for _ in range(max_iter):
-        if not active.any():
-            break
-        idx = np.flatnonzero(active)
-        Ja, ra = J[idx], (f - y)[idx]
-        JTJ = np.einsum("msi,msj->mij", Ja, Ja)
-        JTr = np.einsum("msi,ms->mi", Ja, ra)
-        damp = lam[idx, None, None] * (JTJ * eye)
-        try:
-            step = -np.linalg.solve(JTJ + damp + 1e-12 * eye, JTr[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            step = np.zeros_like(JTr)
-        trial = p[idx] + step
-        trial[:, 3] = np.maximum(trial[:, 3], 0.05)
-        f_t, J_t = _logistic(s, trial)
-        cost_t = ((f_t - y[idx]) ** 2).sum(axis=1)
-        better = cost_t < cost[idx]
-        good = idx[better]
-        p[good], f[good], J[good], cost[good] = (
-            trial[better],
-            f_t[better],
-            J_t[better],
-            cost_t[better],
-        )
-        lam[good] *= 0.3
-        lam[idx[~better]] *= 10.0
-        # A step this small ends the profile whether or not it lowered the cost: at the
-        # optimum, rounding makes 'better' a coin toss.
-        small = np.abs(step[:, 2]) < tol
-        settled[idx[small]] = True
-        active[idx[small | (lam[idx] > 1e8)]] = False
-
-    dof = max(n - 4, 1)
-    sigma2 = cost / dof
-    JTJ = np.einsum("msi,msj->mij", J, J)
-    cov_ss = np.full(m, np.inf)
-    ok = np.abs(np.linalg.det(JTJ)) > 1e-300
-    if ok.any():
-        cov_ss[ok] = np.linalg.inv(JTJ[ok])[:, 2, 2]
-    converged = settled & (p[:, 2] > s[0]) & (p[:, 2] < s[-1]) & (p[:, 3] < 0.25 * (s[-1] - s[0]))
+    n = s.size
+    y_sum = y.sum(axis=1)
+    s0, w = _start(y, s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lin = _linearise(y, y_sum, s, s0, w)
+        for _ in range(max_iter):
+            # a failed linearisation (no edge: b = 0, or g saturated) leaves its profile
+            # where it is, so its step stays non-finite: it ends unconverged, holding no one up
+            if np.all((np.abs(lin.step_s0) < tol) | ~np.isfinite(lin.step_s0)):
+                break
+            s0 = s0 + np.clip(np.nan_to_num(lin.step_s0), -1.0, 1.0)
+            w = np.clip(w + np.nan_to_num(lin.step_w), 0.5 * w, 2.0 * w)
+            lin = _linearise(y, y_sum, s, s0, w)
+        var_s0 = lin.var_s0
+    converged = (
+        (np.abs(lin.step_s0) < tol)
+        & (var_s0 > 0)
+        & (s0 > s[0])
+        & (s0 < s[-1])
+        & (w < 0.25 * (s[-1] - s[0]))
+    )
+    sigma2 = lin.cost / max(n - 4, 1)
     return EdgeFits(
-        position=p[:, 2],
-        position_std=np.sqrt(np.maximum(sigma2 * cov_ss, 0.0)),
-        width=p[:, 3],
-        contrast=p[:, 1],
-        residual_rms=np.sqrt(cost / n),
+        position=s0,
+        position_std=np.where(var_s0 > 0, np.sqrt(sigma2 * np.abs(var_s0)), np.inf),
+        width=w,
+        contrast=lin.b,
+        residual_rms=np.sqrt(lin.cost / n),
         converged=converged,
     )
 
@@ -176,6 +224,63 @@ class CoarseEllipse:
     def radius_at(self, theta: np.ndarray) -> np.ndarray:
         t = theta - self.phi
         return self.a * self.b / np.hypot(self.b * np.cos(t), self.a * np.sin(t))
+
+
+@dataclass(frozen=True)
+class EdgePoints:
+    """Subpixel edge points refined along given normals, in image pixels (x, y).
+
+    points: (N, 2) the edge's half-level point on each sampling line.
+    offset: (N,) its signed distance from the starting point along the normal, px.
+    position_std: (N,) standard deviation of offset (so of the point along the normal), px.
+    width: (N,) logistic scale w, px (``width * LOGISTIC_TO_GAUSS_SIGMA`` ~ blur sigma).
+    contrast: (N,) grey-level step along the normal direction (positive: dark to bright).
+    valid: (N,) the fit converged inside the profile with a contrast of the edge's sign and
+    at least half the median contrast of all the points.
+    """
+
+    points: np.ndarray
+    offset: np.ndarray
+    position_std: np.ndarray
+    width: np.ndarray
+    contrast: np.ndarray
+    valid: np.ndarray
+
+
+def refine_edge_points(
+    grey: np.ndarray, points_px: np.ndarray, normals: np.ndarray, half_length: int = 8
+) -> EdgePoints:
+    """Subpixel edge points from profiles of ``grey`` (H, W) along unit normals (N, 2).
+
+    Each profile has 2 * half_length + 1 bilinear samples 1 px apart, centred on its point of
+    points_px (N, 2) (x, y); the logistic fit's s0 moves the point along its normal. Points of
+    one edge (or of edges of like contrast) belong in one call: the validity test compares
+    each contrast with their median. On a curved edge the half-level point lies
+    sigma^2 / (2 r) towards the centre of curvature (sigma: blur, r: radius).
+    """
+    pts = np.asarray(points_px, dtype=np.float64)
+    dirs = np.asarray(normals, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or dirs.shape != pts.shape:
+        raise InvalidInput(
+            f"points and normals must both be (N, 2), got {pts.shape} and {dirs.shape}"
+        )
+    if len(pts) == 0:
+        raise InvalidInput("no edge points to refine")
+    if half_length < 3:
+        raise InvalidInput(f"half_length must be at least 3 px, got {half_length}")
+    offsets = np.arange(-half_length, half_length + 1, dtype=np.float64)
+    fits = fit_edge_profiles(sample_profiles(grey, pts, dirs, offsets), offsets)
+    ok = fits.converged
+    typical = np.median(fits.contrast[ok]) if ok.any() else 0.0
+    valid = ok & (fits.contrast * np.sign(typical) > 0.5 * abs(typical))
+    return EdgePoints(
+        points=pts + fits.position[:, None] * dirs,
+        offset=fits.position,
+        position_std=fits.position_std,
+        width=fits.width,
+        contrast=fits.contrast,
+        valid=valid,
+    )
 
 
 def locate_rim(
@@ -195,12 +300,7 @@ def locate_rim(
     theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
     dirs = np.column_stack([np.cos(theta), np.sin(theta)])
     r0 = coarse.radius_at(theta)
-    offsets = np.arange(-L, L + 1, dtype=np.float64)
-    profiles = sample_profiles(grey, coarse.centre + dirs * r0[:, None], dirs, offsets)
-    fits = fit_edge_profiles(profiles, offsets)
-    contrast = np.median(fits.contrast[fits.converged]) if fits.converged.any() else 0.0
-    valid = fits.converged & (fits.contrast * np.sign(contrast) > 0.5 * abs(contrast))
-    r = r0 + fits.position
-    sigma = fits.width * LOGISTIC_TO_GAUSS_SIGMA
-    r_corrected = r + sigma**2 / (2 * r)
-    return coarse.centre + dirs * r_corrected[:, None], valid
+    edge = refine_edge_points(grey, coarse.centre + dirs * r0[:, None], dirs, L)
+    r = r0 + edge.offset
+    sigma = edge.width * LOGISTIC_TO_GAUSS_SIGMA
+    return edge.points + dirs * (sigma**2 / (2 * r))[:, None], edge.valid
