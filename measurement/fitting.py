@@ -44,15 +44,16 @@ def _levenberg_marquardt(
     """Minimise |res(params)|^2 from params (P,); fun returns (res (N,), J (N, P)), or None
     where the parameters leave the model's domain (the step is then refused).
 
-    Returns the parameters, residuals and Jacobian at the minimum. Starts close to
-    Gauss-Newton (small Marquardt damping, shrunk after every accepted step); stops when a
-    step's largest component is below tol, NotConverged after max_iter trials.
+    Returns the parameters, residuals and Jacobian at the minimum. Marquardt's scaled
+    damping with Nielsen's update (from the ratio of actual to predicted decrease), so long
+    curved valleys (short arcs) are followed without oscillating. Stops when a step's largest
+    component is below tol; NotConverged after max_iter trial steps.
     """
     start = fun(params)
     if start is None:
         raise DegenerateFit(f"the algebraic {shape} start lies outside the model")
     res, J = start
-    lam = 1e-3
+    lam, grow = 1e-3, 2.0
     for _ in range(max_iter):
         damping = np.sqrt(lam * np.diag(J.T @ J))
         step, *_ = np.linalg.lstsq(
@@ -61,11 +62,15 @@ def _levenberg_marquardt(
         if np.abs(step).max() < tol:
             return params, res, J
         trial = fun(params + step)
+        predicted = res @ res - np.sum((res + J @ step) ** 2)
         if trial is not None and trial[0] @ trial[0] <= res @ res:
+            gain = (res @ res - trial[0] @ trial[0]) / max(predicted, np.finfo(float).tiny)
             params, (res, J) = params + step, trial
-            lam *= 0.1
+            lam *= max(1 / 3, 1 - (2 * min(gain, 1.0) - 1) ** 3)
+            grow = 2.0
         else:
-            lam *= 10.0
+            lam *= grow
+            grow *= 2
     raise NotConverged(f"geometric {shape} fit did not converge in {max_iter} iterations")
 
 
@@ -271,3 +276,175 @@ def fit_sphere(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> Sp
         tol,
     )
     return SphereFit(centre, radius, cov, res)
+
+
+@dataclass(frozen=True)
+class EllipseFit:
+    """An ellipse fitted to N points, in the points' own units and frame.
+
+    centre: (2,); a >= b: semi-major and semi-minor axes; angle: direction of the major axis
+    in rad from +x towards +y, in (-pi/2, pi/2]; covariance: (5, 5) of (cx, cy, a, b, angle)
+    from the residual scatter; residuals: (N,) signed orthogonal distances (outside positive).
+    """
+
+    centre: np.ndarray
+    a: float
+    b: float
+    angle: float
+    covariance: np.ndarray
+    residuals: np.ndarray
+
+    @property
+    def residual_rms(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals**2)))
+
+
+def _direct_ellipse_conic(q: np.ndarray) -> np.ndarray:
+    """Halir-Flusser direct least-squares ellipse through centred, scaled points q (N, 2).
+
+    Returns the conic (6,) (A, B, C, D, E, F) of A x^2 + B xy + C y^2 + D x + E y + F = 0
+    with 4 A C - B^2 > 0. Raises DegenerateFit where no ellipse-constrained solution exists.
+    """
+    x, y = q.T
+    D1 = np.column_stack([x * x, x * y, y * y])  # (N, 3) quadratic part
+    D2 = np.column_stack([x, y, np.ones(len(q))])  # (N, 3) linear part
+    S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
+    T = -np.linalg.solve(S3, S2.T)  # linear part as a function of the quadratic part
+    M = S1 + S2 @ T
+    M = np.vstack([M[2] / 2, -M[1], M[0] / 2])  # C1^-1 M for the constraint 4AC - B^2 = 1
+    _, vecs = np.linalg.eig(M)
+    vecs = np.real(vecs)
+    constraint = 4 * vecs[0] * vecs[2] - vecs[1] ** 2
+    if not np.any(constraint > 0):
+        raise DegenerateFit("no ellipse fits the points (the direct fit found no ellipse)")
+    quad = vecs[:, np.argmax(constraint)]
+    return np.r_[quad, T @ quad]
+
+
+def _ellipse_from_conic(conic: np.ndarray) -> np.ndarray:
+    """Conic (6,) with 4AC - B^2 > 0 -> (cx, cy, a, b, angle) with a >= b; DegenerateFit for an
+    imaginary or point ellipse."""
+    A, B, C, D, E, F = conic * np.sign(conic[0] + conic[2])  # positive definite Q
+    Q = np.array([[A, B / 2], [B / 2, C]])
+    centre = np.linalg.solve(2 * Q, -np.array([D, E]))
+    f_centre = F + (D * centre[0] + E * centre[1]) / 2  # conic value at the centre
+    lam, vec = np.linalg.eigh(Q)  # ascending: the smaller eigenvalue goes with the major axis
+    axes2 = -f_centre / lam
+    if np.any(axes2 <= 0):
+        raise DegenerateFit("the fitted conic is an imaginary or point ellipse")
+    return np.r_[centre, np.sqrt(axes2), np.arctan2(vec[1, 0], vec[0, 0])]
+
+
+def _ellipse_foot_points(u: np.ndarray, a: float, b: float, max_iter: int = 100) -> np.ndarray:
+    """Nearest points (N, 2) on the axis-aligned ellipse (x/a)^2 + (y/b)^2 = 1 to u (N, 2).
+
+    Eberly's formulation for a >= b in the first quadrant (signs restored after): the foot of
+    (y0, y1) is (r0 y0 / (s + r0), y1 / (s + 1)), r0 = (a/b)^2, at the root s > -1 of the
+    convex, decreasing g(s) = (r0 z0 / (s + r0))^2 + (z1 / (s + 1))^2 - 1, z = (y0/a, y1/b),
+    found by Newton steps kept inside a shrinking bracket. Any a, b > 0.
+    """
+    if a < b:
+        return _ellipse_foot_points(u[:, ::-1], b, a, max_iter)[:, ::-1]
+    y0, y1 = np.abs(u).T
+    on_axis = y1 == 0  # the root sits on the pole s = -1: solved in closed form below
+    z0, z1 = y0 / a, np.where(on_axis, 1.0, y1 / b)
+    r0 = (a / b) ** 2
+    n0 = r0 * z0
+    lo = z1 - 1  # g(lo) >= 0 >= g(hi)
+    hi = np.maximum(np.hypot(n0, z1) - 1, 0.0)
+    s = np.clip(0.0, lo, hi)  # points near the ellipse have their root near 0
+    for _ in range(max_iter):
+        t0, t1 = n0 / (s + r0), z1 / (s + 1)
+        g = t0**2 + t1**2 - 1
+        lo, hi = np.where(g > 0, s, lo), np.where(g < 0, s, hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = s + g / (2 * (t0**2 / (s + r0) + t1**2 / (s + 1)))
+        new = np.where((newton > lo) & (newton < hi), newton, (lo + hi) / 2)
+        done = (g == 0) | (np.abs(new - s) <= 4 * np.finfo(float).eps * (1 + np.abs(s)))
+        s = np.where(g == 0, s, new)
+        if done.all():
+            break
+    foot = np.column_stack([r0 * y0 / (s + r0), y1 / (s + 1)])
+    # on the major axis the foot leaves the axis for points inside the evolute's cusp
+    inside = on_axis & (a * y0 < a * a - b * b)
+    x0 = np.divide(a * a * y0, a * a - b * b, out=np.minimum(y0, a), where=inside)
+    axis_foot = np.column_stack([x0, b * np.sqrt(np.clip(1 - (x0 / a) ** 2, 0, 1))])
+    foot[on_axis] = axis_foot[on_axis]
+    return foot * np.where(u < 0, -1.0, 1.0)
+
+
+def _ellipse_residuals_and_jacobian(
+    q: np.ndarray, params: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Signed orthogonal distances (N,) of centred, scaled points q (N, 2) from the ellipse
+    params (cx, cy, a, b, angle) and their Jacobian (N, 5); None for a non-positive semi-axis.
+
+    At the foot point the distance is stationary in the ellipse parameter, so its gradient is
+    minus the outward normal dotted with the foot point's derivative (envelope theorem).
+    Raises DegenerateFit for a semi-axis past 100 (the points have unit RMS radius): the fit is
+    running off towards a parabola, hyperbola or line pair.
+    """
+    cx, cy, a, b, angle = params
+    if max(a, b) > 100:
+        raise DegenerateFit(
+            "no ellipse fits the points: the fit runs off towards a parabola, hyperbola or "
+            "line pair"
+        )
+    if a <= 0 or b <= 0:
+        return None
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]])  # ellipse frame -> points' frame
+    u = (q - [cx, cy]) @ R  # (N, 2) in the ellipse frame
+    foot = _ellipse_foot_points(u, a, b)
+    normal = foot / [a * a, b * b]
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    res = np.einsum("ij,ij->i", u - foot, normal)
+    cos_t, sin_t = foot[:, 0] / a, foot[:, 1] / b
+    n_pts = normal @ R.T  # (N, 2) normals in the points' frame
+    J = -np.column_stack(
+        [
+            n_pts,
+            normal[:, 0] * cos_t,
+            normal[:, 1] * sin_t,
+            -normal[:, 0] * b * sin_t + normal[:, 1] * a * cos_t,
+        ]
+    )
+    return res, J
+
+
+def fit_ellipse(points: np.ndarray, max_iter: int = 100, tol: float = 1e-10) -> EllipseFit:
+    """Least-squares ellipse through points (N, 2): a direct (Halir-Flusser) algebraic start
+    on centred, scaled points, then Levenberg-Marquardt on the orthogonal distances.
+
+    Raises DegenerateFit for fewer than 5 points, collinear points, points that no ellipse
+    fits (on a hyperbola, parabola or line pair), an arc too short to fix the ellipse, or
+    points on a circle (its angle is undefined: use fit_circle).
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 5:
+        raise DegenerateFit(f"an ellipse fit needs at least 5 points, got {len(p)}")
+    q, mean, scale = _centred_scaled(p)
+    sv = np.linalg.svd(q, compute_uv=False)
+    if sv[1] < 1e-9 * sv[0]:
+        raise DegenerateFit("points are collinear: no ellipse through them")
+    start = _ellipse_from_conic(_direct_ellipse_conic(q))
+    params, res, J = _levenberg_marquardt(
+        lambda x: _ellipse_residuals_and_jacobian(q, x), start, max_iter, tol, "ellipse"
+    )
+    cx, cy, a, b, angle = params
+    if a < b:
+        a, b, angle = b, a, angle + np.pi / 2
+        J = J[:, [0, 1, 3, 2, 4]]
+    angle = float(np.pi / 2 - (np.pi / 2 - angle) % np.pi)
+    cov = _covariance(
+        res, J, "the arc is too short to determine the ellipse, or a circle leaves its angle free"
+    )
+    units = np.array([scale, scale, scale, scale, 1.0])  # angle is scale-free
+    return EllipseFit(
+        centre=np.array([cx, cy]) * scale + mean,
+        a=float(a * scale),
+        b=float(b * scale),
+        angle=angle,
+        covariance=cov * np.outer(units, units),
+        residuals=res * scale,
+    )
