@@ -4,10 +4,8 @@ import time
 
 import cv2
 import numpy as np
-from scipy.special import erf
 
 from measurement.camera import Calibration, image_to_plane, plane_to_image
-from measurement.edges import fit_edge_profiles
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
@@ -30,39 +28,7 @@ def opencv_baseline(image: np.ndarray) -> np.ndarray:
     return np.array([cx, cy])
 
 
-EDGE_CRB_17 = 0.0293  # px: 17-sample profile, contrast 150, noise 2, blur 1 (accuracy notes)
-
-
-def edge_table(n: int) -> None:
-    """One blurred step per profile: the logistic LM fit against a 3-point parabola."""
-    rng = np.random.default_rng(1)
-    s = np.arange(-8, 9, dtype=float)
-    true = rng.uniform(-0.5, 0.5, n)
-    sigma = np.sqrt(1.0 + 1 / 12)
-    clean = 50 + 150 * 0.5 * (1 + erf((s[None, :] - true[:, None]) / (np.sqrt(2) * sigma)))
-    y = clean + rng.normal(0, 2, clean.shape)
-    t0 = time.perf_counter()
-    fits = fit_edge_profiles(y, s)
-    ms = (time.perf_counter() - t0) * 1e3
-    g = np.gradient(y, axis=1)
-    k = np.clip(np.argmax(g, axis=1), 1, len(s) - 2)
-    rows = np.arange(n)
-    a, b, c = g[rows, k - 1], g[rows, k], g[rows, k + 1]
-    parabola = s[k] + 0.5 * (a - c) / (a - 2 * b + c)
-    print(f"Edge position, {n} profiles of 17 samples (contrast 150, noise 2, blur 1 px)")
-    print(f"{'method':44} {'RMS px':>8} {'x CRB':>7}")
-    for name, est in (
-        ("logistic edge model, Levenberg-Marquardt", fits.position),
-        ("3-point parabola on the gradient", parabola),
-    ):
-        rms = float(np.sqrt(np.mean((est - true) ** 2)))
-        print(f"{name:44} {rms:8.4f} {rms / EDGE_CRB_17:7.2f}")
-    print(f"Cramer-Rao bound (17 samples)                {EDGE_CRB_17:8.4f}")
-    print(f"logistic fit: {ms / n * 1e3:.1f} ms per 1000 profiles (sampling excluded)\n")
-
-
 def main(quick: bool) -> None:
-    edge_table(1000 if quick else 4000)
     pipe = get_pipeline("circle_gauge")
     n = 10 if quick else 60
     err_px, err_d_mm, base_px, crb, stage_ms, ms, u_ratio = [], [], [], [], [], [], []

@@ -168,13 +168,18 @@ def _start(y: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fit_edge_profiles(
-    profiles: np.ndarray, offsets: np.ndarray, max_iter: int = 10, tol: float = 1e-4
+    profiles: np.ndarray,
+    offsets: np.ndarray,
+    max_iter: int = 10,
+    tol: float = 1e-4,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> EdgeFits:
     """Fit the logistic edge model to each row of ``profiles`` (M, S) sampled at ``offsets`` (S,).
 
     Gauss-Newton on (s0, w) with the levels a, b eliminated (variable projection), all
     profiles in step; each step is limited to 1 px in s0 and a factor 2 in w. Stops when every
-    profile's next step in s0 is below ``tol`` pixels (about 4-6 iterations from the start).
+    profile's next step in s0 is below ``tol`` pixels: 4-6 iterations from the default start
+    (the steepest step and its slope), fewer from a close ``start`` (s0 (M,), w (M,)) px.
     """
     y = np.asarray(profiles, dtype=np.float64)
     s = np.asarray(offsets, dtype=np.float64)
@@ -182,7 +187,12 @@ def fit_edge_profiles(
         raise InvalidInput("profiles must be (M, S) with S >= 6 samples matching the offsets")
     n = s.size
     y_sum = y.sum(axis=1)
-    s0, w = _start(y, s)
+    if start is None:
+        s0, w = _start(y, s)
+    else:
+        s0, w = (np.broadcast_to(np.asarray(v, dtype=np.float64), y.shape[:1]) for v in start)
+        if not np.all(np.isfinite(s0) & (w > 0)):
+            raise InvalidInput("start must hold finite positions and positive widths")
     with np.errstate(divide="ignore", invalid="ignore"):
         lin = _linearise(y, y_sum, s, s0, w)
         for _ in range(max_iter):
@@ -247,15 +257,37 @@ class EdgePoints:
     valid: np.ndarray
 
 
+def _valid(fits: EdgeFits) -> np.ndarray:
+    """Converged fits whose contrast has the median's sign and at least half its size."""
+    ok = fits.converged
+    typical = np.median(fits.contrast[ok]) if ok.any() else 0.0
+    return ok & (fits.contrast * np.sign(typical) > 0.5 * abs(typical))
+
+
 def refine_edge_points(
-    grey: np.ndarray, points_px: np.ndarray, normals: np.ndarray, half_length: int = 8
+    grey: np.ndarray,
+    points_px: np.ndarray,
+    normals: np.ndarray,
+    half_length: int = 8,
+    recentre: bool = True,
 ) -> EdgePoints:
     """Subpixel edge points from profiles of ``grey`` (H, W) along unit normals (N, 2).
 
-    Each profile has 2 * half_length + 1 bilinear samples 1 px apart, centred on its point of
-    points_px (N, 2) (x, y); the logistic fit's s0 moves the point along its normal. Points of
-    one edge (or of edges of like contrast) belong in one call: the validity test compares
-    each contrast with their median. On a curved edge the half-level point lies
+    Each profile has 2 * half_length + 1 bilinear samples 1 px apart along its normal; the
+    logistic fit's s0 moves the point of points_px (N, 2) (x, y) along it.
+
+    recentre: sample and fit a second time, centred on the points found. Bilinear
+    interpolation smooths the image least at pixel centres, so a profile that starts on a
+    pixel (a contour pixel, always on one side of the edge) sees an edge steepened more on
+    one side than the other: about 0.008 px of bias at blur 1 px, which the centred sampling
+    removes. Points that already lie on the edge at all phases of the pixel grid (rays from a
+    coarse fit) need no second pass.
+
+    position_std assumes independent samples; bilinear samples between pixel centres share
+    pixels, which makes it about 15 % optimistic for edges at oblique angles.
+
+    Points of one edge (or of edges of like contrast) belong in one call: the validity test
+    compares each contrast with their median. On a curved edge the half-level point lies
     sigma^2 / (2 r) towards the centre of curvature (sigma: blur, r: radius).
     """
     pts = np.asarray(points_px, dtype=np.float64)
@@ -269,17 +301,27 @@ def refine_edge_points(
     if half_length < 3:
         raise InvalidInput(f"half_length must be at least 3 px, got {half_length}")
     offsets = np.arange(-half_length, half_length + 1, dtype=np.float64)
-    fits = fit_edge_profiles(sample_profiles(grey, pts, dirs, offsets), offsets)
-    ok = fits.converged
-    typical = np.median(fits.contrast[ok]) if ok.any() else 0.0
-    valid = ok & (fits.contrast * np.sign(typical) > 0.5 * abs(typical))
+    profiles = sample_profiles(grey, pts, dirs, offsets)
+    shift = np.zeros(len(pts))
+    if not recentre:
+        fits = fit_edge_profiles(profiles, offsets)
+    else:
+        # the first fit only places the second profile: 0.01 px is close enough for that
+        fits = fit_edge_profiles(profiles, offsets, tol=0.01)
+        # a failed first fit may have wandered off: its second profile stays where it started
+        ok = fits.converged
+        shift = np.where(ok, fits.position, 0.0)
+        profiles = sample_profiles(grey, pts + shift[:, None] * dirs, dirs, offsets)
+        start = (np.zeros(len(pts)), np.where(ok, fits.width, 1.0))
+        fits = fit_edge_profiles(profiles, offsets, start=start)
+    offset = shift + fits.position
     return EdgePoints(
-        points=pts + fits.position[:, None] * dirs,
-        offset=fits.position,
+        points=pts + offset[:, None] * dirs,
+        offset=offset,
         position_std=fits.position_std,
         width=fits.width,
         contrast=fits.contrast,
-        valid=valid,
+        valid=_valid(fits),
     )
 
 
@@ -300,7 +342,8 @@ def locate_rim(
     theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
     dirs = np.column_stack([np.cos(theta), np.sin(theta)])
     r0 = coarse.radius_at(theta)
-    edge = refine_edge_points(grey, coarse.centre + dirs * r0[:, None], dirs, L)
+    # the rays start on the coarse ellipse, near the edge at every phase of the pixel grid
+    edge = refine_edge_points(grey, coarse.centre + dirs * r0[:, None], dirs, L, recentre=False)
     r = r0 + edge.offset
     sigma = edge.width * LOGISTIC_TO_GAUSS_SIGMA
     return edge.points + dirs * (sigma**2 / (2 * r))[:, None], edge.valid
