@@ -416,6 +416,10 @@ def fit_ellipse(points: np.ndarray, max_iter: int = 100, tol: float = 1e-10) -> 
     """Least-squares ellipse through points (N, 2): a direct (Halir-Flusser) algebraic start
     on centred, scaled points, then Levenberg-Marquardt on the orthogonal distances.
 
+    The covariance is the linearised one: it matches the scatter on full ellipses and on
+    arcs down to 90 degrees at noise of 0.2 % of the semi-minor axis, but is optimistic
+    (about 2x in standard deviation) on a 90-degree arc at 0.8 %.
+
     Raises DegenerateFit for fewer than 5 points, collinear points, points that no ellipse
     fits (on a hyperbola, parabola or line pair), an arc too short to fix the ellipse, or
     points on a circle (its angle is undefined: use fit_circle).
