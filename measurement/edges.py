@@ -203,18 +203,19 @@ def fit_edge_profiles(
             s0 = s0 + np.clip(np.nan_to_num(lin.step_s0), -1.0, 1.0)
             w = np.clip(w + np.nan_to_num(lin.step_w), 0.5 * w, 2.0 * w)
             lin = _linearise(y, y_sum, s, s0, w)
-        var_s0 = lin.var_s0
+        # var_s0 is not finite and positive where the model degenerated (no contrast)
+        determined = np.isfinite(lin.var_s0) & (lin.var_s0 > 0)
+        position_std = np.where(determined, np.sqrt(lin.cost / max(n - 4, 1) * lin.var_s0), np.inf)
     converged = (
-        (np.abs(lin.step_s0) < tol)
-        & (var_s0 > 0)
+        determined
+        & (np.abs(lin.step_s0) < tol)
         & (s0 > s[0])
         & (s0 < s[-1])
         & (w < 0.25 * (s[-1] - s[0]))
     )
-    sigma2 = lin.cost / max(n - 4, 1)
     return EdgeFits(
         position=s0,
-        position_std=np.where(var_s0 > 0, np.sqrt(sigma2 * np.abs(var_s0)), np.inf),
+        position_std=position_std,
         width=w,
         contrast=lin.b,
         residual_rms=np.sqrt(lin.cost / n),

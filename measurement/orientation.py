@@ -45,6 +45,9 @@ MIN_CONTOUR_POINTS = 5
 # length, that the zero-phase filter passes at half gain.
 DEFAULT_CUTOFF_PX = 20.0
 _FILTER_ORDER = 2
+# Open contours: the line whose end value pivots the padding spans one cutoff wavelength
+# (on straight and curved test edges longer lines gain little; shorter ones let noise in)
+_END_FIT = 1.0
 
 
 def _gradient_image(grey: np.ndarray, kernel_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -133,6 +136,20 @@ def _periodic_extension(
     return theta[r] + turn * q, s[r] + length * q
 
 
+def _point_reflection(x: np.ndarray, pad: int, fit: int) -> tuple[np.ndarray, int]:
+    """x (K,) extended at each end by up to ``pad`` samples reflected through the value there
+    of a line fitted to the end's first ``fit`` samples; returns it and the pad used.
+
+    Like scipy's odd padding this continues a trend (an arc's angle ramp) without a kink, but
+    its pivot is not the end sample itself, whose noise would weigh twice there.
+    """
+    pad = min(pad, x.size - 1)
+    k = np.arange(min(fit, x.size))
+    head = np.polyval(np.polyfit(k, x[: k.size], 1), 0.0)
+    tail = np.polyval(np.polyfit(k, x[::-1][: k.size], 1), 0.0)
+    return np.concatenate([2 * head - x[pad:0:-1], x, 2 * tail - x[-2 : -pad - 2 : -1]]), pad
+
+
 def smooth_angles(
     theta: np.ndarray, contour_px: np.ndarray, closed: bool, cutoff_px: float = DEFAULT_CUTOFF_PX
 ) -> np.ndarray:
@@ -142,7 +159,7 @@ def smooth_angles(
     filtering per sample would bend a circle's angle ramp by that jitter), filtered forwards
     and backwards by a Butterworth low-pass, and read back at the pixels. cutoff_px: the
     wavelength passed at half gain. Closed contours are padded with their own other end (so
-    the start is not special), open ones with the odd reflection scipy uses.
+    the start is not special), open ones by point reflection through a line fitted at each end.
     Returns unwrapped angles (N,) rad.
     """
     if not cutoff_px > 2.0:
@@ -161,9 +178,9 @@ def smooth_angles(
     b, a = butter(_FILTER_ORDER, 2.0 * spacing / cutoff_px)
     resampled = np.interp(grid, s_x, theta_x)
     if closed:
-        smooth = filtfilt(b, a, resampled, padtype=None)
-    else:
-        smooth = filtfilt(b, a, resampled, padtype="odd", padlen=min(pad, grid.size - 1))
+        return np.interp(s, grid, filtfilt(b, a, resampled, padtype=None))
+    extended, used = _point_reflection(resampled, pad, max(2, int(_END_FIT * cutoff_px / spacing)))
+    smooth = filtfilt(b, a, extended, padtype=None)[used : used + grid.size]
     return np.interp(s, grid, smooth)
 
 

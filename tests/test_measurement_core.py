@@ -1,11 +1,10 @@
-"""The library against exact truth: camera mappings, edge fits, circle fits, decisions."""
+"""The library against exact truth: camera mappings, circle fits, decisions (edge fits:
+test_edges)."""
 
 import numpy as np
 import pytest
-from scipy.special import erf
 
 from measurement.camera import image_to_plane, plane_to_image
-from measurement.edges import fit_edge_profiles
 from measurement.errors import DegenerateFit, InvalidInput
 from measurement.fitting import fit_circle
 from measurement.synthetic.plane_disk import demo_scene
@@ -17,23 +16,6 @@ def test_plane_back_projection_inverts_projection() -> None:
     pts = np.random.default_rng(0).uniform(-40, 40, (200, 2))
     back = image_to_plane(plane_to_image(pts, scene.camera, scene.plane), scene.camera, scene.plane)
     assert np.abs(back - pts).max() < 1e-8
-
-
-def test_edge_fit_recovers_a_blurred_step_at_the_noise_limit() -> None:
-    """Blur sigma 1 px, contrast 150, noise 2: RMS within 15 % of the 17-sample CRB (0.0293)."""
-    rng = np.random.default_rng(1)
-    s = np.arange(-8, 9, dtype=float)
-    true = rng.uniform(-0.5, 0.5, 4000)
-    sigma = np.sqrt(1.0 + 1 / 12)
-    clean = 50 + 150 * 0.5 * (1 + erf((s[None, :] - true[:, None]) / (np.sqrt(2) * sigma)))
-    fits = fit_edge_profiles(clean + rng.normal(0, 2, clean.shape), s)
-    err = fits.position - true
-    assert fits.converged.all()
-    rms = np.sqrt(np.mean(err**2))
-    assert rms < 1.15 * 0.0293, rms
-    assert abs(err.mean()) < 0.002
-    # the per-profile standard deviation is honest: about the scatter it claims
-    assert 0.8 < rms / np.median(fits.position_std) < 1.25
 
 
 def test_circle_fit_exact_and_covariance() -> None:
