@@ -51,6 +51,7 @@ _END_FIT = 1.0
 
 
 def _gradient_image(grey: np.ndarray, kernel_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(gx, gy) images (H, W) from a y-derivative correlation kernel and its transpose."""
     img = np.asarray(grey, dtype=np.float64)
     if img.ndim != 2:
         raise InvalidInput(f"expected a 2-D grey image, got shape {img.shape}")
@@ -73,7 +74,7 @@ def gradient_sobel(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def gradient_at(
     grey: np.ndarray, pixels: np.ndarray, method: Method = "kroon"
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The gradient (gx, gy), each (N,), at integer pixels (N, 2) (x, y) only.
+    """The gradient (gx, gy), each (N,), at pixels (N, 2) (x, y), rounded to integers.
 
     Equal to indexing :func:`gradient_kroon` (or the Sobel one) at those pixels, without
     filtering the whole image: a contour touches a small fraction of a large frame.
@@ -81,10 +82,11 @@ def gradient_at(
     kernel_y = KERNELS_Y[method]
     img = np.asarray(grey)
     h, w = img.shape
+    px = np.rint(np.asarray(pixels)).astype(np.intp)
     k = np.arange(kernel_y.shape[0]) - kernel_y.shape[0] // 2
     # clipping the window to the image is cv2's BORDER_REPLICATE
-    rows = np.clip(pixels[:, 1, None] + k, 0, h - 1)
-    cols = np.clip(pixels[:, 0, None] + k, 0, w - 1)
+    rows = np.clip(px[:, 1, None] + k, 0, h - 1)
+    cols = np.clip(px[:, 0, None] + k, 0, w - 1)
     patch = img[rows[:, :, None], cols[:, None, :]].astype(np.float64)  # (N, k, k) [row, col]
     gy = np.einsum("nij,ij->n", patch, kernel_y)
     gx = np.einsum("nij,ij->n", patch, kernel_y.T)
@@ -166,6 +168,8 @@ def smooth_angles(
         raise InvalidInput(f"cutoff_px must exceed 2 px (the Nyquist limit), got {cutoff_px}")
     theta = np.unwrap(theta)
     s, length = _arc_length(contour_px, closed)
+    if length < 1.0:
+        raise InvalidInput("the contour has no length: its pixels coincide")
     # the filter's response has decayed to ~1e-3 within a few cutoff wavelengths
     pad = int(np.ceil(3.0 * cutoff_px))
     if closed:

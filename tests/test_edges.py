@@ -187,6 +187,8 @@ def test_bad_input_is_refused() -> None:
         contour_normals(img, ring, cutoff_px=1.5)
     with pytest.raises(InvalidInput, match="2-D"):
         contour_normals(np.zeros(20), ring)
+    with pytest.raises(InvalidInput, match="no length"):
+        contour_normals(img, np.tile(ring[:1], (6, 1)))
     normals = np.tile([1.0, 0.0], (len(ring), 1))
     with pytest.raises(InvalidInput, match="both be"):
         refine_edge_points(img, ring, normals[:2])
