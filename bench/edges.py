@@ -238,42 +238,54 @@ def orientation_table(quick: bool) -> None:
     print()
 
 
+def _timed_ms(run: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """(median, min) wall time of ``run`` in ms over ``repeats`` calls after a warm-up."""
+    run()
+    ms = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run()
+        ms.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(ms), min(ms)
+
+
 def speed_table(quick: bool) -> None:
-    """refine_edge_points on 1000 points of a 3072 x 2048 8-bit frame, pinned to one core."""
+    """Normals and refinement of a disk's contour pixels in a 3072 x 2048 8-bit frame (the
+    paper's sensor), per 1000 points, pinned to one core."""
     rng = np.random.default_rng(3)
     h, w, radius = 2048, 3072, 700.0
     image = np.full((h, w), DARK + CONTRAST, dtype=np.uint8)
-    t = np.linspace(0, 2 * np.pi, 1000, endpoint=False)
-    dirs = np.column_stack([np.cos(t), np.sin(t)])
-    # the disk's rim only, rendered into a large frame (rendering all of it is slow)
+    # only the disk's box is rendered (a whole frame at 8 x 8 supersampling is slow)
     cx, cy = w / 2 + 0.3, h / 2 - 0.2
     x0, y0 = int(cx - radius - 20), int(cy - radius - 20)
     crop = render((2 * int(radius) + 40, 2 * int(radius) + 40), disk(cx - x0, cy - y0, radius), rng)
     image[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
-    starts = np.array([cx, cy]) + dirs * (radius + rng.uniform(-1, 1, (len(t), 1)))
+    contour = outer_contour(image)
+    px, normals = contour[:1000], contour_normals(image, contour)[:1000]
     s = np.arange(-HALF_LENGTH, HALF_LENGTH + 1, dtype=float)
     repeats = 5 if quick else 21
+    cases = [
+        (
+            f"Kroon normals + filter ({len(contour)}-px contour)",
+            lambda: contour_normals(image, contour),
+            1000 / len(contour),
+        ),
+        ("sampling (bilinear, 17 per point)", lambda: sample_profiles(image, px, normals, s), 1),
+        (
+            "refine_edge_points, one pass",
+            lambda: refine_edge_points(image, px, normals, HALF_LENGTH, recentre=False),
+            1,
+        ),
+        (
+            "refine_edge_points, recentred (default)",
+            lambda: refine_edge_points(image, px, normals, HALF_LENGTH),
+            1,
+        ),
+    ]
     cpus = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {min(cpus)})
     try:
-        timings = {
-            "sampling (bilinear, 17 per point)": lambda: sample_profiles(image, starts, dirs, s),
-            "refine_edge_points, one pass": lambda: refine_edge_points(
-                image, starts, dirs, HALF_LENGTH, recentre=False
-            ),
-            "refine_edge_points, recentred (default)": lambda: refine_edge_points(
-                image, starts, dirs, HALF_LENGTH
-            ),
-        }
-        results = []
-        for name, run in timings.items():
-            run()
-            ms = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                run()
-                ms.append((time.perf_counter() - t0) * 1e3)
-            results.append((name, statistics.median(ms), min(ms)))
+        results = [(name, *np.multiply(_timed_ms(run, repeats), k)) for name, run, k in cases]
     finally:
         os.sched_setaffinity(0, cpus)
     print(f"Speed, ms per 1000 edge points on a {w} x {h} uint8 frame, one core ({repeats} runs)")
