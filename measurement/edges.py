@@ -27,7 +27,7 @@ class EdgeFits:
     position: edge location s0 in pixels along the profile, relative to offset 0.
     position_std: its standard deviation from the fit's residuals and Jacobian.
     width: logistic scale w in pixels (``width * LOGISTIC_TO_GAUSS_SIGMA`` ~ blur sigma).
-    contrast: b, signed grey-level step across the edge.
+    contrast: b, signed grey-level step across the edge (NaN where the model degenerated).
     residual_rms: RMS of the fit residuals, grey levels.
     converged: False where the fit did not settle or left the profile.
     """
