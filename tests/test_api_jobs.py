@@ -60,7 +60,7 @@ def test_uploaded_job_measures_the_true_diameter(client: TestClient, cell: dict)
         "mes",
     )
     assert job["attempts"] == 1 and job["progress"] == 1.0
-    assert set(job["stage_ms"]) == {"coarse", "edges", "fit", "overlay"}
+    assert set(job["stage_ms"]) == {"coarse", "edges", "fit", "uncertainty", "overlay"}
     overlay = client.get(job["artifacts"][0]["url"])
     assert overlay.status_code == 200 and overlay.content[:4] == b"\x89PNG"
 

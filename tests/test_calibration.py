@@ -180,9 +180,9 @@ def test_reference_plane_with_target_thickness() -> None:
     ref = gauging.reference_plane_capture(cam, NOISE, np.random.default_rng(1), thickness_mm=2)
     from measurement.calibration.reference import reference_plane
 
-    det = detect_target(ref.frames["c1"], gauging.REFERENCE_TARGET)
+    det = detect_target(ref.frames["c1"], gauging.CALIBRATION_TARGET)
     plane, rms = reference_plane(
-        View("ref", det.points, gauging.REFERENCE_TARGET.object_points()), cam.intrinsics, 2.0
+        View("ref", det.points, gauging.CALIBRATION_TARGET.object_points()), cam.intrinsics, 2.0
     )
     normal = plane.R_cam_plane[:, 2]
     d = -normal @ plane.t_cam_plane

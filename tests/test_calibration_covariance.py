@@ -26,7 +26,7 @@ def _repeated_calibrations(trials: int) -> tuple[np.ndarray, np.ndarray, dict, t
         _project(cam, *random_board_pose(target, [cam], rng, fill=(0.3, 0.5)), obj)[0]
         for _ in range(10)
     ]
-    ref_obj = gauging.REFERENCE_TARGET.object_points()
+    ref_obj = gauging.CALIBRATION_TARGET.object_points()
     ref_clean = _project(cam, np.eye(3), np.array([-50.0, -35.0, 2.0]), ref_obj)[0]
     size = (cam.intrinsics.width, cam.intrinsics.height)
     rows, first = [], None

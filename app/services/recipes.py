@@ -58,14 +58,16 @@ def create_recipe(
     """A new version of recipe ``name`` (version 1 if the name is new)."""
     pipe = pipeline_or_422(pipeline)
     # Store every parameter explicitly, defaults included: the job must be re-runnable as is.
-    stored_params = params_json(pipe, validate_params(pipe, params))
+    params_obj = validate_params(pipe, params)
+    stored_params = params_json(pipe, params_obj)
+    measured = pipe.features_for(params_obj)
     rows = []
     for i, f in enumerate(features):
-        spec = pipe.features.get(f["name"])
+        spec = measured.get(f["name"])
         if spec is None:
             raise InvalidParams(
-                f"feature '{f['name']}' is not measured by {pipe.name} "
-                f"(it measures: {', '.join(pipe.features)})",
+                f"feature '{f['name']}' is not measured by {pipe.name} with these parameters "
+                f"(it measures: {', '.join(measured)})",
                 [{"field": f"features.{i}.name", "message": "unknown feature"}],
             )
         if not f["lower_tol"] <= f["upper_tol"]:

@@ -64,7 +64,9 @@ class Pipeline:
     """A registered pipeline.
 
     params_type is a dataclass whose fields are the recipe parameters (validated at the API
-    edge); run(images, calibration, params, progress) does the work.
+    edge); run(images, calibration, params, progress) does the work. ``features`` lists what
+    the pipeline can measure; where the recipe's parameters name the features (planar_gauge),
+    ``features_of(params)`` gives the names a recipe may put tolerances on.
     """
 
     name: str
@@ -76,6 +78,10 @@ class Pipeline:
     min_images: int = 1
     max_images: int = 1
     needs_calibration: bool = True
+    features_of: Callable[[Any], Mapping[str, FeatureSpec]] | None = None
+
+    def features_for(self, params: Any) -> Mapping[str, FeatureSpec]:
+        return self.features if self.features_of is None else self.features_of(params)
 
 
 class StageClock:

@@ -13,10 +13,16 @@ import cv2
 import numpy as np
 from annotated_types import Ge, Gt, Interval
 
-from measurement.camera import Calibration, image_to_plane, plane_to_image
+from measurement.camera import (
+    Calibration,
+    CameraIntrinsics,
+    PlanePose,
+    image_to_plane,
+    plane_to_image,
+)
 from measurement.edges import CoarseEllipse, locate_rim
 from measurement.errors import InvalidInput, PatternNotFound
-from measurement.fitting import CircleFit, fit_circle
+from measurement.gauging import Circle, dimension, fit_edge, fit_uncertainty
 from measurement.images import to_display_bgr, to_grey
 from measurement.pipelines.base import (
     FeatureSpec,
@@ -29,6 +35,7 @@ from measurement.pipelines.base import (
     StageClock,
     register,
 )
+from measurement.uncertainty import calibration_uncertainty
 
 
 @dataclass(frozen=True)
@@ -93,22 +100,6 @@ def find_coarse_circle(grey: np.ndarray, params: CircleGaugeParams) -> CoarseEll
     return CoarseEllipse(np.array([cx, cy]), d1 / 2, d2 / 2, np.deg2rad(angle))
 
 
-def fit_rim_on_plane(points_mm: np.ndarray) -> tuple[CircleFit, np.ndarray]:
-    """Circle fit with up to two rounds of 4-sigma (robust) outlier rejection; returns the fit
-    and the inlier mask."""
-    keep = np.ones(len(points_mm), dtype=bool)
-    fit = fit_circle(points_mm)
-    for _ in range(2):
-        robust_sigma = 1.4826 * np.median(np.abs(fit.residuals - np.median(fit.residuals)))
-        inliers = np.zeros(len(points_mm), dtype=bool)
-        inliers[np.flatnonzero(keep)] = np.abs(fit.residuals) <= 4 * max(robust_sigma, 1e-9)
-        if inliers.sum() == keep.sum():
-            break
-        keep = inliers
-        fit = fit_circle(points_mm[keep])
-    return fit, keep
-
-
 def run(
     images: Sequence[InputImage],
     calibration: Calibration | None,
@@ -136,7 +127,7 @@ def run(
         if grey.shape[0] < 8 or grey.shape[1] < 8:
             raise InvalidInput("roi_px lies outside the image")
 
-    clock = StageClock(progress, ["coarse", "edges", "fit", "overlay"])
+    clock = StageClock(progress, ["coarse", "edges", "fit", "uncertainty", "overlay"])
     with clock.stage("coarse"):
         coarse = find_coarse_circle(grey, params)
     with clock.stage("edges"):
@@ -148,25 +139,36 @@ def run(
                 "is the feature in focus and fully inside the ROI?"
             )
     with clock.stage("fit"):
-        rim_mm = image_to_plane(rim_px[valid], camera, plane)
-        fit, inliers = fit_rim_on_plane(rim_mm)
+        fit, inliers = fit_edge(image_to_plane(rim_px[valid], camera, plane), "circle")
+    kinds = ("diameter", "centre_x", "centre_y", "roundness")
+
+    def evaluate(cam: CameraIntrinsics, measuring: PlanePose) -> np.ndarray:
+        refit, _ = fit_edge(image_to_plane(rim_px[valid][inliers], cam, measuring), "circle")
+        return np.array([dimension(k, [refit]) for k in kinds])
+
+    with clock.stage("uncertainty"):
+        u_cal, with_cov = calibration_uncertainty(evaluate, camera, plane, 0.0)
     with clock.stage("overlay"):
         overlay = draw_overlay(grey_full, params, rim_px[valid], inliers, fit, calibration, image)
     progress(1.0, "done")
 
-    std = np.sqrt(np.diag(fit.covariance))
     details = {
         "edge_points": float(inliers.sum()),
         "rejected_points": float(len(valid) - inliers.sum()),
-        "residual_rms_mm": fit.residual_rms,
-        "uncertainty_scope": "fit statistics only (calibration covariance not propagated)",
+        "residual_rms_mm": float(np.sqrt(np.mean(fit.residuals**2))),
+        "uncertainty_scope": "edge fit and calibration covariance"
+        if with_cov
+        else "edge fit only (the calibration carries no covariance)",
     }
-    roundness = float(fit.residuals.max() - fit.residuals.min())
-    features = (
-        MeasuredFeature("diameter", 2 * fit.radius, "mm", 2 * float(std[2]), details),
-        MeasuredFeature("centre_x", float(fit.centre[0]), "mm", float(std[0]), details),
-        MeasuredFeature("centre_y", float(fit.centre[1]), "mm", float(std[1]), details),
-        MeasuredFeature("roundness", roundness, "mm", fit.residual_rms, details),
+    features = tuple(
+        MeasuredFeature(
+            k,
+            dimension(k, [fit]),
+            "mm",
+            float(np.hypot(fit_uncertainty(k, [fit]), uc)),
+            {**details, "u_fit": fit_uncertainty(k, [fit]), "u_calibration": float(uc)},
+        )
+        for k, uc in zip(kinds, u_cal, strict=True)
     )
     return PipelineResult(features=features, overlays=(overlay,), stage_ms=clock.ms)
 
@@ -176,7 +178,7 @@ def draw_overlay(
     params: CircleGaugeParams,
     rim_px: np.ndarray,
     inliers: np.ndarray,
-    fit: CircleFit,
+    fit: Circle,
     calibration: Calibration,
     image: InputImage,
 ) -> Overlay:

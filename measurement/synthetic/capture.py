@@ -7,7 +7,7 @@ import numpy as np
 
 from measurement.camera import project_points
 from measurement.synthetic.cameras import RigCamera
-from measurement.synthetic.render import Scene, render_radiance
+from measurement.synthetic.render import Radiance, Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel, expose
 
 
@@ -39,6 +39,13 @@ def image_points(cam: RigCamera, points_world: np.ndarray) -> list[list[float]]:
     return project_points(cam.world_to_cam(np.asarray(points_world)), cam.intrinsics).tolist()
 
 
+def exposure(radiance: Radiance, sensor: SensorModel, rng: np.random.Generator) -> np.ndarray:
+    """One recorded frame of a rendered radiance (grey, or BGR for colour scenes); call it
+    again for another frame of the same still scene with fresh noise (stacking)."""
+    img = radiance.image if radiance.image.shape[2] == 3 else radiance.image[:, :, 0]
+    return expose(img[:, :, ::-1] if img.ndim == 3 else img, sensor, rng)
+
+
 def shoot(
     scene: Scene,
     cameras: list[RigCamera],
@@ -52,8 +59,7 @@ def shoot(
     frames, depth = {}, {}
     for cam in cameras:
         rad = render_radiance(scene, cam, supersample=supersample, adaptive=adaptive)
-        img = rad.image if rad.image.shape[2] == 3 else rad.image[:, :, 0]
-        frames[cam.role] = expose(img[:, :, ::-1] if img.ndim == 3 else img, sensor, rng)
+        frames[cam.role] = exposure(rad, sensor, rng)
         if keep_depth:
             depth[cam.role] = rad.depth
     return frames, depth

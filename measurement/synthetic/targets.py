@@ -110,6 +110,18 @@ def random_board_pose(
     raise RuntimeError("no board pose found that all cameras see: check the rig and target")
 
 
+def board_scene(
+    target: TargetSpec,
+    R_world_board: np.ndarray,
+    t_world_board: np.ndarray,
+    flatness_mm: float = 0.0,
+) -> Scene:
+    """The target alone before a grey background, as calibration views show it."""
+    return Scene(
+        [target_surface(target, R_world_board, t_world_board, flatness_mm)], background=(0.3,)
+    )
+
+
 def calibration_views(
     target: TargetSpec,
     cameras: list[RigCamera],
@@ -129,12 +141,7 @@ def calibration_views(
     views = []
     for _ in range(n_views):
         R_wb, t_wb = random_board_pose(target, cameras, rng, fill, tilt_max_deg)
-        frames, _ = shoot(
-            Scene([target_surface(target, R_wb, t_wb, flatness_mm)], background=(0.3,)),
-            cameras,
-            sensor,
-            rng,
-        )
+        frames, _ = shoot(board_scene(target, R_wb, t_wb, flatness_mm), cameras, sensor, rng)
         truth = {
             "target": {
                 "kind": target.kind,

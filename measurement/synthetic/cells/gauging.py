@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from measurement.calibration.target import TargetSpec
+from measurement.camera import Calibration, PlanePose
 from measurement.synthetic.cameras import IMX178, RigCamera, look_at, make_intrinsics
 from measurement.synthetic.capture import Capture, camera_truth, shoot
 from measurement.synthetic.render import Scene
@@ -19,7 +20,8 @@ from measurement.synthetic.targets import target_surface
 BACKLIGHT = 0.92
 PART = 0.04
 GAUGE_BLOCK_SECTION = (35.0, 9.0)  # width, thickness of a rectangular gauge block, mm
-REFERENCE_TARGET = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=10.0)
+# One chessboard for the intrinsic views and, lying on the backlight, for the reference plane
+CALIBRATION_TARGET = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=15.0, thickness_mm=2.0)
 
 
 def camera(scale: float = 1.0, distance_mm: float = 800.0) -> RigCamera:
@@ -76,26 +78,38 @@ class GaugeBlock:
         )
 
 
+def gauge_block_scene(block: GaugeBlock) -> Scene:
+    return Scene([_backlight(), block.surface()], background=(0.02,))
+
+
 def gauge_block_capture(
     block: GaugeBlock, cam: RigCamera, sensor: SensorModel, rng: np.random.Generator
 ) -> Capture:
-    frames, _ = shoot(
-        Scene([_backlight(), block.surface()], background=(0.02,)), [cam], sensor, rng
-    )
+    frames, _ = shoot(gauge_block_scene(block), [cam], sensor, rng)
+    return Capture(frames, gauge_block_truth(block, cam))
+
+
+def gauge_block_truth(block: GaugeBlock, cam: RigCamera) -> dict:
     w, h = GAUGE_BLOCK_SECTION
-    return Capture(
-        frames,
-        {
-            "scene": "gauge_block",
-            "camera": camera_truth(cam),
-            "length_mm": block.length_mm,
-            "section_mm": [w, h],
-            "pose": {"x_mm": block.x_mm, "y_mm": block.y_mm, "angle_rad": block.angle},
-            "slide_mm": block.slide_mm,
-            "top_height_mm": block.slide_mm + h,
-            "corners_world_mm": block.corners().tolist(),
-        },
+    return {
+        "scene": "gauge_block",
+        "camera": camera_truth(cam),
+        "length_mm": block.length_mm,
+        "section_mm": [w, h],
+        "pose": {"x_mm": block.x_mm, "y_mm": block.y_mm, "angle_rad": block.angle},
+        "slide_mm": block.slide_mm,
+        "top_height_mm": block.slide_mm + h,
+        "corners_world_mm": block.corners().tolist(),
+    }
+
+
+def cylinder_scene(
+    radius_mm: float = 18.0, height_mm: float = 14.41, centre_mm: tuple[float, float] = (0.0, 0.0)
+) -> Scene:
+    cyl = Cylinder(
+        radius_mm, height_mm, (PART,), t_world_obj=np.array([centre_mm[0], centre_mm[1], 0.0])
     )
+    return Scene([_backlight(), cyl], background=(0.02,))
 
 
 def cylinder_capture(
@@ -106,10 +120,7 @@ def cylinder_capture(
     height_mm: float = 14.41,
     centre_mm: tuple[float, float] = (0.0, 0.0),
 ) -> Capture:
-    cyl = Cylinder(
-        radius_mm, height_mm, (PART,), t_world_obj=np.array([centre_mm[0], centre_mm[1], 0.0])
-    )
-    frames, _ = shoot(Scene([_backlight(), cyl], background=(0.02,)), [cam], sensor, rng)
+    frames, _ = shoot(cylinder_scene(radius_mm, height_mm, centre_mm), [cam], sensor, rng)
     return Capture(
         frames,
         {
@@ -123,29 +134,62 @@ def cylinder_capture(
 
 
 def reference_plane_capture(
-    cam: RigCamera, sensor: SensorModel, rng: np.random.Generator, thickness_mm: float = 2.0
+    cam: RigCamera,
+    sensor: SensorModel,
+    rng: np.random.Generator,
+    thickness_mm: float = CALIBRATION_TARGET.thickness_mm,
 ) -> Capture:
-    """A chessboard of ``thickness_mm`` lying on the backlight: its top face is the
-    reference plane for PnP (its origin near the image centre, axes along world X, Y)."""
-    pts = REFERENCE_TARGET.object_points()
-    offset = -pts[:, :2].mean(axis=0)
-    t_wb = np.array([offset[0], offset[1], thickness_mm])
-    board = target_surface(REFERENCE_TARGET, np.eye(3), t_wb)
-    frames, _ = shoot(Scene([board, _backlight()], background=(0.02,)), [cam], sensor, rng)
-    return Capture(
-        frames,
-        {
-            "scene": "reference_plane",
-            "camera": camera_truth(cam),
-            "target": {
-                "kind": "chessboard",
-                "cols": REFERENCE_TARGET.cols,
-                "rows": REFERENCE_TARGET.rows,
-                "pitch_mm": REFERENCE_TARGET.pitch_mm,
-            },
-            "thickness_mm": thickness_mm,
-            "R_world_board": np.eye(3).tolist(),
-            "t_world_board": t_wb.tolist(),
-            "object_points": pts.tolist(),
+    """A chessboard of ``thickness_mm`` lying on the backlight, centred below the camera: its
+    top face is the reference plane for PnP (see :func:`reference_plane_setup`)."""
+    scene, truth = reference_plane_setup(cam, thickness_mm)
+    frames, _ = shoot(scene, [cam], sensor, rng)
+    return Capture(frames, truth)
+
+
+def reference_plane_setup(
+    cam: RigCamera, thickness_mm: float = CALIBRATION_TARGET.thickness_mm
+) -> tuple[Scene, dict]:
+    """The scene and truth of a reference-plane view.
+
+    The board's Z axis points down, away from the camera, as OpenCV's detections have it
+    (X along world X, Y along world -Y), so ``R_world_board``, ``t_world_board`` dropped by
+    the thickness are the true measuring-plane frame: ``plane_frame_mm`` maps world to it.
+    """
+    pts = CALIBRATION_TARGET.object_points()
+    R_wb = np.diag([1.0, -1.0, -1.0])
+    t_wb = np.array([0.0, 0.0, thickness_mm]) - R_wb @ pts.mean(axis=0)
+    board = target_surface(CALIBRATION_TARGET, R_wb, t_wb)
+    truth = {
+        "scene": "reference_plane",
+        "camera": camera_truth(cam),
+        "target": {
+            "kind": "chessboard",
+            "cols": CALIBRATION_TARGET.cols,
+            "rows": CALIBRATION_TARGET.rows,
+            "pitch_mm": CALIBRATION_TARGET.pitch_mm,
         },
-    )
+        "thickness_mm": thickness_mm,
+        "R_world_board": R_wb.tolist(),
+        "t_world_board": t_wb.tolist(),
+        "object_points": pts.tolist(),
+    }
+    return Scene([board, _backlight()], background=(0.02,)), truth
+
+
+def true_calibration(cam: RigCamera, reference_truth: dict) -> Calibration:
+    """The exact camera and measuring plane (the backlight's surface) of the cell, for tests
+    that separate the pipeline's error from the calibration's."""
+    R_wb = np.array(reference_truth["R_world_board"])
+    t_wb = np.array(reference_truth["t_world_board"]) - [0.0, 0.0, reference_truth["thickness_mm"]]
+    R_cp = cam.R_world_cam.T @ R_wb
+    t_cp = cam.R_world_cam.T @ (t_wb - cam.t_world_cam)
+    return Calibration({cam.role: cam.intrinsics}, {cam.role: PlanePose(R_cp, t_cp)})
+
+
+def plane_frame_mm(reference_truth: dict, points_world: np.ndarray) -> np.ndarray:
+    """World points (N, 3) mm -> (N, 2) mm in the measuring-plane frame that a reference
+    plane calibration from a view with ``reference_truth`` (:func:`reference_plane_setup`)
+    finds."""
+    R = np.array(reference_truth["R_world_board"])
+    t = np.array(reference_truth["t_world_board"])
+    return ((np.asarray(points_world) - t) @ R)[:, :2]

@@ -1,0 +1,169 @@
+"""planar_gauge on the rendered paper-001 cell: gauge blocks and a cylinder against truth."""
+
+import numpy as np
+import pytest
+
+from measurement.calibration.session import Shot, run_session
+from measurement.camera import Calibration
+from measurement.errors import InvalidInput, PatternNotFound
+from measurement.pipelines import get_pipeline
+from measurement.pipelines.base import InputImage
+from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
+from measurement.synthetic.capture import shoot
+from measurement.synthetic.cells import gauging
+from measurement.synthetic.sensor import SensorModel
+from measurement.synthetic.targets import calibration_views
+
+SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+PIPE = get_pipeline("planar_gauge")
+
+
+def block_params(block: gauging.GaugeBlock, reference_truth: dict) -> PlanarGaugeParams:
+    """Regions on both end faces and one long side of ``block``, placed from its truth."""
+    corners = gauging.plane_frame_mm(reference_truth, block.corners())[4:]  # top face
+    centre = corners.mean(axis=0)
+    axis = corners[1] - corners[0]
+    axis /= np.linalg.norm(axis)
+    across = corners[3] - corners[0]
+    across /= np.linalg.norm(across)
+    end_deg = float(np.degrees(np.arctan2(across[1], across[0])))
+    side_deg = float(np.degrees(np.arctan2(axis[1], axis[0])))
+    half_l, half_w = block.length_mm / 2, gauging.GAUGE_BLOCK_SECTION[0] / 2
+    return PlanarGaugeParams(
+        regions=(
+            Region("left", "rectangle", tuple(centre - half_l * axis), (20.0, 3.0), end_deg),
+            Region("right", "rectangle", tuple(centre + half_l * axis), (20.0, 3.0), end_deg),
+            Region("side", "rectangle", tuple(centre + half_w * across), (20.0, 3.0), side_deg),
+        ),
+        measurements=(
+            Measurement("length", "distance", ("left", "right")),
+            Measurement("squareness", "angle", ("side", "left")),
+            Measurement("flatness_left", "straightness", ("left",)),
+        ),
+        part_height_mm=block.slide_mm + gauging.GAUGE_BLOCK_SECTION[1],
+    )
+
+
+def _measure(block, cam, calibration, reference_truth, rng, frames=1):
+    scene = gauging.gauge_block_scene(block)
+    images = [
+        InputImage("c1", f"f{k}", shoot(scene, [cam], SENSOR, rng)[0]["c1"]) for k in range(frames)
+    ]
+    res = PIPE.run(images, calibration, block_params(block, reference_truth), lambda f, s: None)
+    return {f.name: f for f in res.features}, res
+
+
+@pytest.fixture(scope="module")
+def cell():
+    cam = gauging.camera(0.5)
+    _, truth = gauging.reference_plane_setup(cam)
+    return cam, truth, gauging.true_calibration(cam, truth)
+
+
+def test_gauge_block_length_with_the_exact_calibration(cell) -> None:
+    cam, ref_truth, cal = cell
+    rng = np.random.default_rng(5)
+    errors, stated = [], []
+    for length, slide in ((40.0, 0.0), (80.0, 2.9)):
+        block = gauging.GaugeBlock(length, 4.0, -3.0, 0.35, slide)
+        f, res = _measure(block, cam, cal, ref_truth, rng)
+        errors.append(f["length"].value - length)
+        stated.append(f["length"].uncertainty)
+        square = f["squareness"]
+        assert abs(square.value - 90.0) < min(4 * square.uncertainty, 0.05)
+        # a perfect edge: the peak-to-valley of ~80 points is noise, about 5 x their 0.005 mm
+        assert 0 < f["flatness_left"].value < 8 * f["flatness_left"].uncertainty
+        assert f["length"].details["edge_points"] > 100
+        assert f["length"].details["uncertainty_scope"].startswith("edge fits and part height")
+    # 0.24 mm pixels: the paper's 0.008 mm is 1/30 px here; the pipeline does much better
+    assert np.abs(errors).max() < 0.003, errors
+    assert np.all(np.abs(errors) < 4 * np.array(stated)), (errors, stated)
+    assert res.overlays[0].image.ndim == 3
+    assert set(res.stage_ms) == {"stack", "edges", "fit", "uncertainty", "overlay"}
+
+
+def test_stacking_frames_lowers_the_spread(cell) -> None:
+    cam, ref_truth, cal = cell
+    block = gauging.GaugeBlock(60.0, 0.0, 2.0, -0.2)
+    one = _measure(block, cam, cal, ref_truth, np.random.default_rng(6))[0]["length"]
+    four = _measure(block, cam, cal, ref_truth, np.random.default_rng(7), frames=4)[0]["length"]
+    assert four.details["frames"] == 4
+    # noise halves; the renderer's and the interpolation's per-point errors (~0.01 px) stay
+    assert four.details["u_fit"] < 0.85 * one.details["u_fit"]
+    assert abs(four.value - 60.0) < abs(one.value - 60.0) + 0.001
+
+
+def test_cylinder_diameter(cell) -> None:
+    cam, ref_truth, cal = cell
+    rng = np.random.default_rng(8)
+    frames, _ = shoot(gauging.cylinder_scene(centre_mm=(5.0, -4.0)), [cam], SENSOR, rng)
+    centre = gauging.plane_frame_mm(ref_truth, np.array([[5.0, -4.0, 14.41]]))[0]
+    params = PlanarGaugeParams(
+        regions=(Region("rim", "annulus", tuple(centre), radius_mm=18.0, band_mm=2.0),),
+        measurements=(
+            Measurement("diameter", "diameter", ("rim",)),
+            Measurement("roundness", "roundness", ("rim",)),
+        ),
+        part_height_mm=14.41,
+    )
+    res = PIPE.run([InputImage("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
+    f = {x.name: x for x in res.features}
+    assert f["diameter"].value == pytest.approx(36.0, abs=0.004)
+    assert f["roundness"].value < 8 * f["roundness"].uncertainty  # noise peak-to-valley
+
+
+def test_calibrated_from_rendered_boards(cell) -> None:
+    """The whole chain at half resolution: calibration from 8 rendered chessboard views and
+    the reference view, then a 70 mm block; the stated uncertainty includes the calibration."""
+    cam, _, _ = cell
+    rng = np.random.default_rng(9)
+    views = calibration_views(gauging.CALIBRATION_TARGET, [cam], 8, SENSOR, rng)
+    ref = gauging.reference_plane_capture(cam, SENSOR, rng)
+    shots = [Shot(f"v{k}", f"view{k}", v.frames["c1"]) for k, v in enumerate(views)]
+    shots.append(Shot("ref", "ref", ref.frames["c1"]))
+    size = {"c1": (cam.intrinsics.width, cam.intrinsics.height)}
+    session = run_session(
+        {"c1": shots},
+        gauging.CALIBRATION_TARGET,
+        "pinhole",
+        "reference_plane",
+        size,
+        lambda f, s: None,
+    )
+    cal = Calibration(
+        {"c1": session.cameras["c1"].calibration.intrinsics}, session.reference_planes
+    )
+    block = gauging.GaugeBlock(70.0, -3.0, 5.0, 1.1, 2.9)
+    f = _measure(block, cam, cal, ref.truth, rng)[0]["length"]
+    assert f.details["uncertainty_scope"].startswith("edge fits, calibration covariance")
+    assert f.details["u_calibration"] > 0
+    assert abs(f.value - 70.0) < 0.008
+    assert abs(f.value - 70.0) < 4 * f.uncertainty
+
+
+def test_regions_without_an_edge_and_bad_recipes(cell) -> None:
+    cam, ref_truth, cal = cell
+    block = gauging.GaugeBlock(50.0)
+    params = block_params(block, ref_truth)
+    moved = PlanarGaugeParams(
+        regions=(*params.regions[:2], Region("side", "rectangle", (500.0, 500.0), (5.0, 2.0))),
+        measurements=params.measurements,
+        part_height_mm=9.0,
+    )
+    frames, _ = shoot(gauging.gauge_block_scene(block), [cam], SENSOR, np.random.default_rng(1))
+    with pytest.raises(PatternNotFound, match="region 'side' holds 0 edge pixels"):
+        PIPE.run([InputImage("c1", "x", frames["c1"])], cal, moved, lambda f, s: None)
+    with pytest.raises(InvalidInput, match="unknown regions"):
+        PlanarGaugeParams(
+            regions=params.regions, measurements=(Measurement("x", "distance", ("left", "nope")),)
+        )
+    with pytest.raises(InvalidInput, match="angle needs"):
+        PlanarGaugeParams(
+            regions=(
+                Region("c", "annulus", (0.0, 0.0), radius_mm=5.0, band_mm=1.0),
+                *params.regions,
+            ),
+            measurements=(Measurement("x", "angle", ("c", "left")),),
+        )
+    with pytest.raises(InvalidInput, match="needs size_mm"):
+        Region("r", "rectangle", (0.0, 0.0))
