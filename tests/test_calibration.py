@@ -130,9 +130,11 @@ def test_wrong_pattern_size_is_explained() -> None:
 
 
 def test_real_left_camera_agrees_with_opencvs_reference() -> None:
-    """On the reference's own 13 views our detections reproduce OpenCV's solution; the
-    automatic outlier rejection then drops left02, whose error the reference itself lists
-    at 1.18 px against about 0.19 px for the others."""
+    """On the reference's own 13 views our detections agree with OpenCV's solution within
+    the stated uncertainty and fit the camera model better (edge-line corners: lower RMS
+    than the reference's cornerSubPix corners); the automatic outlier rejection then drops
+    left02, whose error the reference itself lists at 1.18 px against about 0.19 px for the
+    others."""
     files = sorted(glob.glob(str(REAL / "left*.jpg")))
     views = [
         View(
@@ -145,8 +147,10 @@ def test_real_left_camera_agrees_with_opencvs_reference() -> None:
     cal = calibrate_mono(views, (640, 480), "pinhole_k3", reject_outliers=False)
     K = cal.intrinsics.camera_matrix
     reference = (535.916, 535.916, 342.283, 235.571)  # left_intrinsics.yml
-    assert np.allclose([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], reference, atol=1.0), K
-    assert abs(cal.rms / 0.3926 - 1) < 0.1
+    std = [cal.std[n] for n in ("fx", "fy", "cx", "cy")]
+    deviation = np.abs(np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]]) - reference)
+    assert np.all(deviation < 3 * np.array(std)), (deviation, std)
+    assert 0.5 < cal.rms / 0.3926 < 0.9
     cleaned = calibrate_mono(views, (640, 480), "pinhole_k3")
     assert [(r.name, r.reason) for r in cleaned.rejected] == [("left02.jpg", "residual_outlier")]
     assert cleaned.rms < 0.7 * cal.rms

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from measurement.calibration.corners import refine_chessboard_corners
 from measurement.calibration.target import TargetSpec
 from measurement.edges import CoarseEllipse, locate_rim
 from measurement.errors import DegenerateFit, PatternNotFound
@@ -160,7 +161,8 @@ def _detect_charuco(grey: np.ndarray, target: TargetSpec) -> Detection:
 
 
 def detect_target(pixels: np.ndarray, target: TargetSpec) -> Detection:
-    """Detect the target: chessboards with OpenCV's corner finders, refined by cornerSubPix;
+    """Detect the target: chessboards with OpenCV's corner finders, refined by cornerSubPix
+    and then as intersections of subpixel edge lines (measurement.calibration.corners);
     circle grids with OpenCV's blob-based grid finder. Raises TargetRejected."""
     grey = _grey8(pixels)
     if target.kind == "charuco":
@@ -197,6 +199,8 @@ def detect_target(pixels: np.ndarray, target: TargetSpec) -> Detection:
         raise TargetRejected("partial", "the target touches the image border")
     if target.kind == "chessboard":
         pts = _orient_chessboard(grey, _refine_corners(grey, pts, target), target)
+        grid = refine_chessboard_corners(grey, pts.reshape(target.rows, target.cols, 2))
+        pts = grid.reshape(-1, 2)
     else:
         pts = _refine_dots(grey, pts)
     return Detection(pts, sharpness(grey, pts))
