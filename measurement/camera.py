@@ -124,13 +124,44 @@ class PlanePose:
 
 
 @dataclass(frozen=True)
+class CameraPose:
+    """A camera's pose in the frame of the rig's reference camera ``reference`` (a role):
+    ``x_cam = R_cam_ref @ x_ref + t_cam_ref`` (mm), as a stereo calibration gives it."""
+
+    reference: str
+    R_cam_ref: np.ndarray
+    t_cam_ref: np.ndarray
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.R_cam_ref, dtype=np.float64)
+        t = np.asarray(self.t_cam_ref, dtype=np.float64).ravel()
+        if R.shape != (3, 3) or t.shape != (3,):
+            raise InvalidInput("a camera pose needs a 3x3 rotation and a 3-vector translation")
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise InvalidInput("camera pose rotation R_cam_ref is not a proper rotation matrix")
+        object.__setattr__(self, "R_cam_ref", R)
+        object.__setattr__(self, "t_cam_ref", t)
+
+
+@dataclass(frozen=True)
 class Calibration:
-    """What a pipeline gets from a calibration session: cameras by role, optional plane."""
+    """What a pipeline gets from a calibration session: cameras by role, optional plane,
+    and for a stereo or multi-camera rig the pose of every further camera in the frame of
+    the reference camera (which has no entry in ``poses``)."""
 
     cameras: Mapping[str, CameraIntrinsics]
     reference_planes: Mapping[str, PlanePose] = field(default_factory=dict)
+    poses: Mapping[str, CameraPose] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        references = {p.reference for p in self.poses.values()}
+        if len(references) > 1:
+            raise InvalidInput(f"camera poses refer to several cameras {sorted(references)}")
+        for role in [*self.poses, *references]:
+            if role not in self.cameras:
+                raise InvalidInput(f"camera pose of '{role}': the calibration has no such camera")
+        if references & set(self.poses):
+            raise InvalidInput("the reference camera cannot have a pose of its own")
         for role, plane in self.reference_planes.items():
             if plane.covariance is None:
                 continue
@@ -148,6 +179,18 @@ class Calibration:
                 f"the calibration has no camera '{role}' (it has: {', '.join(self.cameras)})"
             )
         return self.cameras[role]
+
+    def pose(self, role: str) -> tuple[np.ndarray, np.ndarray]:
+        """(R_cam_ref (3, 3), t_cam_ref (3,)) of camera ``role``; identity for the reference."""
+        self.camera(role)
+        if role in self.poses:
+            return self.poses[role].R_cam_ref, self.poses[role].t_cam_ref
+        if self.poses and role == next(iter(self.poses.values())).reference:
+            return np.eye(3), np.zeros(3)
+        raise InvalidInput(
+            f"the calibration gives no pose for camera '{role}': a measurement with several "
+            "cameras needs a stereo (or multi-camera) calibration"
+        )
 
     def reference_plane(self, role: str) -> PlanePose:
         if role not in self.reference_planes:

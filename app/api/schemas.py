@@ -72,9 +72,20 @@ class PlaneCalibration(BaseModel):
     )
 
 
+class CameraPoseCalibration(BaseModel):
+    reference: str = Field(description="role of the camera whose frame the pose is given in")
+    R_cam_ref: list[Row3] = Field(min_length=3, max_length=3)
+    t_cam_ref: list[float] = Field(
+        min_length=3, max_length=3, description="mm; x_cam = R_cam_ref @ x_ref + t_cam_ref"
+    )
+
+
 class CalibrationResult(BaseModel):
     cameras: dict[str, CameraCalibration] = Field(min_length=1)
     reference_planes: dict[str, PlaneCalibration] = {}
+    extrinsics: dict[str, CameraPoseCalibration] = Field(
+        {}, description="pose of each further camera of a stereo or multi-camera rig"
+    )
 
 
 CameraModelName = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]

@@ -12,7 +12,7 @@ from app.db.models import CalibrationSession, CalibrationView, Job, Rig
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.rigs import get_rig
 from measurement.calibration.target import TargetSpec
-from measurement.camera import Calibration, CameraIntrinsics, PlanePose
+from measurement.camera import Calibration, CameraIntrinsics, CameraPose, PlanePose
 from measurement.errors import InvalidInput
 
 MIN_VIEWS_TO_RUN = 4
@@ -38,7 +38,12 @@ def to_measurement(result: dict[str, Any]) -> Calibration:
         )
         for role, p in result.get("reference_planes", {}).items()
     }
-    return Calibration(cameras=cameras, reference_planes=planes)
+    # results stored before camera poses were read carry them already, in this form
+    poses = {
+        role: CameraPose(p["reference"], np.array(p["R_cam_ref"]), np.array(p["t_cam_ref"]))
+        for role, p in result.get("extrinsics", {}).items()
+    }
+    return Calibration(cameras=cameras, reference_planes=planes, poses=poses)
 
 
 def _matrix(value: list[list[float]] | None) -> np.ndarray | None:
@@ -71,12 +76,22 @@ def _plane_json(p: PlanePose) -> dict[str, Any]:
 
 def from_measurement(calibration: Calibration) -> dict[str, Any]:
     """The library's Calibration -> result JSON (the inverse of :func:`to_measurement`)."""
-    return {
+    out: dict[str, Any] = {
         "cameras": {role: _camera_json(c) for role, c in calibration.cameras.items()},
         "reference_planes": {
             role: _plane_json(p) for role, p in calibration.reference_planes.items()
         },
     }
+    if calibration.poses:
+        out["extrinsics"] = {
+            role: {
+                "reference": p.reference,
+                "R_cam_ref": p.R_cam_ref.tolist(),
+                "t_cam_ref": p.t_cam_ref.tolist(),
+            }
+            for role, p in calibration.poses.items()
+        }
+    return out
 
 
 def import_calibration(

@@ -16,7 +16,7 @@ from app.worker.lifecycle import Claim
 from app.worker.outcome import Outcome
 from measurement.calibration.session import SessionResult, Shot, run_session
 from measurement.calibration.target import TargetSpec
-from measurement.camera import Calibration
+from measurement.camera import Calibration, CameraPose
 from measurement.pipelines.base import Progress
 
 
@@ -59,17 +59,15 @@ def _set_status(ctx: Context, cal_id: int, status: str) -> None:
 
 
 def result_json(r: SessionResult) -> dict[str, Any]:
-    """The stored result: cameras and reference planes (what measurement jobs use), plus each
-    further camera's pose in the first camera's frame and stereo rectification."""
+    """The stored result: cameras, reference planes and each further camera's pose in the
+    first camera's frame (what measurement jobs use), plus stereo rectification."""
+    first = next(iter(r.cameras))
     cal = Calibration(
-        {role: c.calibration.intrinsics for role, c in r.cameras.items()}, r.reference_planes
+        {role: c.calibration.intrinsics for role, c in r.cameras.items()},
+        r.reference_planes,
+        {b: CameraPose(a, s.R, s.t) for (a, b), s in r.stereo.items() if a == first},
     )
     out = from_measurement(cal)
-    out["extrinsics"] = {
-        b: {"reference": a, "R_cam_ref": s.R.tolist(), "t_cam_ref": s.t.tolist()}
-        for (a, b), s in r.stereo.items()
-        if a == next(iter(r.cameras))
-    }
     out["stereo"] = {
         f"{a}-{b}": {
             "R": s.R.tolist(),
