@@ -2,6 +2,7 @@
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -33,6 +34,34 @@ def _centred_scaled(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     if scale == 0:
         raise DegenerateFit("all points coincide")
     return (p - mean) / scale, mean, scale
+
+
+Model = TypeVar("Model")
+
+
+def fit_rejecting_outliers(
+    points: np.ndarray,
+    fit: Callable[[np.ndarray], Model],
+    distances: Callable[[Model, np.ndarray], np.ndarray],
+    sigmas: float = 4.0,
+    rounds: int = 5,
+) -> tuple[Model, np.ndarray]:
+    """fit(points (N, D)) again and again, keeping the points whose signed distance from the
+    last fit lies within ``sigmas`` robust standard deviations (1.4826 MAD) of the inliers'
+    median. Every round judges all points, so good points dropped by an early,
+    outlier-pulled fit come back. Returns the model and the inlier mask (N,)."""
+    keep = np.ones(len(points), dtype=bool)
+    model = fit(points)
+    for _ in range(rounds):
+        res = distances(model, points)
+        centre = np.median(res[keep])
+        spread = 1.4826 * np.median(np.abs(res[keep] - centre))
+        inliers = np.abs(res - centre) <= sigmas * max(spread, 1e-12)
+        if np.array_equal(inliers, keep):
+            break
+        keep = inliers
+        model = fit(points[keep])
+    return model, keep
 
 
 ResidualsAndJacobian = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray] | None]
@@ -298,6 +327,14 @@ class EllipseFit:
     def residual_rms(self) -> float:
         return float(np.sqrt(np.mean(self.residuals**2)))
 
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Signed orthogonal distances (N,) of points (N, 2) from the ellipse, outside positive."""
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        u = (np.asarray(points, dtype=np.float64) - self.centre) @ np.array([[c, -s], [s, c]])
+        foot = _ellipse_foot_points(u, self.a, self.b)
+        inside = (u[:, 0] / self.a) ** 2 + (u[:, 1] / self.b) ** 2 < 1
+        return np.where(inside, -1.0, 1.0) * np.linalg.norm(u - foot, axis=1)
+
 
 def _direct_ellipse_conic(q: np.ndarray) -> np.ndarray:
     """Halir-Flusser direct least-squares ellipse through centred, scaled points q (N, 2).
@@ -319,6 +356,38 @@ def _direct_ellipse_conic(q: np.ndarray) -> np.ndarray:
         raise DegenerateFit("no ellipse fits the points (the direct fit found no ellipse)")
     quad = vecs[:, np.argmax(constraint)]
     return np.r_[quad, T @ quad]
+
+
+@dataclass(frozen=True)
+class Conic:
+    """The conic A x^2 + B x y + C y^2 + D x + E y + F = 0, coefficients (6,), in the
+    centred, scaled coordinates (p - origin) / scale of points p (N, 2)."""
+
+    coefficients: np.ndarray
+    origin: np.ndarray
+    scale: float
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Sampson distances (N,) of points (N, 2), in their units: the conic's value over
+        its gradient's length, the orthogonal distance to first order (sign: the conic's)."""
+        x, y = ((np.asarray(points, dtype=np.float64) - self.origin) / self.scale).T
+        A, B, C, D, E, F = self.coefficients
+        value = A * x * x + B * x * y + C * y * y + D * x + E * y + F
+        gradient = np.hypot(2 * A * x + B * y + D, B * x + 2 * C * y + E)
+        return value / gradient * self.scale
+
+
+def fit_ellipse_direct(points: np.ndarray) -> Conic:
+    """Halir-Flusser direct least-squares ellipse through points (N, 2), centred and scaled:
+    no iterations, so a cheap start or a robust pre-fit; biased on short arcs (use
+    fit_ellipse for the final geometry). DegenerateFit as fit_ellipse."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 5:
+        raise DegenerateFit(f"an ellipse fit needs at least 5 points, got {len(p)}")
+    q, mean, scale = _centred_scaled(p)
+    conic = _direct_ellipse_conic(q)
+    # sign: negative inside, as the orthogonal distances of EllipseFit
+    return Conic(conic * np.sign(conic[0] + conic[2]), mean, scale)
 
 
 def _ellipse_from_conic(conic: np.ndarray) -> np.ndarray:

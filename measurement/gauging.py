@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 
 from measurement.errors import InvalidInput
-from measurement.fitting import fit_circle, fit_line
+from measurement.fitting import fit_circle, fit_line, fit_rejecting_outliers
 
 DimensionKind = Literal[
     "distance", "angle", "diameter", "radius", "centre_x", "centre_y", "roundness", "straightness"
@@ -69,17 +69,9 @@ def fit_edge(points_mm: np.ndarray, shape: Literal["line", "circle"]) -> tuple[E
     """Fit ``shape`` to points (N, 2) mm, rejecting points beyond 4 robust sigmas of the fit;
     every round judges all points against the current fit, so good points dropped by an early,
     outlier-pulled fit come back. Returns the edge and the inlier mask (N,)."""
-    keep = np.ones(len(points_mm), dtype=bool)
-    edge = _fit(points_mm, shape)
-    for _ in range(5):
-        res = _distances(edge, points_mm)
-        spread = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep])))
-        inliers = np.abs(res - np.median(res[keep])) <= OUTLIER_SIGMAS * max(spread, 1e-12)
-        if np.array_equal(inliers, keep):
-            break
-        keep = inliers
-        edge = _fit(points_mm[keep], shape)
-    return edge, keep
+    return fit_rejecting_outliers(
+        points_mm, lambda p: _fit(p, shape), _distances, sigmas=OUTLIER_SIGMAS
+    )
 
 
 def _distances(edge: Edge, points: np.ndarray) -> np.ndarray:

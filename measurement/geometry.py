@@ -129,11 +129,32 @@ def _reprojection_jacobian(
     return uv[:, 0], J.transpose(0, 2, 3, 1)
 
 
+def _whitening(
+    sigma_px: float | None, point_covariances: np.ndarray | None, shape: tuple[int, ...]
+) -> np.ndarray:
+    """(K, N, 2, 2) matrices W with W^T W = the inverse covariance of each observation."""
+    if (sigma_px is None) == (point_covariances is None):
+        raise InvalidInput("give either sigma_px or point_covariances")
+    if point_covariances is None:
+        if not sigma_px > 0:  # type: ignore[operator]
+            raise InvalidInput(f"sigma_px must be positive, got {sigma_px}")
+        return np.broadcast_to(np.eye(2) / sigma_px, (*shape[:2], 2, 2))
+    cov = np.asarray(point_covariances, dtype=np.float64)
+    if cov.shape != (*shape[:2], 2, 2):
+        raise InvalidInput(f"point_covariances must be {(*shape[:2], 2, 2)}, got {cov.shape}")
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError as exc:
+        raise InvalidInput("point_covariances must be positive definite") from exc
+    return np.linalg.inv(L)  # (L^-1)^T L^-1 = cov^-1
+
+
 def triangulate(
     points_px: Sequence[np.ndarray],
     cameras: Sequence[PosedCamera],
     *,
-    sigma_px: float,
+    sigma_px: float | None = None,
+    point_covariances: np.ndarray | None = None,
     min_ray_angle_deg: float = 1.0,
     max_iter: int = 20,
     tol: float = 1e-10,
@@ -142,18 +163,18 @@ def triangulate(
 
     points_px: K arrays (N, 2), pixels, row n of each the same point; cameras: K
     (intrinsics, R_cam_world, t_cam_world). The pixels are undistorted, triangulated linearly
-    (DLT) and refined per point by Gauss-Newton on the reprojection error in pixels, which is
-    the maximum-likelihood point for independent image noise of sigma_px on both axes; the
-    covariances (N, 3, 3) follow from that sigma. tol: the last step, relative to the point's
-    distance from the nearest camera.
+    (DLT) and refined per point by Gauss-Newton on the reprojection error in pixels, weighted
+    by the inverse image-point covariance: the maximum-likelihood point for independent
+    Gaussian image noise of sigma_px on both axes, or of covariance point_covariances
+    (K, N, 2, 2) px^2 per observation (give one of the two); the covariances (N, 3, 3) follow
+    from it. tol: the last step, relative to the point's distance from the nearest camera.
 
     Raises InvalidInput for mismatched inputs or a point behind a camera, DegenerateFit where
     the widest pair of rays to a point meets at under min_ray_angle_deg, NotConverged where
     the refinement does not settle in max_iter steps.
     """
-    if not sigma_px > 0:
-        raise InvalidInput(f"sigma_px must be positive, got {sigma_px}")
     uv, posed = _checked_views(points_px, cameras)
+    W = _whitening(sigma_px, point_covariances, uv.shape)
     xy = np.stack([undistort_points(o, cam) for o, (cam, _, _) in zip(uv, posed, strict=True)])
     if not np.isfinite(xy).all():
         raise InvalidInput("some pixels lie where the lens model cannot undistort them")
@@ -166,8 +187,10 @@ def triangulate(
     reach = np.linalg.norm(points[:, None] - centres[None], axis=2).min(axis=1)  # (N,) mm
     for _ in range(max_iter):
         projected, J = _reprojection_jacobian(points, posed, 1e-6 * reach)
-        JTJ = np.einsum("knai,knaj->nij", J, J)  # (N, 3, 3)
-        JTr = np.einsum("knai,kna->ni", J, projected - uv)  # (N, 3)
+        Jw = np.einsum("knab,knbi->knai", W, J)  # whitened (K, N, 2, 3)
+        rw = np.einsum("knab,knb->kna", W, projected - uv)
+        JTJ = np.einsum("knai,knaj->nij", Jw, Jw)  # (N, 3, 3)
+        JTr = np.einsum("knai,kna->ni", Jw, rw)  # (N, 3)
         step = -np.linalg.solve(JTJ, JTr[..., None])[..., 0]
         points = points + step
         if np.all(np.linalg.norm(step, axis=1) <= tol * reach):
@@ -177,7 +200,7 @@ def triangulate(
     _check_in_front(points, posed)
     return Triangulated(
         points=points,
-        covariances=sigma_px**2 * np.linalg.inv(JTJ),
+        covariances=np.linalg.inv(JTJ),
         residuals=_project_all(points, posed) - uv,
     )
 
