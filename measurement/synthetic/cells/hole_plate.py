@@ -176,3 +176,37 @@ def circle_grid_capture(
             "centres_px": {c.role: image_points(c, pts + t_wb) for c in cams},
         },
     )
+
+
+CALIBRATION_BOARD = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=15.0)  # 12 x 9 squares
+
+
+def station_prior(cam: RigCamera, index: int, turn_deg: float = 0.0) -> dict[str, object]:
+    """The hole_array prior of station ``index`` as a user would write it from the stage's
+    nominal position (the plate's real small turn is not in it): the part origin from the
+    point below the reference camera's image centre, in the plate plane's image-aligned
+    axes (X to image right, Y to image up), and the part's turn."""
+    R, t = station_pose(index, turn_deg=turn_deg)
+    axis, eye = cam.R_world_cam[:, 2], cam.t_world_cam
+    foot = eye - axis * eye[2] / axis[2]  # the optical axis meets the table (Z = 0)
+    normal = np.array([0.0, 0.0, 1.0])
+    x = cam.R_world_cam[:, 0] - (cam.R_world_cam[:, 0] @ normal) * normal
+    x /= np.linalg.norm(x)
+    y = np.cross(normal, x)
+    d = t - foot
+    turn = np.degrees(np.arctan2(R[:, 0] @ y, R[:, 0] @ x))
+    return {"station": index, "origin_mm": (float(d @ x), float(d @ y)), "turn_deg": float(turn)}
+
+
+def recipe_params(cam: RigCamera, stations: int = 3) -> dict[str, object]:
+    """hole_array parameters for the plate: its 12 holes (ids 01-12, row by row) and the
+    stations' priors."""
+    holes = [
+        {"id": f"{k + 1:02d}", "x": float(x), "y": float(y), "diameter": HOLE_DIAMETER}
+        for k, (x, y) in enumerate(hole_centres())
+    ]
+    return {
+        "holes": holes,
+        "stations": [station_prior(cam, k) for k in range(stations)],
+        "distance_mm": (150.0, 400.0),
+    }

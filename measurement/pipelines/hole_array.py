@@ -1,0 +1,553 @@
+"""hole_array: 3-D positions, diameters, pitches and flatness of a hole array measured by a
+calibrated stereo pair from one or more stations (paper 000).
+
+Per station (one frame of each of the two cameras): the edge-enhancement feature algorithm
+finds each hole's subpixel ellipse in both frames -> holes are matched under the epipolar,
+depth and size constraints -> triangulated with the perspective offset of circle centres
+corrected -> identified against the nominal layout from the station's rough prior. Then the
+stations are stitched by the SVD rigid transform of the holes they share (ICP optional), the
+part frame is set from the recipe's datum, and the features follow with uncertainties.
+
+Failure of one station (too few holes, no overlap with the others, a frame missing) does not
+fail the job: its ``station_<k>.holes`` feature reports 0 holes with the reason, the holes
+the other stations saw are measured as usual, and a hole no kept station saw is reported not
+measured (with the reason) and so fails its tolerance. A station where a hole the prior
+places in view of both cameras was not found is kept, with the missing holes named.
+"""
+
+import re
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Annotated, Literal
+
+import cv2
+import numpy as np
+from annotated_types import Ge, Gt, Interval, Len
+
+from measurement.camera import Calibration, CameraIntrinsics, project_points
+from measurement.errors import InvalidInput, MeasurementError, PatternNotFound
+from measurement.holes.extract import (
+    EdgeEnhancement,
+    Extraction,
+    RegionLimits,
+    extract_holes,
+    stage_montage,
+)
+from measurement.holes.report import array_features, neighbour_pairs
+from measurement.holes.stereo import (
+    StereoHoles,
+    StereoPair,
+    holes_plane_normal,
+    match_holes,
+    triangulate_holes,
+)
+from measurement.holes.stitch import (
+    Layout,
+    StationHoles,
+    best_fit_datum,
+    hole_datum,
+    identify,
+    prior_pose,
+    stitch,
+)
+from measurement.images import to_display_bgr
+from measurement.pipelines.base import (
+    FeatureSpec,
+    InputImage,
+    MeasuredFeature,
+    Overlay,
+    Pipeline,
+    PipelineResult,
+    Progress,
+    StageClock,
+    register,
+)
+
+HOLE_ID = re.compile(r"^[A-Za-z0-9]{1,16}$")
+OVERLAY_WIDTH_PX = 1600
+
+
+@dataclass(frozen=True)
+class NominalHole:
+    """A hole of the part in its CAD frame: centre (x, y, z) mm, diameter mm."""
+
+    id: Annotated[str, Len(1, 16)]
+    x: float
+    y: float
+    diameter: Annotated[float, Gt(0)]
+    z: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not HOLE_ID.match(self.id):
+            raise InvalidInput(f"hole id '{self.id}': use 1-16 letters or digits")
+
+
+@dataclass(frozen=True)
+class StationPrior:
+    """Where the part roughly lies at a station, as the reference camera sees it: the part
+    origin ``origin_mm`` (X to image right, Y to image up, mm on the part's plane) from the
+    point below the image centre, and the part's X axis turned ``turn_deg`` from image right
+    towards image up. A third of the smallest hole spacing off is still identified."""
+
+    station: Annotated[int, Ge(0)]
+    origin_mm: tuple[float, float]
+    turn_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class HoleArrayParams:
+    """Recipe parameters.
+
+    holes: the nominal layout (ids name the features: hole_<id>.position, .x, .y, .z,
+    .diameter; pitch_<a>_<b>; flatness). stations: a prior per station index (frames with
+    no station belong to station 0). datum: "best_fit" (least-squares fit of the measured
+    holes onto the layout) or "holes" (3-2-1: the plane of the centres, datum_holes =
+    (origin hole, direction hole)). pitches: the hole pairs to report, None for the
+    layout's neighbours. roles: the two cameras (the first is the rig's reference).
+    distance_mm: the range of distances of the holes from the reference camera (matching
+    and default region limits). max_epipolar_px: matching tolerance on the epipolar line.
+    region_limits: stage 4's limits, None to derive them from the diameters and distances.
+    icp_distance_mm: refine each station's stitching by ICP within this pairing distance;
+    None: no ICP. stage_images: return each station's stage windows as overlays.
+    """
+
+    holes: Annotated[tuple[NominalHole, ...], Len(1, 500)]
+    stations: Annotated[tuple[StationPrior, ...], Len(1, 64)]
+    datum: Literal["best_fit", "holes"] = "best_fit"
+    datum_holes: tuple[str, str] | None = None
+    pitches: tuple[tuple[str, str], ...] | None = None
+    roles: tuple[str, str] = ("left", "right")
+    distance_mm: tuple[Annotated[float, Gt(0)], Annotated[float, Gt(0)]] = (100.0, 1000.0)
+    max_epipolar_px: Annotated[float, Interval(gt=0, le=50)] = 2.0
+    edge: EdgeEnhancement = field(default_factory=EdgeEnhancement)
+    region_limits: RegionLimits | None = None
+    icp_distance_mm: Annotated[float, Gt(0)] | None = None
+    stage_images: bool = True
+
+    def __post_init__(self) -> None:
+        ids = [h.id for h in self.holes]
+        if len(set(ids)) != len(ids):
+            raise InvalidInput("hole ids must be unique")
+        if len({s.station for s in self.stations}) != len(self.stations):
+            raise InvalidInput("each station needs exactly one prior")
+        if self.datum == "holes":
+            if self.datum_holes is None or not set(self.datum_holes) <= set(ids):
+                raise InvalidInput("datum 'holes' needs datum_holes: two ids of the layout")
+            if self.datum_holes[0] == self.datum_holes[1]:
+                raise InvalidInput("the two datum holes must differ")
+        for a, b in self.pitches or ():
+            if a not in ids or b not in ids or a == b:
+                raise InvalidInput(f"pitch ({a}, {b}) must name two different holes")
+        if not self.distance_mm[0] < self.distance_mm[1]:
+            raise InvalidInput("distance_mm: the nearest must be below the farthest")
+        if self.roles[0] == self.roles[1]:
+            raise InvalidInput("roles must name two different cameras")
+
+    def layout(self) -> Layout:
+        return Layout(
+            tuple(h.id for h in self.holes),
+            np.array([[h.x, h.y, h.z] for h in self.holes], dtype=np.float64),
+            np.array([h.diameter for h in self.holes], dtype=np.float64),
+        )
+
+    def pitch_pairs(self) -> tuple[tuple[str, str], ...]:
+        return self.pitches if self.pitches is not None else neighbour_pairs(self.layout())
+
+
+def features_of(params: HoleArrayParams) -> Mapping[str, FeatureSpec]:
+    out = {}
+    for h in params.holes:
+        out[f"hole_{h.id}.position"] = FeatureSpec(
+            "mm", f"true position of hole {h.id} (2 x radial XY deviation from nominal)"
+        )
+        for axis in "xyz":
+            out[f"hole_{h.id}.{axis}"] = FeatureSpec("mm", f"hole {h.id} centre {axis}, part frame")
+        out[f"hole_{h.id}.diameter"] = FeatureSpec("mm", f"diameter of hole {h.id}")
+    for a, b in params.pitch_pairs():
+        out[f"pitch_{a}_{b}"] = FeatureSpec("mm", f"distance between holes {a} and {b}")
+    out["flatness"] = FeatureSpec("mm", "peak-to-valley of the hole centres about their plane")
+    for s in params.stations:
+        out[f"station_{s.station}.holes"] = FeatureSpec(
+            "count", f"holes station {s.station} contributed (0: the station failed)"
+        )
+    return out
+
+
+@dataclass
+class StationReport:
+    """What became of one station: its measured holes (None if it failed), the reason it
+    failed or the holes it missed, and what to draw."""
+
+    station: int
+    holes: StationHoles | None = None
+    error: str | None = None
+    missing: tuple[str, ...] = ()
+    extractions: tuple[Extraction, ...] = ()
+    stereo: StereoHoles | None = None
+    image: np.ndarray | None = None
+    labels: dict[int, str] = field(default_factory=dict)  # first view's hole -> layout id
+
+
+def _cameras(
+    calibration: Calibration, roles: tuple[str, str]
+) -> tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...]:
+    cams = tuple((calibration.camera(r), *calibration.pose(r)) for r in roles)
+    R, t = cams[0][1], cams[0][2]
+    if not (np.allclose(R, np.eye(3)) and np.allclose(t, 0)):
+        raise InvalidInput(
+            f"camera '{roles[0]}' must be the rig's reference camera (the first in roles)"
+        )
+    return cams
+
+
+def measure_station(
+    station: int,
+    frames: Mapping[str, np.ndarray],
+    params: HoleArrayParams,
+    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    limits: RegionLimits,
+    clock: StageClock,
+) -> StationReport:
+    """One station's holes in its ref frame, identified; MeasurementError for a station that
+    gives none."""
+    report = StationReport(station)
+    layout = params.layout()
+    prior = next((p for p in params.stations if p.station == station), None)
+    if prior is None:
+        raise InvalidInput(f"no prior for station {station}: add it to the recipe's stations")
+    missing_roles = [r for r in params.roles if r not in frames]
+    if missing_roles:
+        raise InvalidInput(f"station {station} has no frame of camera {', '.join(missing_roles)}")
+    # the two frames in parallel: OpenCV and most numpy kernels release the GIL
+    with clock.stage(f"station{station}.extract"), ThreadPoolExecutor(max_workers=2) as pool:
+        found = tuple(
+            pool.map(
+                lambda k: extract_holes(
+                    frames[params.roles[k]],
+                    cameras[k][0],
+                    limits,
+                    params.edge,
+                    params.stage_images,
+                ),
+                range(2),
+            )
+        )
+    report.extractions = found
+    report.image = frames[params.roles[0]]
+    with clock.stage(f"station{station}.stereo"):
+        pair = StereoPair.of(*cameras)
+        matches = match_holes(
+            pair,
+            found[0].holes,
+            found[1].holes,
+            layout.diameters,
+            params.distance_mm,
+            params.max_epipolar_px,
+        )
+        if len(matches.pairs) == 0:
+            counts = " and ".join(
+                f"{len(f.holes)} in {r}" for f, r in zip(found, params.roles, strict=True)
+            )
+            raise PatternNotFound(
+                f"no hole matched between the cameras ({counts}): is the part in view of both, "
+                "and distance_mm right?"
+            )
+        stereo = triangulate_holes(pair, found[0].holes, found[1].holes, matches)
+        report.stereo = stereo
+    with clock.stage(f"station{station}.identify"):
+        R_prior, t_prior = prior_pose(
+            stereo.centres,
+            holes_plane_normal(pair, stereo.centres),
+            prior.origin_mm,
+            prior.turn_deg,
+        )
+        index, pose = identify(stereo.centres, layout, R_prior, t_prior)
+        known = index >= 0
+        if not known.any():
+            raise PatternNotFound(
+                f"none of the {len(index)} holes measured matches the layout near the prior: "
+                "check the station's origin_mm and turn_deg"
+            )
+        report.labels = {
+            int(stereo.pairs[n, 0]): layout.ids[i] for n, i in enumerate(index) if i >= 0
+        }
+        report.holes = StationHoles(
+            station,
+            tuple(layout.ids[i] for i in index[known]),
+            stereo.centres[known],
+            stereo.covariances[known],
+            stereo.diameters[known],
+            stereo.diameter_std[known],
+        )
+        report.missing = _missing(report, layout, cameras, pose.apply(layout.positions), limits)
+    return report
+
+
+def _missing(
+    report: StationReport,
+    layout: Layout,
+    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    predicted: np.ndarray,
+    limits: RegionLimits,
+) -> tuple[str, ...]:
+    """Layout holes that the station's pose puts wholly inside both frames but that were not
+    measured (occluded, damaged or dirty)."""
+    assert report.holes is not None
+    inside = np.ones(len(layout.ids), dtype=bool)
+    for cam, R, t in cameras:
+        px = project_points(predicted @ R.T + t, cam)
+        margin = limits.major_axis_px[1] / 2
+        inside &= (
+            (px[:, 0] > margin)
+            & (px[:, 0] < cam.width - margin)
+            & (px[:, 1] > margin)
+            & (px[:, 1] < cam.height - margin)
+        )
+    return tuple(
+        h for h, ok in zip(layout.ids, inside, strict=True) if ok and h not in report.holes.ids
+    )
+
+
+def _group(
+    images: Sequence[InputImage], roles: tuple[str, str]
+) -> dict[int, dict[str, np.ndarray]]:
+    stations: dict[int, dict[str, np.ndarray]] = {}
+    for image in images:
+        if image.role not in roles:
+            raise InvalidInput(
+                f"image '{image.name}' is from camera '{image.role}'; this recipe uses "
+                f"{' and '.join(roles)}"
+            )
+        frames = stations.setdefault(0 if image.station is None else image.station, {})
+        if image.role in frames:
+            raise InvalidInput(
+                f"station {image.station or 0} has two frames of camera '{image.role}'"
+            )
+        frames[image.role] = image.pixels
+    return stations
+
+
+def run(
+    images: Sequence[InputImage],
+    calibration: Calibration | None,
+    params: HoleArrayParams,
+    progress: Progress,
+) -> PipelineResult:
+    if calibration is None:
+        raise InvalidInput("hole_array needs a stereo calibration")
+    cameras = _cameras(calibration, params.roles)
+    layout = params.layout()
+    grouped = _group(images, params.roles)
+    limits = params.region_limits or RegionLimits.for_diameters(
+        layout.diameters, float(cameras[0][0].camera_matrix[0, 0]), params.distance_mm
+    )
+    names = [
+        f"station{s}.{what}" for s in sorted(grouped) for what in ("extract", "stereo", "identify")
+    ]
+    clock = StageClock(progress, [*names, "stitch", "features", "overlay"])
+    reports = []
+    for station in sorted(grouped):
+        try:
+            reports.append(
+                measure_station(station, grouped[station], params, cameras, limits, clock)
+            )
+        except MeasurementError as exc:
+            reports.append(StationReport(station, error=str(exc)))
+    measured = [r.holes for r in reports if r.holes is not None]
+    with clock.stage("stitch"):
+        stitched = stitch(measured, params.icp_distance_mm) if measured else None
+    with clock.stage("features"):
+        features = _features(params, layout, reports, stitched)
+    with clock.stage("overlay"):
+        overlays = _overlays(reports, params)
+    progress(1.0, "done")
+    return PipelineResult(features=tuple(features), overlays=overlays, stage_ms=clock.ms)
+
+
+def _not_measured(name: str, unit: str, reason: str) -> MeasuredFeature:
+    return MeasuredFeature(name, float("nan"), unit, None, {"not_measured": reason})
+
+
+def _features(
+    params: HoleArrayParams,
+    layout: Layout,
+    reports: Sequence[StationReport],
+    stitched,
+) -> list[MeasuredFeature]:
+    failed = {r.station: r.error for r in reports if r.error}
+    fits = {f.station: f for f in stitched.stations} if stitched is not None else {}
+    for s, f in fits.items():
+        if f.error:
+            failed[s] = f"not stitched: {f.error}"
+    out = []
+    for r in reports:
+        fit = fits.get(r.station)
+        details: dict[str, float | str] = {"status": "failed" if r.station in failed else "ok"}
+        count = 0 if r.station in failed or r.holes is None else len(r.holes.ids)
+        if r.station in failed:
+            details["error"] = failed[r.station]
+        elif fit is not None:
+            details["stitch_rms_mm"] = fit.residual_rms_mm
+            details["shared_holes"] = " ".join(fit.shared)
+        if r.missing and r.station not in failed:
+            details["status"] = "incomplete"
+            details["error"] = (
+                f"hole(s) {', '.join(r.missing)} lie in view of both cameras but were not "
+                "found: occluded, damaged or dirty?"
+            )
+        if r.stereo is not None:
+            details["reprojection_rms_px"] = float(np.sqrt(np.mean(r.stereo.residual_px**2)))
+        out.append(
+            MeasuredFeature(f"station_{r.station}.holes", float(count), "count", None, details)
+        )
+    keep = [s.station for s in (stitched.stations if stitched else ()) if s.transform is not None]
+    if stitched is None or not stitched.ids:
+        reason = "no station measured any hole: " + "; ".join(
+            f"station {s}: {e}" for s, e in failed.items()
+        )
+        return out + [
+            _not_measured(n, spec.unit, reason)
+            for n, spec in features_of(params).items()
+            if not n.startswith("station_")
+        ]
+    # holes of stations that could not be stitched are out
+    usable = [k for k, seen in enumerate(stitched.seen_in) if any(s in keep for s in seen)]
+    ids = tuple(stitched.ids[k] for k in usable)
+    datum = (
+        best_fit_datum(layout, ids)
+        if params.datum == "best_fit"
+        else hole_datum(layout, ids, *params.datum_holes)  # type: ignore[misc]
+    )
+    reason_by_hole = _why_unmeasured(layout, failed, ids)
+    try:
+        computed = array_features(
+            ids,
+            stitched.centres[usable],
+            stitched.covariances[usable],
+            layout,
+            datum,
+            params.pitch_pairs(),
+        )
+    except MeasurementError as exc:
+        return out + [
+            _not_measured(n, spec.unit, f"the part frame could not be set: {exc}")
+            for n, spec in features_of(params).items()
+            if not n.startswith("station_")
+        ]
+    values = dict(
+        zip(computed.names, zip(computed.values, computed.uncertainties, strict=True), strict=True)
+    )
+    for k, h in zip(usable, ids, strict=True):
+        values[f"hole_{h}.diameter"] = (stitched.diameters[k], stitched.diameter_std[k])
+    seen = {stitched.ids[k]: stitched.seen_in[k] for k in usable}
+    for name, spec in features_of(params).items():
+        if name.startswith("station_"):
+            continue
+        if name not in values or not np.isfinite(values[name][0]):
+            holes = re.findall(r"hole_(\w+)\.|pitch_(\w+)_(\w+)", name)
+            reason = "; ".join(
+                reason_by_hole.get(h, "") for group in holes for h in group if h in reason_by_hole
+            ) or ("fewer than 4 holes measured" if name == "flatness" else "not measured")
+            out.append(_not_measured(name, spec.unit, reason))
+            continue
+        value, u = values[name]
+        details: dict[str, float | str] = {"datum": params.datum}
+        hole = name.split(".")[0][5:] if name.startswith("hole_") else None
+        if hole is not None:
+            details["stations"] = " ".join(str(s) for s in seen[hole])
+        out.append(MeasuredFeature(name, float(value), spec.unit, float(u), details))
+    return out
+
+
+def _why_unmeasured(
+    layout: Layout, failed: Mapping[int, str | None], ids: Sequence[str]
+) -> dict[str, str]:
+    why = "seen by no station that was measured and stitched"
+    if failed:
+        why += " (" + "; ".join(f"station {s}: {e}" for s, e in failed.items()) + ")"
+    return {h: f"hole {h} {why}" for h in layout.ids if h not in ids}
+
+
+def _overlays(reports: Sequence[StationReport], params: HoleArrayParams) -> tuple[Overlay, ...]:
+    out = []
+    for r in reports:
+        if r.image is None:
+            continue
+        out.append(_station_overlay(r, params))
+        if params.stage_images:
+            for role, found in zip(params.roles, r.extractions, strict=True):
+                if found.holes:
+                    out.append(
+                        Overlay(f"station{r.station}_{role}_stages.png", stage_montage(found.holes))
+                    )
+    return tuple(out)
+
+
+def _station_overlay(report: StationReport, params: HoleArrayParams) -> Overlay:
+    """The reference camera's frame, reduced: rim points (green), hole ids (yellow), the
+    station's status."""
+    image = report.image
+    assert image is not None
+    step = max(1, -(-image.shape[1] // OVERLAY_WIDTH_PX))
+    scale = 1.0 / step
+    small = np.ascontiguousarray(image[::step, ::step])  # a preview: no need to average
+    canvas = to_display_bgr(small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY))
+    first = report.extractions[0] if report.extractions else None
+    for k, hole in enumerate(first.holes if first else ()):
+        pts = np.round(hole.rim_px * scale).astype(int)
+        pts = pts[
+            (pts[:, 0] >= 0)
+            & (pts[:, 0] < canvas.shape[1])
+            & (pts[:, 1] >= 0)
+            & (pts[:, 1] < canvas.shape[0])
+        ]
+        canvas[pts[:, 1], pts[:, 0]] = (0, 200, 0)
+        x, y = hole.rim_px.mean(axis=0) * scale
+        cv2.putText(
+            canvas,
+            report.labels.get(k, "?"),
+            (int(x) + 12, int(y) - 12),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.6,
+            (0, 220, 255),
+            2,
+            cv2.LINE_AA,
+        )
+    status = report.error or (f"missing {', '.join(report.missing)}" if report.missing else "ok")
+    cv2.putText(
+        canvas,
+        f"station {report.station}: {status}"[:120],
+        (10, 28),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.7,
+        (0, 220, 255),
+        2,
+        cv2.LINE_AA,
+    )
+    return Overlay(f"station{report.station}_holes.png", canvas)
+
+
+PIPELINE = register(
+    Pipeline(
+        name="hole_array",
+        version="1.0",
+        summary="3-D positions, diameters, pitches and flatness of a hole array from a "
+        "calibrated stereo pair over one or more stations, stitched in the part frame "
+        "(paper 000).",
+        params_type=HoleArrayParams,
+        run=run,
+        features={
+            "hole_<id>.position": FeatureSpec(
+                "mm", "true position of a hole (named by the recipe)"
+            ),
+            "hole_<id>.diameter": FeatureSpec("mm", "diameter of a hole"),
+            "pitch_<a>_<b>": FeatureSpec("mm", "distance between two holes"),
+            "flatness": FeatureSpec("mm", "flatness of the hole centres"),
+            "station_<k>.holes": FeatureSpec("count", "holes a station contributed"),
+        },
+        features_of=features_of,
+        min_images=2,
+        max_images=128,
+    )
+)
