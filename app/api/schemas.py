@@ -250,7 +250,7 @@ class FeatureResultOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     name: str
     unit: str
-    measured: float
+    measured: float | None = Field(description="null: not measured (see details.not_measured)")
     uncertainty: float | None
     nominal: float | None
     deviation: float | None

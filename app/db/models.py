@@ -260,7 +260,9 @@ class JobInput(Base):
 
 
 class FeatureResult(Base):
-    """A measured feature. Without a recipe tolerance, nominal and verdict fields are null."""
+    """A measured feature. Without a recipe tolerance, nominal and verdict fields are null;
+    a feature the pipeline could not measure has no value, passed False and decision
+    'not_measured', with the reason in details."""
 
     __tablename__ = "feature_results"
     __table_args__ = (Index("ix_feature_results_name_job", "name", "job_id"),)
@@ -268,7 +270,7 @@ class FeatureResult(Base):
     job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
     name: Mapped[str] = mapped_column(String(100))
     unit: Mapped[str] = mapped_column(String(16))
-    measured: Mapped[float]
+    measured: Mapped[float | None]
     uncertainty: Mapped[float | None]
     nominal: Mapped[float | None]
     deviation: Mapped[float | None]

@@ -219,19 +219,26 @@ def _json_safe(value: object) -> float | str:
 
 
 def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult:
-    """A stored result: the measured value judged against the recipe's tolerance, if any."""
+    """A stored result: the measured value judged against the recipe's tolerance, if any.
+
+    A feature the pipeline reports not measured (a NaN value with the reason in
+    details["not_measured"]) is stored without a value and fails its tolerance.
+    """
+    details = {k: _json_safe(v) for k, v in f.details.items()}
     if not math.isfinite(f.value):
-        raise MeasurementError(f"the pipeline produced no finite value for '{f.name}'")
+        if "not_measured" not in f.details:
+            raise MeasurementError(f"the pipeline produced no finite value for '{f.name}'")
+        row = FeatureResult(name=f.name, unit=f.unit, measured=None, details=details)
+        if spec is not None:
+            row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
+            row.passed, row.decision = False, "not_measured"
+        return row
     u = None if f.uncertainty is None or not math.isfinite(f.uncertainty) else float(f.uncertainty)
     row = FeatureResult(
-        name=f.name,
-        unit=f.unit,
-        measured=float(f.value),
-        uncertainty=u,
-        details={k: _json_safe(v) for k, v in f.details.items()},
+        name=f.name, unit=f.unit, measured=float(f.value), uncertainty=u, details=details
     )
     if spec is not None:
-        j = judge(row.measured, u, Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol))
+        j = judge(float(f.value), u, Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol))
         row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
         row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
     return row

@@ -442,7 +442,7 @@ def fit_rim(rim_ideal: np.ndarray) -> tuple[EllipseFit, np.ndarray]:
     return _ellipse_or_circle(rim_ideal[inliers]), inliers
 
 
-def _to_ideal(points_px: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
+def ideal_pixels(points_px: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
     """Frame pixels (N, 2) -> ideal pixels (N, 2): undistorted, through the camera matrix."""
     K = camera.camera_matrix
     return undistort_points(points_px, camera) @ K[:2, :2].T + K[:2, 2]
@@ -478,7 +478,7 @@ def subpixel_holes(
         sigma = edge.width[ok] * LOGISTIC_TO_GAUSS_SIGMA
         shift = sigma**2 / (2 * np.sqrt(rim.a * rim.b))
         points = edge.points[ok] + edge_normals(edge.points[ok], rim) * shift[:, None]
-        ideal = _to_ideal(points, camera)
+        ideal = ideal_pixels(points, camera)
         try:
             fit, inliers = fit_rim(ideal)
         except DegenerateFit as exc:

@@ -35,7 +35,9 @@ class FeatureSpec:
 
 @dataclass(frozen=True)
 class MeasuredFeature:
-    """A measured value with its standard uncertainty (k = 1), same unit."""
+    """A measured value with its standard uncertainty (k = 1), same unit. A feature the
+    pipeline could not measure (and says why) has value NaN and the reason in
+    details["not_measured"]: the job stores it without a value, failed."""
 
     name: str
     value: float
