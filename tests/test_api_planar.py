@@ -19,7 +19,6 @@ from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.targets import _project, random_board_pose
 from tests.conftest import png, wait_for
-from tests.test_planar_gauge import SENSOR, block_params
 
 BLOCK = gauging.GaugeBlock(60.0, 2.0, -4.0, 0.6, 2.9)
 
@@ -49,8 +48,8 @@ def cell():
     _, ref_truth = gauging.reference_plane_setup(cam)
     rng = np.random.default_rng(1)
     scene = gauging.gauge_block_scene(BLOCK)
-    frames = [shoot(scene, [cam], SENSOR, rng)[0]["c1"] for _ in range(3)]
-    return cam, corner_calibration(cam, ref_truth), block_params(BLOCK, ref_truth), frames
+    frames = [shoot(scene, [cam], gauging.SENSOR, rng)[0]["c1"] for _ in range(3)]
+    return cam, corner_calibration(cam, ref_truth), gauging.block_recipe(BLOCK, ref_truth), frames
 
 
 def test_planar_job_over_http_matches_the_library(client: TestClient, cell) -> None:

@@ -11,37 +11,10 @@ from measurement.pipelines.base import InputImage
 from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
 from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
-from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
 
-SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+SENSOR = gauging.SENSOR
 PIPE = get_pipeline("planar_gauge")
-
-
-def block_params(block: gauging.GaugeBlock, reference_truth: dict) -> PlanarGaugeParams:
-    """Regions on both end faces and one long side of ``block``, placed from its truth."""
-    corners = gauging.plane_frame_mm(reference_truth, block.corners())[4:]  # top face
-    centre = corners.mean(axis=0)
-    axis = corners[1] - corners[0]
-    axis /= np.linalg.norm(axis)
-    across = corners[3] - corners[0]
-    across /= np.linalg.norm(across)
-    end_deg = float(np.degrees(np.arctan2(across[1], across[0])))
-    side_deg = float(np.degrees(np.arctan2(axis[1], axis[0])))
-    half_l, half_w = block.length_mm / 2, gauging.GAUGE_BLOCK_SECTION[0] / 2
-    return PlanarGaugeParams(
-        regions=(
-            Region("left", "rectangle", tuple(centre - half_l * axis), (20.0, 3.0), end_deg),
-            Region("right", "rectangle", tuple(centre + half_l * axis), (20.0, 3.0), end_deg),
-            Region("side", "rectangle", tuple(centre + half_w * across), (20.0, 3.0), side_deg),
-        ),
-        measurements=(
-            Measurement("length", "distance", ("left", "right")),
-            Measurement("squareness", "angle", ("side", "left")),
-            Measurement("flatness_left", "straightness", ("left",)),
-        ),
-        part_height_mm=block.slide_mm + gauging.GAUGE_BLOCK_SECTION[1],
-    )
 
 
 def _measure(block, cam, calibration, reference_truth, rng, frames=1):
@@ -49,7 +22,9 @@ def _measure(block, cam, calibration, reference_truth, rng, frames=1):
     images = [
         InputImage("c1", f"f{k}", shoot(scene, [cam], SENSOR, rng)[0]["c1"]) for k in range(frames)
     ]
-    res = PIPE.run(images, calibration, block_params(block, reference_truth), lambda f, s: None)
+    res = PIPE.run(
+        images, calibration, gauging.block_recipe(block, reference_truth), lambda f, s: None
+    )
     return {f.name: f for f in res.features}, res
 
 
@@ -144,7 +119,7 @@ def test_calibrated_from_rendered_boards(cell) -> None:
 def test_regions_without_an_edge_and_bad_recipes(cell) -> None:
     cam, ref_truth, cal = cell
     block = gauging.GaugeBlock(50.0)
-    params = block_params(block, ref_truth)
+    params = gauging.block_recipe(block, ref_truth)
     moved = PlanarGaugeParams(
         regions=(*params.regions[:2], Region("side", "rectangle", (500.0, 500.0), (5.0, 2.0))),
         measurements=params.measurements,

@@ -42,6 +42,11 @@ from measurement.pipelines.base import (
     Pipeline,
     PipelineResult,
     Progress,
+    Scene3D,
+    SceneCamera,
+    SceneCurve,
+    ScenePlane,
+    ScenePoints,
     StageClock,
     register,
 )
@@ -341,7 +346,60 @@ def run(
         features.append(
             MeasuredFeature(m.feature, float(v), m.unit, float(np.hypot(uf, uc)), details)
         )
-    return PipelineResult(features=tuple(features), overlays=(overlay,), stage_ms=clock.ms)
+    scene = build_scene(params, found, camera, plane, role)
+    return PipelineResult(
+        features=tuple(features), overlays=(overlay,), stage_ms=clock.ms, scene=scene
+    )
+
+
+def build_scene(
+    params: PlanarGaugeParams,
+    found: Mapping[str, RegionEdge],
+    camera: CameraIntrinsics,
+    plane: PlanePose,
+    role: str,
+) -> Scene3D:
+    """Edge points and fitted edges at part height in the reference-plane frame, the plane
+    and the camera; each edge belongs to the first measurement that uses its region."""
+    camera_centre = -plane.R_cam_plane.T @ plane.t_cam_plane  # in the plane frame
+    z = float(np.sign(camera_centre[2]) * params.part_height_mm)  # part height, camera side
+    measuring = plane.raised(params.part_height_mm)
+    owner = {
+        r.name: next((m.feature for m in params.measurements if r.name in m.regions), None)
+        for r in params.regions
+    }
+    points, curves = [], []
+    for region in params.regions:
+        f = found[region.name]
+        on_plane = image_to_plane(f.points_px[f.inliers], camera, measuring)
+        points.append(ScenePoints(region.name, _at(on_plane, z), owner[region.name]))
+        curves.append(
+            SceneCurve(region.name, _at(_edge_curve(f.edge, region), z), owner[region.name])
+        )
+    everything = np.vstack([p.points for p in points])
+    centre = np.array([*everything[:, :2].mean(axis=0), 0.0])
+    extent = np.ptp(everything[:, :2], axis=0) + 20.0
+    return Scene3D(
+        frame="reference plane",
+        points=tuple(points),
+        curves=tuple(curves),
+        planes=(ScenePlane("reference plane", centre, np.array([0.0, 0.0, 1.0]), tuple(extent)),),
+        cameras=(
+            SceneCamera(
+                role,
+                plane.R_cam_plane.T,
+                camera_centre,
+                camera.camera_matrix,
+                camera.width,
+                camera.height,
+            ),
+        ),
+    )
+
+
+def _at(points_mm: np.ndarray, z: float) -> np.ndarray:
+    """Plane points (N, 2) -> (N, 3) at height coordinate z."""
+    return np.column_stack([points_mm, np.full(len(points_mm), z)])
 
 
 def _straddle_warnings(

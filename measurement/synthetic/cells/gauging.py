@@ -10,6 +10,7 @@ import numpy as np
 
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, PlanePose
+from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
 from measurement.synthetic.cameras import IMX178, RigCamera, look_at, make_intrinsics
 from measurement.synthetic.capture import Capture, camera_truth, shoot
 from measurement.synthetic.render import Scene
@@ -17,6 +18,9 @@ from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Box, Cylinder, Plane, constant
 from measurement.synthetic.targets import target_surface
 
+# 2.4 um pixels behind a 16 mm lens stopped down: diffraction and residual defocus give a
+# Gaussian blur of about 1.3 px; 8-bit frames with 2 DN of noise.
+SENSOR = SensorModel(blur_sigma_px=1.3, noise_sigma_dn=2.0)
 BACKLIGHT = 0.92
 PART = 0.04
 GAUGE_BLOCK_SECTION = (35.0, 9.0)  # width, thickness of a rectangular gauge block, mm
@@ -76,6 +80,33 @@ class GaugeBlock:
             _rot_z(self.angle),
             np.array([self.x_mm, self.y_mm, self.slide_mm + h / 2]),
         )
+
+
+def block_recipe(block: GaugeBlock, reference_truth: dict) -> PlanarGaugeParams:
+    """planar_gauge parameters for ``block``: regions on both end faces and one long side,
+    placed from its truth, measuring the length, the squareness and an end's straightness."""
+    corners = plane_frame_mm(reference_truth, block.corners())[4:]  # top face
+    centre = corners.mean(axis=0)
+    axis = corners[1] - corners[0]
+    axis /= np.linalg.norm(axis)
+    across = corners[3] - corners[0]
+    across /= np.linalg.norm(across)
+    end_deg = float(np.degrees(np.arctan2(across[1], across[0])))
+    side_deg = float(np.degrees(np.arctan2(axis[1], axis[0])))
+    half_l, half_w = block.length_mm / 2, GAUGE_BLOCK_SECTION[0] / 2
+    return PlanarGaugeParams(
+        regions=(
+            Region("left", "rectangle", tuple(centre - half_l * axis), (20.0, 3.0), end_deg),
+            Region("right", "rectangle", tuple(centre + half_l * axis), (20.0, 3.0), end_deg),
+            Region("side", "rectangle", tuple(centre + half_w * across), (20.0, 3.0), side_deg),
+        ),
+        measurements=(
+            Measurement("length", "distance", ("left", "right")),
+            Measurement("squareness", "angle", ("side", "left")),
+            Measurement("flatness_left", "straightness", ("left",)),
+        ),
+        part_height_mm=block.slide_mm + GAUGE_BLOCK_SECTION[1],
+    )
 
 
 def gauge_block_scene(block: GaugeBlock) -> Scene:
@@ -147,17 +178,22 @@ def reference_plane_capture(
 
 
 def reference_plane_setup(
-    cam: RigCamera, thickness_mm: float = CALIBRATION_TARGET.thickness_mm
+    cam: RigCamera,
+    thickness_mm: float = CALIBRATION_TARGET.thickness_mm,
+    centre_mm: tuple[float, float] = (0.0, 0.0),
+    angle: float = 0.0,
 ) -> tuple[Scene, dict]:
-    """The scene and truth of a reference-plane view.
+    """The scene and truth of a reference-plane view: the board centred at ``centre_mm`` on
+    the backlight, turned by ``angle`` rad about Z.
 
     The board's Z axis points down, away from the camera, as OpenCV's detections have it
-    (X along world X, Y along world -Y), so ``R_world_board``, ``t_world_board`` dropped by
-    the thickness are the true measuring-plane frame: ``plane_frame_mm`` maps world to it.
+    (X along world X, Y along world -Y when unturned), so ``R_world_board``,
+    ``t_world_board`` dropped by the thickness are the true measuring-plane frame:
+    ``plane_frame_mm`` maps world to it.
     """
     pts = CALIBRATION_TARGET.object_points()
-    R_wb = np.diag([1.0, -1.0, -1.0])
-    t_wb = np.array([0.0, 0.0, thickness_mm]) - R_wb @ pts.mean(axis=0)
+    R_wb = _rot_z(angle) @ np.diag([1.0, -1.0, -1.0])
+    t_wb = np.array([*centre_mm, thickness_mm]) - R_wb @ pts.mean(axis=0)
     board = target_surface(CALIBRATION_TARGET, R_wb, t_wb)
     truth = {
         "scene": "reference_plane",
