@@ -21,10 +21,11 @@ from scipy.optimize import linear_sum_assignment
 
 from measurement.camera import CameraIntrinsics
 from measurement.errors import DegenerateFit, InvalidInput
-from measurement.fitting import EllipseFit, fit_circle, fit_plane
+from measurement.fitting import EllipseFit, fit_circle, fit_plane, fit_plane_ransac
 from measurement.geometry import PosedCamera, triangulate
 
 CORRECTION_ROUNDS = 2
+PLANE_TOLERANCE_MM = 1.0
 MIN_DIAMETER_POINTS = 12
 
 
@@ -127,7 +128,9 @@ def match_holes(
     left-to-right order) cannot pair them: a candidate pair must also triangulate to a
     distance from the reference camera within ``distance_mm``, and to a diameter (its
     ellipses' size at that depth) within ``diameter_tolerance`` of one of ``diameters_mm``.
-    Among the candidates the assignment of least total epipolar distance wins.
+    Among the candidates the assignment of least total cost wins: the epipolar distance plus
+    max_epipolar_px per PLANE_TOLERANCE_MM off the plane most candidates lie on (RANSAC), so
+    that of two holes on one epipolar line the one on the part's surface is taken.
     """
     if not first or not second:
         return Matches(
@@ -151,7 +154,15 @@ def match_holes(
         ratio = size[:, None] / (np.asarray(diameters_mm)[None, :] / 2)  # two views: 2 r each
         fits = np.abs(ratio / 2 - 1).min(axis=1) <= diameter_tolerance
         ok = (depth >= distance_mm[0]) & (depth <= distance_mm[1]) & fits
-        cost[i[ok], j[ok]] = dist[i[ok], j[ok]]
+        # holes a pitch apart along an epipolar line tie on it; what breaks the tie is that
+        # the right pairs lie on one surface: the plane most candidates agree on
+        off_plane = np.zeros(i.size)
+        if ok.sum() >= 4:
+            plane, _ = fit_plane_ransac(points[ok], PLANE_TOLERANCE_MM, np.random.default_rng(0))
+            off_plane = np.abs(points @ plane.normal + plane.d)
+        cost[i[ok], j[ok]] = (
+            dist[i[ok], j[ok]] + max_epipolar_px * off_plane[ok] / PLANE_TOLERANCE_MM
+        )
     finite = np.isfinite(cost)
     rows, cols = linear_sum_assignment(np.where(finite, cost, 1e12))
     keep = finite[rows, cols]
@@ -266,7 +277,10 @@ def _radii_on_plane(
             on_plane = origin + s[:, None] * rays - c
             u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
             u /= np.linalg.norm(u)
-            fit = fit_circle(np.column_stack([on_plane @ u, on_plane @ np.cross(normal, u)]))
+            # 1e-9 of the radius is far below any use; 1e-12 can stall on rounding
+            fit = fit_circle(
+                np.column_stack([on_plane @ u, on_plane @ np.cross(normal, u)]), tol=1e-9
+            )
             r.append(fit.radius)
             var.append(fit.covariance[2, 2])
         if r:

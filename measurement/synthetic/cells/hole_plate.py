@@ -10,14 +10,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
+from measurement.camera import Calibration, CameraPose
 from measurement.synthetic.cameras import IMX226, RigCamera, make_intrinsics, stereo_pair
 from measurement.synthetic.capture import Capture, camera_truth, image_points, shoot
 from measurement.synthetic.patterns import Dots, blobs
-from measurement.synthetic.render import Scene
+from measurement.synthetic.render import Radiance, Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Plane
-from measurement.synthetic.targets import target_surface
+from measurement.synthetic.targets import calibration_views, target_surface
 
 PLATE_SIZE = (400.0, 135.0)
 HOLE_DIAMETER = 10.0
@@ -210,3 +212,35 @@ def recipe_params(cam: RigCamera, stations: int = 3) -> dict[str, object]:
         "stations": [station_prior(cam, k) for k in range(stations)],
         "distance_mm": (150.0, 400.0),
     }
+
+
+def station_radiances(
+    index: int, cams: tuple[RigCamera, RigCamera], flaws: PlateFlaws, turn_deg: float = 0.0
+) -> dict[str, Radiance]:
+    """The rendered radiance of station ``index`` per camera role: expose it again and again
+    (capture.exposure) for repeated captures of the still part."""
+    R, t = station_pose(index, turn_deg=turn_deg)
+    scene = Scene([plate_surface(R, t, flaws)], background=(0.02,))
+    return {c.role: render_radiance(scene, c) for c in cams}
+
+
+def calibrate_rig(
+    cams: tuple[RigCamera, RigCamera], views: int, sensor: SensorModel, rng: np.random.Generator
+) -> Calibration:
+    """The rig's calibration as a user computes it: rendered views of the paper's chessboard
+    through a stereo calibration session (never the truth), with the right camera's pose."""
+    captures = calibration_views(CALIBRATION_BOARD, list(cams), views, sensor, rng)
+    shots = {
+        c.role: [
+            Shot(f"v{k:02d}", f"{c.role}{k:02d}", v.frames[c.role]) for k, v in enumerate(captures)
+        ]
+        for c in cams
+    }
+    sizes = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
+    result = run_session(shots, CALIBRATION_BOARD, "pinhole", "stereo", sizes, lambda f, s: None)
+    pair = result.stereo[(cams[0].role, cams[1].role)]
+    return Calibration(
+        {r: c.calibration.intrinsics for r, c in result.cameras.items()},
+        {},
+        {cams[1].role: CameraPose(cams[0].role, pair.R, pair.t)},
+    )
