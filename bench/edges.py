@@ -16,6 +16,7 @@ import numpy as np
 from scipy.special import erf
 
 from measurement.edges import fit_edge_profiles, refine_edge_points, sample_profiles
+from measurement.fitting import fit_circle
 from measurement.orientation import contour_angles, contour_normals, smooth_angles
 
 SignedDistance = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -218,6 +219,39 @@ def circle_cases(
     return cases
 
 
+DISK_CRB_20 = 0.0033  # px per axis: whole disk of radius 20, contrast 150, noise 2, blur 1
+
+
+def disk_centre_errors(radius: float, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Centre errors (2 n,) px per axis of dark disks at subpixel centres, by method:
+    contour pixels refined along their Kroon normals + circle fit, against OpenCV's
+    threshold + findContours + fitEllipse."""
+    out: dict[str, list[np.ndarray]] = {"edges": [], "opencv": []}
+    size = int(2 * radius + 4 * HALF_LENGTH)
+    for _ in range(n):
+        centre = rng.uniform(-0.5, 0.5, 2) + (size - 1) / 2
+        image = render((size, size), disk(*centre, radius), rng)
+        px = outer_contour(image)
+        edge = refine_edge_points(image, px, contour_normals(image, px))
+        out["edges"].append(fit_circle(edge.points[edge.valid]).centre - centre)
+        ellipse_centre = cv2.fitEllipse(px.astype(np.float32).reshape(-1, 1, 2))[0]
+        out["opencv"].append(np.array(ellipse_centre) - centre)
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def disk_table(quick: bool) -> None:
+    errors = disk_centre_errors(20.0, 10 if quick else 60, np.random.default_rng(3))
+    print("Disk centre, radius 20 px (contrast 150, noise 2, blur 1 px), per axis")
+    print(f"{'method':52} {'RMS px':>8} {'x CRB':>7}")
+    for name, key in (
+        ("contour pixels, Kroon normals, logistic edges, fit", "edges"),
+        ("OpenCV threshold + findContours + fitEllipse", "opencv"),
+    ):
+        r = rms(errors[key])
+        print(f"{name:52} {r:8.4f} {r / DISK_CRB_20:7.2f}")
+    print(f"{'Cramer-Rao bound':52} {DISK_CRB_20:8.4f}\n")
+
+
 def orientation_table(quick: bool) -> None:
     rng = np.random.default_rng(2)
     n = 3 if quick else 12
@@ -297,5 +331,6 @@ def speed_table(quick: bool) -> None:
 
 def main(quick: bool) -> None:
     edge_table(quick)
+    disk_table(quick)
     orientation_table(quick)
     speed_table(quick)

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from bench.edges import (
+    DISK_CRB_20,
     EDGE_CRB_17,
     angle_error_deg,
     circle_cases,
+    disk_centre_errors,
     parabola_positions,
     rms,
     straight_edge_trials,
@@ -172,6 +174,13 @@ def test_refined_points_lie_on_a_circle_inside_by_the_blur_curvature_shift() -> 
         radial = np.arctan2(*(edge.points - fit.centre)[:, ::-1].T)
         assert rms(angle_error_deg(radial, truth)) < 0.3
     assert abs(np.mean(errors)) < 0.003, errors
+
+
+def test_disk_centre_is_near_its_bound() -> None:
+    """Issue 5: a disk of radius 20 px, centre RMS within 1.3 x its bound (0.0033 px/axis)."""
+    errors = disk_centre_errors(20.0, 40, np.random.default_rng(12))
+    assert rms(errors["edges"]) < 1.3 * DISK_CRB_20, rms(errors["edges"])
+    assert rms(errors["opencv"]) > 3 * rms(errors["edges"])
 
 
 def test_bad_input_is_refused() -> None:
