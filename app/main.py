@@ -11,11 +11,14 @@ from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
 from app.api.limits import BodySizeLimit
-from app.api.routes import blobs, calibrations, health, jobs, recipes, rigs
+from app.api.routes import blobs, calibrations, events, health, jobs, recipes, rigs, trends
 from app.context import Context
 from app.db.migrate import upgrade
 from app.demo import seed_demo
 from app.settings import Settings, get_settings
+from app.viewer import routes as viewer
+from app.viewer.load import load_view
+from app.viewer.pool import ViewerPool
 from app.worker.local_pool import LocalPoolDispatcher
 from app.worker.supervisor import Supervisor
 
@@ -47,9 +50,18 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
                 for job_id in job_ids:
                     supervisor.dispatcher.submit(job_id)
         app.state.ctx, app.state.supervisor = ctx, supervisor
+        app.state.viewers = viewers = ViewerPool(
+            lambda job_id: load_view(ctx, job_id),
+            host=settings.viewer_host,
+            port=settings.viewer_port,
+            max_servers=settings.viewer_max_servers,
+            idle_seconds=settings.viewer_idle_seconds,
+        )
+        viewers.start()
         try:
             yield
         finally:
+            viewers.shutdown()
             if supervisor is not None:
                 supervisor.stop()
             ctx.db.dispose()
@@ -64,10 +76,11 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
     )
     install_error_handlers(app)
     api = APIRouter(prefix="/api/v1")
-    for module in (rigs, calibrations, recipes, blobs, jobs):
+    for module in (rigs, calibrations, recipes, blobs, events, jobs, trends):
         api.include_router(module.router)
     app.include_router(api)
     app.include_router(health.router)
+    app.include_router(viewer.router)
     app.mount("/", StaticFiles(directory=STATIC, html=True), name="ui")
     app.add_middleware(BodySizeLimit, max_bytes=int(settings.max_request_mb * 1e6))
     return app

@@ -36,6 +36,18 @@ class Settings(BaseSettings):
         default_factory=list,
         description="Extra modules to import at start; each registers its pipelines",
     )
+    viewer_host: str = Field(
+        "127.0.0.1",
+        description="Where the 3D views' viser servers listen; the app proxies them at "
+        "/viewer/{job_id}/ (viser has no authentication: keep it on the loopback)",
+    )
+    viewer_port: int = Field(
+        0, ge=0, le=65535, description="First port of the 3D view servers; 0: any free ports"
+    )
+    viewer_max_servers: int = Field(8, ge=1, description="3D views (jobs) open at once")
+    viewer_idle_seconds: float = Field(
+        120.0, gt=0, description="A 3D view without viewers is stopped after this long"
+    )
 
     @property
     def sqlalchemy_url(self) -> str:

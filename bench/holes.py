@@ -142,12 +142,17 @@ def main(quick: bool) -> None:
             start = time.perf_counter()
             vs = [detect(fr[c.role], cal.camera(c.role)) for c in cams]
             ms.append((time.perf_counter() - start) * 500)
-            mm = match_holes(pair, *vs, np.array([10.0]), (150.0, 400.0), 3.0)
+            mm = match_holes(pair, *vs, np.array([10.0]), (150.0, 400.0), 5.0)
+            if len(mm.pairs) == 0:  # a baseline may pair nothing: that capture counts as lost
+                continue
             cc = triangulate_holes(pair, *vs, mm).centres
             nearest = np.argmin(np.linalg.norm(cc[:, None] - truth[None], axis=2), axis=1)
             full = np.full((12, 3), np.nan)
             full[nearest] = cc
             found.append(full)
+        if not found:
+            print(f"{name:20}{0:6d}  no hole matched between the views")
+            continue
         arr = np.array(found)
         seen = np.isfinite(arr).all(axis=(0, 2))
         a = arr[:, seen]

@@ -22,6 +22,7 @@ from app.services.jobs import get_job
 from app.services.recipes import validate_params
 from app.services.uploads import record_blob
 from app.settings import Settings
+from app.viewer.artifacts import ArtifactFile, scene_artifacts
 from app.worker import lifecycle
 from app.worker.calibration_runner import calibrate
 from app.worker.lifecycle import Claim
@@ -181,20 +182,23 @@ def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         ok, png = cv2.imencode(".png", overlay.image)
         if not ok:
             raise RuntimeError(f"could not encode overlay {overlay.name}")
-        artifacts.append((overlay.name, ctx.blobs.put_bytes(png.tobytes()), len(png)))
+        sha = ctx.blobs.put_bytes(png.tobytes())
+        artifacts.append(ArtifactFile("overlay", overlay.name, "image/png", sha, len(png)))
+    if result.scene is not None:
+        artifacts += scene_artifacts(ctx.blobs, claim.job_id, result.scene, features)
     toleranced = [f.passed for f in features if f.passed is not None]
     verdict = None if not toleranced else ("pass" if all(toleranced) else "fail")
 
     def write(s: Session) -> None:
-        for name, sha, size in artifacts:
-            record_blob(s, sha256=sha, size=size, media_type="image/png")
+        for a in artifacts:
+            record_blob(s, sha256=a.sha256, size=a.size, media_type=a.media_type)
             s.add(
                 Artifact(
                     job_id=claim.job_id,
-                    kind="overlay",
-                    name=name,
-                    media_type="image/png",
-                    blob_sha256=sha,
+                    kind=a.kind,
+                    name=a.name,
+                    media_type=a.media_type,
+                    blob_sha256=a.sha256,
                 )
             )
         for f in features:
