@@ -10,12 +10,13 @@ only if that same claim still holds.
 import os
 import socket
 import uuid
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import case, select, update
+from sqlalchemy import ColumnElement, case, select, true, update
 from sqlalchemy.orm import Session
 
 from app.db.engine import Database
@@ -138,15 +139,22 @@ def _runner_is_gone(worker: str | None, heartbeat_at: Any, lease: timedelta) -> 
     return heartbeat_at is None or utcnow() - heartbeat_at > lease
 
 
-def release_orphans(db: Database, *, lease_seconds: float, max_attempts: int) -> list[int]:
+def release_orphans(
+    db: Database,
+    *,
+    lease_seconds: float,
+    max_attempts: int,
+    job_ids: Collection[int] | None = None,
+) -> list[int]:
     """Running jobs whose runner died go back to queued, or fail after max_attempts.
 
     A runner is dead when its process on this host is gone (or its pid now belongs to another
     process), or, for runners on other hosts, when its heartbeat is older than the lease.
-    Queued jobs whose cancellation raced with a release end cancelled. Returns the ids put
-    back in the queue.
+    Queued jobs whose cancellation raced with a release end cancelled. job_ids: only these
+    jobs (default: all). Returns the ids put back in the queue.
     """
     lease = timedelta(seconds=lease_seconds)
+    only: ColumnElement[bool] = true() if job_ids is None else Job.id.in_(job_ids)
     with db.session() as s:
         running = s.execute(
             select(
@@ -156,7 +164,7 @@ def release_orphans(db: Database, *, lease_seconds: float, max_attempts: int) ->
                 Job.heartbeat_at,
                 Job.attempts,
                 Job.cancel_requested,
-            ).where(Job.status == "running")
+            ).where(Job.status == "running", only)
         ).all()
     requeued: list[int] = []
     for job_id, token, worker, beat, attempts, cancel in running:
@@ -189,7 +197,9 @@ def release_orphans(db: Database, *, lease_seconds: float, max_attempts: int) ->
             requeued.append(job_id)
     with db.transaction() as s:
         stuck = list(
-            s.scalars(select(Job.id).where(Job.status == "queued", Job.cancel_requested.is_(True)))
+            s.scalars(
+                select(Job.id).where(Job.status == "queued", Job.cancel_requested.is_(True), only)
+            )
         )
         if stuck:
             s.execute(

@@ -1,46 +1,28 @@
 """The embedded backend: a pool of worker processes inside `cellgauge serve`.
 
 Facts this design rests on (see the integration notes): a dying worker breaks the whole
-ProcessPoolExecutor, so the pool is rebuilt and the jobs it held are released; workers outlive
-a parent killed by a signal, so each worker asks the kernel to kill it with its parent and also
-watches the parent pid; the spawn start method avoids forking a threaded server.
+ProcessPoolExecutor, so the pool is rebuilt and the jobs it held are released; workers die
+with the server (app.worker.process); the spawn start method avoids forking a threaded server.
 """
 
-import contextlib
-import ctypes
 import logging
 import multiprocessing
 import os
 import queue
-import signal
 import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
 from app.settings import Settings
-from app.worker.runner import init_context, run_job
+from app.worker.process import prepare_worker
+from app.worker.runner import run_job
 
 log = logging.getLogger(__name__)
-PR_SET_PDEATHSIG = 1
 
 
 def _worker_init(settings_json: str, parent_pid: int) -> None:
-    with contextlib.suppress(OSError, AttributeError):  # not Linux: the watchdog still works
-        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-
-    def watchdog() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watchdog, daemon=True).start()
-    import cv2
-
-    cv2.setNumThreads(1)  # several workers share the cores; one thread each
-    init_context(Settings.model_validate_json(settings_json))
+    prepare_worker(Settings.model_validate_json(settings_json), parent_pid)
 
 
 class LocalPoolDispatcher:
@@ -126,11 +108,14 @@ class LocalPoolDispatcher:
             pool.shutdown(wait=True, cancel_futures=True)
 
     def describe(self) -> dict[str, object]:
+        """workers_alive is the pool's size while it runs: it starts its processes on demand
+        and replaces a dead one with a new pool."""
         with self._lock:
             alive = self._pool is not None and not self._stopped
             return {
                 "backend": "local",
                 "workers": self._settings.workers,
+                "workers_alive": self._settings.workers if alive else 0,
                 "alive": alive,
                 "in_flight": len(self._futures),
             }

@@ -60,23 +60,37 @@ def _snake(name: str) -> str:
     return "".join("_" + ch.lower() if ch.isupper() else ch for ch in name).lstrip("_")
 
 
-def run_job(job_id: int) -> str:
-    """Run one job if it is still queued; returns the status it ended in (or 'skipped')."""
+def run_job(job_id: int, time_limit_errors: tuple[type[Exception], ...] = ()) -> str:
+    """Run one job if it is still queued; returns the status it ended in (or 'skipped').
+
+    A job whose runner died is taken over (a message redelivered after a worker loss finds
+    it still running). time_limit_errors: what the backend raises inside a job that ran past
+    its time limit (Celery's soft limit); the job then fails with code 'time_limit'.
+    """
     ctx = context()
     claim = lifecycle.claim(ctx.db, job_id)
+    if claim is None and _released(ctx, job_id):
+        claim = lifecycle.claim(ctx.db, job_id)
     if claim is None:
         return "skipped"
     stop = threading.Event()
     beat = threading.Thread(target=_heartbeat, args=(ctx, claim, stop), daemon=True)
     beat.start()
     try:
-        status = _execute(ctx, claim)
+        status = _execute(ctx, claim, time_limit_errors)
     finally:
         stop.set()
         beat.join()
     if status != "lost":
         deliver_webhook(ctx, job_id)  # first attempt at once; the supervisor retries
     return status
+
+
+def _released(ctx: Context, job_id: int) -> bool:
+    s = ctx.settings
+    return job_id in lifecycle.release_orphans(
+        ctx.db, lease_seconds=s.lease_seconds, max_attempts=s.max_attempts, job_ids=[job_id]
+    )
 
 
 def _heartbeat(ctx: Context, claim: Claim, stop: threading.Event) -> None:
@@ -103,7 +117,7 @@ def progress_reporter(ctx: Context, claim: Claim) -> Progress:
     return progress
 
 
-def _execute(ctx: Context, claim: Claim) -> str:
+def _execute(ctx: Context, claim: Claim, time_limit_errors: tuple[type[Exception], ...]) -> str:
     try:
         with ctx.db.session() as s:
             kind = s.scalar(select(Job.kind).where(Job.id == claim.job_id))
@@ -116,6 +130,11 @@ def _execute(ctx: Context, claim: Claim) -> str:
     except JobCancelled:
         ok = lifecycle.end_claimed(ctx.db, claim, "cancelled", "cancelled by request", "cancelled")
         return "cancelled" if ok else "lost"
+    except time_limit_errors:
+        ok = lifecycle.end_claimed(
+            ctx.db, claim, "failed", "the job ran past its pipeline's time limit", "time_limit"
+        )
+        return "failed" if ok else "lost"
     except (MeasurementError, InvalidImage) as exc:
         ok = lifecycle.end_claimed(ctx.db, claim, "failed", str(exc), _snake(type(exc).__name__))
         return "failed" if ok else "lost"

@@ -43,8 +43,12 @@ class Supervisor:
                 )
                 if released:
                     log.warning("re-queued jobs %s after their worker was lost", released)
+                for job_id in released:  # at once: a broker may still hold the old message
+                    self.dispatcher.submit(job_id)
+                # Queued first, in flight second: a job taken in between counts as busy.
+                queued = lifecycle.queued_job_ids(self._ctx.db)
                 busy = self.dispatcher.in_flight()
-                for job_id in lifecycle.queued_job_ids(self._ctx.db):
+                for job_id in queued:
                     if job_id not in busy:
                         self.dispatcher.submit(job_id)
                 for job_id in due_webhooks(self._ctx):
