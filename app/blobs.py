@@ -1,17 +1,19 @@
-"""Content-addressed file store: data_dir/objects/ab/cd/<sha256>.
+"""Content-addressed blob storage: the BlobStore interface, and files under
+data_dir/objects/ab/cd/<sha256>.
 
-Writes go to a temporary file in the same file system, are fsynced and moved into place with
-os.replace, so a crash leaves either no object or a complete one. Identical content is stored
-once. The keys (SHA-256 hex) map directly onto an S3-compatible store should one be needed.
+Every process that runs jobs must reach the same store: with Celery workers on several
+machines the data directory is a shared volume (NFS, a compose volume). Writes go to a
+temporary file in the same file system, are fsynced and moved into place with os.replace, so
+a crash leaves either no object or a complete one. Identical content is stored once.
 """
 
 import hashlib
 import os
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, Protocol
 
 CHUNK = 1 << 20
 
@@ -19,6 +21,36 @@ CHUNK = 1 << 20
 class BlobTooLarge(Exception):
     def __init__(self, limit_bytes: int) -> None:
         super().__init__(f"file exceeds the upload limit of {limit_bytes / 1e6:g} MB")
+
+
+class BlobStore(Protocol):
+    """What the service needs of a blob store, keyed by SHA-256 hex.
+
+    An S3-compatible store would implement it with the same keys as object names: staged
+    hashes into a local temporary file as here, commit uploads it (skipped when the object
+    exists), put_bytes uploads, exists asks for the object's head, and path downloads into
+    a local cache (never stale: the content of a key cannot change).
+    """
+
+    def path(self, sha256: str) -> Path:
+        """A local file holding the blob."""
+        ...
+
+    def exists(self, sha256: str) -> bool: ...
+
+    def staged(
+        self, source: BinaryIO, max_bytes: int
+    ) -> AbstractContextManager[tuple[str, int, Path]]:
+        """Receive source into a temporary file; yields (sha256, size, temp path)."""
+        ...
+
+    def commit(self, staged_path: Path, sha256: str) -> None:
+        """Store a staged file under its hash."""
+        ...
+
+    def put_bytes(self, data: bytes) -> str:
+        """Store data; returns its hash."""
+        ...
 
 
 class LocalBlobStore:

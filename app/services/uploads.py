@@ -11,7 +11,7 @@ from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from app.blobs import BlobTooLarge, LocalBlobStore
+from app.blobs import BlobStore, BlobTooLarge
 from app.db.models import Blob
 from app.errors import PayloadTooLarge, Unprocessable
 from app.images import ImageInfo, InvalidImage, inspect_image
@@ -27,7 +27,7 @@ class StoredImage:
 
 
 def store_image_file(
-    blobs: LocalBlobStore, settings: Settings, source: BinaryIO, filename: str
+    blobs: BlobStore, settings: Settings, source: BinaryIO, filename: str
 ) -> StoredImage:
     """Validate one image and put it in the blob store (a no-op for content already there)."""
     limit = int(settings.max_upload_mb * 1e6)
