@@ -1,9 +1,7 @@
-"""The `cellgauge` command: serve, worker, db upgrade."""
+"""The `cellgauge` command: serve, worker, ping, db upgrade, synth."""
 
 import argparse
 import logging
-import signal
-import threading
 
 from app.settings import Settings
 
@@ -26,26 +24,49 @@ def serve(args: argparse.Namespace) -> None:
     uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
 
 
-def worker(args: argparse.Namespace) -> None:
-    """Workers without the web server: they take queued jobs from the shared database."""
-    from app.context import Context
-    from app.db.migrate import upgrade
-    from app.worker.local_pool import LocalPoolDispatcher
-    from app.worker.supervisor import Supervisor
-
+def _with_broker(args: argparse.Namespace) -> Settings:
     settings = _settings(args)
+    if not settings.broker_url:
+        raise SystemExit(
+            "cellgauge workers take jobs from a broker: set CELLGAUGE_BROKER_URL "
+            "(redis://...) and the API's CELLGAUGE_DATABASE_URL (PostgreSQL)"
+        )
+    return settings
+
+
+def worker(args: argparse.Namespace) -> None:
+    """A Celery worker: jobs come from the broker, state and results go to the database."""
+    from app.db.engine import Database
+    from app.db.migrate import current_revision, head_revision
+    from app.worker.celery_app import run_worker
+
+    settings = _with_broker(args)
     if settings.workers < 1:
         raise SystemExit("cellgauge worker needs --workers of at least 1")
-    upgrade(settings.sqlalchemy_url)
-    ctx = Context.create(settings)
-    supervisor = Supervisor(ctx, lambda lost: LocalPoolDispatcher(settings, on_worker_lost=lost))
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
-    supervisor.start()
-    logging.getLogger(__name__).info("worker running %d processes", settings.workers)
-    done.wait()
-    supervisor.stop()
+    # Workers never migrate (many start at once): `cellgauge db upgrade` does, once.
+    db = Database(settings.sqlalchemy_url)
+    current, head = current_revision(db.engine), head_revision()
+    db.dispose()  # before the pool forks: each worker process opens its own connections
+    if current != head:
+        raise SystemExit(
+            f"database at revision {current}, expected {head}: run cellgauge db upgrade"
+        )
+    run_worker(settings)
+
+
+def ping(args: argparse.Namespace) -> None:
+    """Exit 0 if a worker on this host answers a ping (a container health check)."""
+    import socket
+
+    from app.worker.celery_app import alive_nodes, make_celery
+
+    here = [
+        n
+        for n in alive_nodes(make_celery(_with_broker(args)))
+        if n.endswith(f"@{socket.gethostname()}")
+    ]
+    print(" ".join(here) or "no worker on this host answers")
+    raise SystemExit(0 if here else 1)
 
 
 def db_upgrade(args: argparse.Namespace) -> None:
@@ -77,7 +98,7 @@ def synth(args: argparse.Namespace) -> None:
     print(f"wrote {write_scene(args.scene, Path(args.out), opts)}")
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cellgauge", description=__doc__)
     parser.add_argument("--data-dir", dest="data_dir", help="default: ./data")
     parser.add_argument(
@@ -85,16 +106,21 @@ def main(argv: list[str] | None = None) -> None:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("serve", help="API, UI and a local worker pool")
+    p = sub.add_parser(
+        "serve", help="API, UI and a local worker pool (or, with a broker, Celery dispatch)"
+    )
     p.add_argument("--host")
     p.add_argument("--port", type=int)
     p.add_argument("--workers", type=int, help="worker processes (default: CPU count)")
     p.add_argument("--demo", action="store_true", help="seed demo data and jobs on start")
     p.set_defaults(func=serve)
 
-    p = sub.add_parser("worker", help="worker processes only, taking jobs from the database")
-    p.add_argument("--workers", type=int)
+    p = sub.add_parser("worker", help="a Celery worker taking jobs from CELLGAUGE_BROKER_URL")
+    p.add_argument("--workers", type=int, help="worker processes (default: CPU count)")
     p.set_defaults(func=worker)
+
+    p = sub.add_parser("ping", help="exit 0 if a worker on this host answers (health check)")
+    p.set_defaults(func=ping)
 
     from measurement.synthetic.catalog import SCENES
 
@@ -118,7 +144,11 @@ def main(argv: list[str] | None = None) -> None:
     dbsub = db.add_subparsers(dest="db_command", required=True)
     dbsub.add_parser("upgrade", help="apply migrations").set_defaults(func=db_upgrade)
 
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )

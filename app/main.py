@@ -20,14 +20,28 @@ from app.viewer import routes as viewer
 from app.viewer.load import load_view
 from app.viewer.pool import ViewerPool
 from app.worker.local_pool import LocalPoolDispatcher
-from app.worker.supervisor import Supervisor
+from app.worker.supervisor import DispatcherFactory, Supervisor
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 log = logging.getLogger(__name__)
 
 
+def dispatcher_factory(ctx: Context) -> DispatcherFactory | None:
+    """Celery where a broker is set, else a local pool of settings.workers processes; None
+    when there are no workers (the API only)."""
+    settings = ctx.settings
+    if settings.broker_url:
+        # Imported only here: the embedded service neither loads Celery nor needs Redis.
+        from app.worker.celery_dispatch import CeleryDispatcher
+
+        return lambda _on_lost: CeleryDispatcher(ctx)
+    if settings.workers > 0:
+        return lambda on_lost: LocalPoolDispatcher(settings, on_worker_lost=on_lost)
+    return None
+
+
 def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastAPI:
-    """The app; with settings.workers > 0 it runs a local worker pool in its lifespan.
+    """The app; its lifespan runs the supervisor and dispatch backend (dispatcher_factory).
 
     demo: seed a demo rig, calibration, recipe and jobs on start (once per data directory).
     """
@@ -39,10 +53,8 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
         upgrade(settings.sqlalchemy_url)
         ctx = Context.create(settings)
         supervisor = None
-        if settings.workers > 0:
-            supervisor = Supervisor(
-                ctx, lambda on_lost: LocalPoolDispatcher(settings, on_worker_lost=on_lost)
-            )
+        if (factory := dispatcher_factory(ctx)) is not None:
+            supervisor = Supervisor(ctx, factory)
             supervisor.start()
         if demo:
             job_ids = seed_demo(ctx)

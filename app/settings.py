@@ -1,10 +1,11 @@
 """Service settings: the only place the environment is read (prefix CELLGAUGE_)."""
 
+import json
 import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, PositiveFloat
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -32,6 +33,22 @@ class Settings(BaseSettings):
     webhook_timeout_seconds: float = 5.0
     webhook_retry_seconds: float = Field(10.0, gt=0, description="First retry delay; doubles")
     webhook_max_attempts: int = Field(5, ge=1)
+    broker_url: str | None = Field(
+        None,
+        description="Celery broker (redis://host:6379/0). Set: jobs go to `cellgauge worker` "
+        "processes through it instead of a local pool",
+    )
+    celery_queue: str = Field("cellgauge", description="Broker queue the workers take jobs from")
+    time_limit_seconds: PositiveFloat = Field(
+        1800.0, description="Longest a job may run on a Celery worker, unless its pipeline's own"
+    )
+    pipeline_time_limits: dict[str, PositiveFloat] = Field(
+        default_factory=dict,
+        description="Time limits by pipeline name ('calibration' for calibration jobs)",
+    )
+    time_limit_grace_seconds: PositiveFloat = Field(
+        30.0, description="Past its time limit, how long a job has to stop before it is killed"
+    )
     pipeline_modules: list[str] = Field(
         default_factory=list,
         description="Extra modules to import at start; each registers its pipelines",
@@ -56,6 +73,25 @@ class Settings(BaseSettings):
     @property
     def blob_dir(self) -> Path:
         return self.data_dir / "objects"
+
+    def as_environ(self) -> dict[str, str]:
+        """The CELLGAUGE_ variables that give another process the settings set here."""
+        values = self.model_dump(mode="json", exclude_unset=True, exclude_none=True)
+        return {
+            f"CELLGAUGE_{k.upper()}": v if isinstance(v, str) else json.dumps(v)
+            for k, v in values.items()
+        }
+
+    def time_limit_for(self, pipeline: str) -> float:
+        """The soft time limit of a job of this pipeline; it is killed grace seconds later."""
+        return self.pipeline_time_limits.get(pipeline, self.time_limit_seconds)
+
+    @property
+    def visibility_timeout_seconds(self) -> float:
+        """How long the broker waits for an unacknowledged job before redelivering it: longer
+        than any job can run (its hard limit), or a running job would be delivered twice."""
+        longest = max([self.time_limit_seconds, *self.pipeline_time_limits.values()])
+        return longest + 2 * self.time_limit_grace_seconds
 
 
 @lru_cache

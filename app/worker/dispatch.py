@@ -1,7 +1,8 @@
 """Dispatch backends carry job ids to workers; the database stays the source of truth.
 
 A backend must tolerate an id offered twice or for a job no longer queued (run_job skips
-it), so the supervisor can simply re-offer every queued job now and then.
+it), so the supervisor can simply re-offer every queued job now and then. Backends: the
+local pool (app.worker.local_pool) and Celery (app.worker.celery_dispatch).
 """
 
 from typing import Protocol
@@ -21,4 +22,5 @@ class Dispatcher(Protocol):
         """Stop taking work; let running jobs end or be recovered later."""
 
     def describe(self) -> dict[str, object]:
-        """Operational facts for /readyz: backend name, workers, alive."""
+        """Operational facts for /readyz: backend name, alive (can take jobs now),
+        workers_alive, and queue_depth where the backend has a queue of its own."""

@@ -1,9 +1,10 @@
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
-from sqlalchemy import text
+from sqlalchemy import func, select, text
 
 from app.api.deps import CtxDep, SupervisorDep
 from app.db.migrate import current_revision, head_revision
+from app.db.models import Job
 
 router = APIRouter(tags=["operations"])
 
@@ -16,18 +17,21 @@ def healthz() -> dict[str, str]:
 
 @router.get("/readyz")
 def readyz(ctx: CtxDep, supervisor: SupervisorDep) -> JSONResponse:
-    """Database reachable and at the latest migration; workers running (if this process has
-    any)."""
+    """Database reachable and at the latest migration; the dispatch backend up (local pool
+    running, or broker reachable), with its queue depth and the workers alive."""
     checks: dict[str, object] = {}
+    queued = None
     try:
-        with ctx.db.engine.connect() as conn:
-            conn.execute(text("SELECT 1"))
+        with ctx.db.session() as s:
+            s.execute(text("SELECT 1"))
+            queued = s.scalar(select(func.count()).where(Job.status == "queued"))
         current, head = current_revision(ctx.db.engine), head_revision()
         checks["database"] = {"ok": current == head, "revision": current, "head": head}
     except Exception as exc:
         checks["database"] = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
     if supervisor is not None:
-        d = supervisor.dispatcher.describe()
+        # Queue depth: the broker's own count where there is one (Celery), else queued jobs.
+        d = {"queue_depth": queued, **supervisor.dispatcher.describe()}
         checks["workers"] = {"ok": bool(d["alive"]), **d}
     ready = all(bool(c["ok"]) for c in checks.values())  # type: ignore[index]
     return JSONResponse({"ready": ready, "checks": checks}, status_code=200 if ready else 503)
