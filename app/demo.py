@@ -1,12 +1,17 @@
-"""Demo data for a first look: a one-camera rig, its calibration, a recipe and three jobs.
+"""Demo data for a first look: every page of the dashboard has something to show.
 
-The images come from the synthetic renderer, so every measured value has an exact truth. The
-calibration is imported from the renderer's camera and plane (the calibration pipeline
-computes one from rendered boards instead).
+- a hole cell: a one-camera rig, its calibration, a 16 mm hole recipe and three jobs;
+- a gauge-block cell (planar_gauge, with 3D scenes): the renderer's calibration (active), a
+  calibration session computed from rendered boards (its quality report), a recipe with
+  three toleranced features, a history of measured blocks for the trends (one out of
+  tolerance) and a job that fails (no part in the image).
+
+The images come from the synthetic renderer, so every measured value has an exact truth.
 """
 
 import io
 import logging
+from datetime import timedelta
 
 import cv2
 import numpy as np
@@ -14,14 +19,27 @@ from sqlalchemy import select
 
 from app.context import Context
 from app.db.models import Rig
+from app.gauge_cell import (
+    BLOCK,
+    FEATURES,
+    LONG_BLOCK,
+    blank_frame,
+    block_frames,
+    calibration_images,
+    gauge_cell,
+    png,
+)
 from app.services import calibrations, recipes, rigs
 from app.services.jobs import InputRef, JobRequest, create_job
-from app.services.uploads import record_image, store_image_file
+from app.services.uploads import StoredImage, record_image, store_image_file
 from measurement.camera import Calibration
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
 
 log = logging.getLogger(__name__)
 RIG = "demo-cell"
+GAUGE_RIG = "demo-gauge-cell"
+GAUGE_PARTS = 8  # measured blocks in the history, every 90 minutes up to now
+CALIBRATION_VIEWS = 6
 # (file name, true diameter in mm): the last hole is out of tolerance.
 HOLES = (("hole-a.png", 16.00), ("hole-b.png", 16.02), ("hole-c.png", 16.30))
 
@@ -31,6 +49,10 @@ def seed_demo(ctx: Context) -> list[int]:
     with ctx.db.session() as s:
         if s.scalar(select(Rig.id).where(Rig.name == RIG)) is not None:
             return []
+    return _seed_holes(ctx) + _seed_gauge_cell(ctx)
+
+
+def _seed_holes(ctx: Context) -> list[int]:
     scene = demo_scene()
     cam = scene.camera
     stored = []
@@ -95,4 +117,73 @@ def seed_demo(ctx: Context) -> list[int]:
             )
             job_ids.append(job.id)
     log.info("demo data created: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
+    return job_ids
+
+
+def _store(ctx: Context, name: str, pixels: np.ndarray) -> StoredImage:
+    return store_image_file(ctx.blobs, ctx.settings, io.BytesIO(png(pixels)), name)
+
+
+def _seed_gauge_cell(ctx: Context) -> list[int]:
+    cell = gauge_cell()
+    frames = block_frames(cell, BLOCK, list(range(GAUGE_PARTS)))
+    parts = [(f"block-{k + 1:02d}.png", f) for k, f in enumerate(frames)]
+    parts.insert(5, ("block-long.png", block_frames(cell, LONG_BLOCK, [100])[0]))
+    parts.append(("no-part.png", blank_frame(cell, 101)))
+    images = [_store(ctx, name, pixels) for name, pixels in parts]
+    views = [_store(ctx, n, p) for n, p in calibration_images(cell, CALIBRATION_VIEWS, seed=7)]
+    with ctx.db.transaction() as s:
+        for img in images + views:
+            record_image(s, img)
+        body = cell.rig_body(GAUGE_RIG)
+        rig = rigs.create_rig(
+            s, name=body["name"], description=body["description"], cameras=body["cameras"]
+        )
+        truth = calibrations.import_calibration(
+            s,
+            rig_id=rig.id,
+            name="gauge cell: renderer truth",
+            mode="reference_plane",
+            camera_model="pinhole",
+            target={"kind": "unknown", "thickness_mm": 0.0},
+            result=calibrations.from_measurement(cell.calibration()),
+            activate=True,
+        )
+        spec = cell.calibration_session_body(rig.id, "weekly board check")
+        session = calibrations.create_session(
+            s,
+            rig_id=rig.id,
+            name=spec["name"],
+            mode=spec["mode"],
+            camera_model=spec["camera_model"],
+            target=spec["target"],
+        )
+        calibrations.add_views(s, session, [(v.filename, v.sha256) for v in views], None)
+        calibration_job = calibrations.start_run(s, session)
+        recipe = recipes.create_recipe(
+            s,
+            name="gauge-block-60",
+            pipeline="planar_gauge",
+            params=cell.recipe_params(),
+            features=[dict(f) for f in FEATURES],
+            description="A 60 mm gauge block: length to +-0.01 mm, squareness, end flatness",
+        )
+        job_ids = [calibration_job.id]
+        for k, img in enumerate(images):
+            job = create_job(
+                s,
+                JobRequest(
+                    recipe_id=recipe.id,
+                    rig_id=rig.id,
+                    calibration_id=truth.id,
+                    inputs=(InputRef(img.sha256, "c1", img.filename),),
+                    requester="demo",
+                    part_serial=f"GB-{k + 1:03d}",
+                    lot="demo",
+                ),
+                idempotency_key=None,
+            )
+            job.created_at -= timedelta(minutes=90 * (len(images) - k))  # a history to chart
+            job_ids.append(job.id)
+    log.info("demo gauge cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids

@@ -1,22 +1,42 @@
-"""The README's first command: `cellgauge serve --demo` seeds data and measures three parts."""
+"""The README's first command: `cellgauge serve --demo` seeds what every page shows, once."""
 
 from fastapi.testclient import TestClient
 
-from app.demo import HOLES
+from app.demo import GAUGE_PARTS, HOLES
 from app.main import create_app
 from tests.conftest import make_settings, wait_for
 
 
-def test_demo_measures_its_three_parts_once(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untyped-def]
     settings = make_settings(tmp_path)
     with TestClient(create_app(settings, demo=True)) as c:
-        jobs = c.get("/api/v1/jobs").json()["items"]
-        assert len(jobs) == len(HOLES)
-        done = {j["part_serial"]: wait_for(c, j["id"]) for j in jobs}
-    for i, (_, diameter) in enumerate(HOLES):
-        job = done[f"DEMO-{i + 1:03d}"]
-        measured = next(r for r in job["results"] if r["name"] == "diameter")["measured"]
-        assert abs(measured - diameter) < 0.005
-        assert job["verdict"] == ("pass" if abs(diameter - 16.0) <= 0.05 else "fail")
+        jobs = c.get("/api/v1/jobs", params={"limit": 100}).json()["items"]
+        # holes, the gauge blocks (one of them too long), the empty backlight, a calibration
+        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3
+        done = {j["id"]: wait_for(c, j["id"], timeout=120) for j in jobs}
+        by_serial = {j["part_serial"]: j for j in done.values()}
+        for i, (_, diameter) in enumerate(HOLES):
+            job = by_serial[f"DEMO-{i + 1:03d}"]
+            measured = next(r for r in job["results"] if r["name"] == "diameter")["measured"]
+            assert abs(measured - diameter) < 0.005
+            assert job["verdict"] == ("pass" if abs(diameter - 16.0) <= 0.05 else "fail")
+        blocks = [j for s, j in by_serial.items() if s and s.startswith("GB-")]
+        failed = [j for j in blocks if j["status"] == "failed"]
+        assert len(failed) == 1 and "edge" in failed[0]["error"]
+        measured = [j for j in blocks if j["status"] == "succeeded"]
+        assert len(measured) == GAUGE_PARTS + 1
+        assert all(
+            {a["name"] for a in j["artifacts"]} >= {"scene.json", "scene.html"} for j in measured
+        )
+        too_long = [j for j in measured if j["verdict"] == "fail"]
+        assert [j["inputs"][0]["filename"] for j in too_long] == ["block-long.png"]
+        cals = {cal["name"]: cal for cal in c.get("/api/v1/calibrations").json()}
+        computed = cals["weekly board check"]
+        assert computed["status"] == "succeeded" and computed["quality"]["advice"]
+        assert computed["quality"]["cameras"]["c1"]["residuals_px"]
+        trend = c.get(
+            "/api/v1/trends", params={"recipe": "gauge-block-60", "feature": "length"}
+        ).json()
+        assert trend["capability"]["n"] == GAUGE_PARTS + 1
     with TestClient(create_app(settings, demo=True)) as c:  # a restart seeds nothing twice
-        assert c.get("/api/v1/jobs").json()["total"] == len(HOLES)
+        assert c.get("/api/v1/jobs").json()["total"] == len(jobs)

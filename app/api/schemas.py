@@ -313,3 +313,35 @@ class JobPage(BaseModel):
     total: int
     limit: int
     offset: int
+
+
+class TrendPointOut(BaseModel):
+    job_id: int
+    part_serial: str | None
+    created_at: datetime
+    recipe_version: int
+    measured: float | None
+    uncertainty: float | None
+    nominal: float | None
+    lower_tol: float | None
+    upper_tol: float | None
+    passed: bool | None
+
+
+class CapabilityOut(BaseModel):
+    n: int = Field(description="values in the window (measured)")
+    not_measured: int
+    mean: float | None
+    sigma: float | None = Field(description="sample standard deviation")
+    lsl: float | None = Field(description="nominal + lower_tol of the newest point")
+    usl: float | None = Field(description="nominal + upper_tol of the newest point")
+    cp: float | None = Field(description="(USL - LSL) / 6 sigma")
+    cpk: float | None = Field(description="min(USL - mean, mean - LSL) / 3 sigma")
+
+
+class TrendOut(BaseModel):
+    recipe: str
+    feature: str
+    unit: str | None
+    points: list[TrendPointOut]
+    capability: CapabilityOut

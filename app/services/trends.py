@@ -1,0 +1,100 @@
+"""Run charts: one feature of one recipe (all versions) over finished jobs, with the process
+capability of the values in the window."""
+
+import math
+import statistics
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.db.models import FeatureResult, Job, Recipe
+
+
+@dataclass(frozen=True)
+class TrendPoint:
+    job_id: int
+    part_serial: str | None
+    created_at: datetime
+    recipe_version: int
+    measured: float | None
+    uncertainty: float | None
+    nominal: float | None
+    lower_tol: float | None
+    upper_tol: float | None
+    passed: bool | None
+
+
+@dataclass(frozen=True)
+class Capability:
+    """Over the measured values: mean, sample sigma, and Cp / Cpk against the limits of the
+    newest point (LSL = nominal + lower_tol, USL = nominal + upper_tol); None where undefined
+    (fewer than 2 values, no spread, no tolerance)."""
+
+    n: int
+    not_measured: int
+    mean: float | None
+    sigma: float | None
+    lsl: float | None
+    usl: float | None
+    cp: float | None
+    cpk: float | None
+
+
+def trend(
+    session: Session,
+    *,
+    recipe: str,
+    feature: str,
+    limit: int,
+    created_after: datetime | None = None,
+    created_before: datetime | None = None,
+) -> tuple[str | None, list[TrendPoint]]:
+    """(unit, points oldest first): the newest ``limit`` succeeded jobs in the window."""
+    q = (
+        select(FeatureResult, Job, Recipe.version)
+        .join(Job, FeatureResult.job_id == Job.id)
+        .join(Recipe, Job.recipe_id == Recipe.id)
+        .where(Recipe.name == recipe, FeatureResult.name == feature, Job.status == "succeeded")
+        .order_by(Job.created_at.desc(), Job.id.desc())
+        .limit(limit)
+    )
+    if created_after is not None:
+        q = q.where(Job.created_at >= created_after)
+    if created_before is not None:
+        q = q.where(Job.created_at < created_before)
+    rows = list(session.execute(q))[::-1]
+    points = [
+        TrendPoint(
+            job.id,
+            job.part_serial,
+            job.created_at,
+            version,
+            r.measured,
+            r.uncertainty,
+            r.nominal,
+            r.lower_tol,
+            r.upper_tol,
+            r.passed,
+        )
+        for r, job, version in rows
+    ]
+    return (rows[-1][0].unit if rows else None), points
+
+
+def capability(points: list[TrendPoint]) -> Capability:
+    values = [p.measured for p in points if p.measured is not None]
+    n = len(values)
+    mean = statistics.fmean(values) if values else None
+    sigma = statistics.stdev(values) if n >= 2 else None
+    last = points[-1] if points else None
+    lsl = usl = None
+    if last is not None and last.nominal is not None:
+        lsl, usl = last.nominal + (last.lower_tol or 0.0), last.nominal + (last.upper_tol or 0.0)
+    cp = cpk = None
+    if sigma and mean is not None and lsl is not None and usl is not None:
+        cp = (usl - lsl) / (6 * sigma)
+        cpk = min(usl - mean, mean - lsl) / (3 * sigma)
+    finite = [v if v is None or math.isfinite(v) else None for v in (cp, cpk)]
+    return Capability(n, len(points) - n, mean, sigma, lsl, usl, *finite)

@@ -1,0 +1,249 @@
+"""A job's Scene3D and feature results -> viser scene nodes.
+
+The scene stays in millimetres under one root frame scaled to metres: viser's default camera,
+grid and clipping planes are sized for metres, while node positions keep the measured values.
+Node paths: /job/{id}/points/{name}, .../curves/{name}, .../planes/{name},
+.../cameras/{role}/frustum, .../labels/{feature}, .../deviations/{name}/{nominal,measured,arrow}.
+"""
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+
+from measurement.pipelines.base import Scene3D, SceneDeviation
+
+MM = 1e-3  # the root frame's scale: mm -> m
+PASS = (34, 150, 70)
+FAIL = (210, 40, 40)
+NEUTRAL = (60, 120, 200)  # no tolerance, or no feature
+PLANE = (150, 160, 175)
+NOMINAL = (120, 120, 120)
+CAMERA = (40, 40, 40)
+
+
+@dataclass(frozen=True)
+class FeatureMark:
+    """A job's result for one feature, as the scene shows it."""
+
+    name: str
+    measured: float | None
+    unit: str
+    passed: bool | None
+
+    @property
+    def colour(self) -> tuple[int, int, int]:
+        return NEUTRAL if self.passed is None else (PASS if self.passed else FAIL)
+
+    @property
+    def text(self) -> str:
+        value = "not measured" if self.measured is None else f"{self.measured:.4f} {self.unit}"
+        verdict = "" if self.passed is None else (" PASS" if self.passed else " FAIL")
+        return f"{self.name} = {value}{verdict}"
+
+
+@dataclass(frozen=True)
+class SceneView:
+    """Everything the 3D view of one job shows."""
+
+    job_id: int
+    scene: Scene3D
+    features: Mapping[str, FeatureMark]
+
+    @property
+    def root(self) -> str:
+        return f"/job/{self.job_id}"
+
+    def colour(self, feature: str | None) -> tuple[int, int, int]:
+        mark = self.features.get(feature) if feature else None
+        return NEUTRAL if mark is None else mark.colour
+
+
+def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
+    """The static part of the view: points, curves, planes, cameras and labels."""
+    s, root = view.scene, view.root
+    extent = _extent(view)
+    scene.add_frame(root, scale=MM, axes_length=extent / 10, axes_radius=extent / 500)
+    for p in s.points:
+        scene.add_point_cloud(
+            f"{root}/points/{p.name}",
+            np.asarray(p.points, dtype=np.float32),
+            view.colour(p.feature),
+            point_size=extent / 250,
+            precision="float32",  # float16 rounds 512.3 mm to 512.5 mm
+            point_shape="circle",
+        )
+    for c in s.curves:
+        pts = np.asarray(c.points, dtype=np.float64)
+        scene.add_line_segments(
+            f"{root}/curves/{c.name}",
+            np.stack([pts[:-1], pts[1:]], axis=1),
+            view.colour(c.feature),
+            thickness=3.0,
+            thickness_units="screen",
+        )
+    for p in s.planes:
+        _add_plane(scene, f"{root}/planes/{p.name}", p.centre, p.normal, p.size, view, p.feature)
+    for cam in s.cameras:
+        fy, cy = cam.camera_matrix[1, 1], cam.height / 2
+        distance = float(np.linalg.norm(cam.t_scene_cam - _centre(view)))
+        node = f"{root}/cameras/{cam.role}"
+        scene.add_frame(
+            node,
+            wxyz=vtf.SO3.from_matrix(cam.R_scene_cam).wxyz,
+            position=cam.t_scene_cam,
+            axes_length=extent / 20,
+            axes_radius=extent / 800,
+        )
+        scene.add_camera_frustum(
+            f"{node}/frustum",
+            fov=2 * math.atan2(cy, fy),
+            aspect=cam.width / cam.height,
+            scale=0.15 * distance,
+            color=CAMERA,
+            thickness=2.0,
+            thickness_units="screen",
+        )
+        scene.add_label(f"{node}/label", f"camera {cam.role}", font_screen_scale=0.8)
+    _add_labels(scene, view, extent)
+    _set_camera_direction(scene, view)
+
+
+def add_deviations(scene: viser.SceneApi, view: SceneView, factor: float) -> None:
+    """Nominal and measured positions with arrows; the deviation drawn ``factor`` x longer."""
+    root, extent = view.root, _extent(view)
+    for d in view.scene.deviations:
+        shown = exaggerated(d, factor)
+        node = f"{root}/deviations/{d.name}"
+        colour = view.colour(d.feature)
+        scene.add_icosphere(
+            f"{node}/nominal", radius=extent / 150, color=NOMINAL, position=d.nominal, opacity=0.6
+        )
+        scene.add_icosphere(f"{node}/measured", radius=extent / 150, color=colour, position=shown)
+        if np.linalg.norm(shown - d.nominal) > 0:
+            scene.add_arrows(
+                f"{node}/arrow",
+                np.array([[d.nominal, shown]]),
+                colour,
+                shaft_radius=extent / 600,
+                head_radius=extent / 250,
+                head_length=extent / 100,
+            )
+
+
+def exaggerated(d: SceneDeviation, factor: float) -> np.ndarray:
+    """(3,) mm: where the measured position is drawn, the deviation scaled by ``factor``."""
+    return d.nominal + factor * (d.measured - d.nominal)
+
+
+def default_exaggeration(view: SceneView) -> float:
+    """A 1-2-5 factor that draws the largest deviation at about 5 % of the scene's size."""
+    largest = max(
+        (float(np.linalg.norm(d.measured - d.nominal)) for d in view.scene.deviations),
+        default=0.0,
+    )
+    if largest <= 0:
+        return 1.0
+    raw = 0.05 * _extent(view) / largest
+    decade = 10 ** math.floor(math.log10(raw))
+    nice = max(m * decade for m in (1, 2, 5) if m * decade <= raw)
+    return float(min(max(nice, 1.0), 1000.0))
+
+
+def _add_plane(
+    scene: viser.SceneApi,
+    name: str,
+    centre: np.ndarray,
+    normal: np.ndarray,
+    size: tuple[float, float],
+    view: SceneView,
+    feature: str | None,
+) -> None:
+    n = normal / np.linalg.norm(normal)
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    a, b = size[0] / 2, size[1] / 2
+    corners = [centre + sa * a * u + sb * b * v for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    scene.add_mesh_simple(
+        name,
+        np.array(corners, dtype=np.float32),
+        np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32),
+        color=PLANE if feature is None else view.colour(feature),
+        opacity=0.3,
+        side="double",
+        cast_shadow=False,
+        receive_shadow=False,
+    )
+
+
+def _add_labels(scene: viser.SceneApi, view: SceneView, extent: float) -> None:
+    """One label per feature at the centre of its elements; features without any elements
+    are listed in one label beside the scene."""
+    placed: dict[str, list[np.ndarray]] = {}
+    for feature, pts in _feature_points(view):
+        placed.setdefault(feature, []).append(pts)
+    lift = _up(view) * extent / 15
+    for name, mark in view.features.items():
+        if name in placed:
+            position = np.vstack(placed[name]).mean(axis=0) + lift
+            scene.add_label(f"{view.root}/labels/{name}", mark.text, position=position)
+    others = [m.text for n, m in view.features.items() if n not in placed]
+    if others:
+        lo = np.vstack([pts for _, pts in _feature_points(view)] or [np.zeros((1, 3))]).min(0)
+        scene.add_label(f"{view.root}/labels/other features", "\n".join(others), position=lo)
+
+
+def _feature_points(view: SceneView) -> Iterable[tuple[str, np.ndarray]]:
+    s = view.scene
+    for p in (*s.points, *s.curves):
+        if p.feature is not None:
+            yield p.feature, np.asarray(p.points).reshape(-1, 3)
+    for d in s.deviations:
+        if d.feature is not None:
+            yield d.feature, np.asarray(d.measured).reshape(1, 3)
+
+
+def _all_points(view: SceneView) -> np.ndarray:
+    s = view.scene
+    parts = [np.asarray(p.points).reshape(-1, 3) for p in (*s.points, *s.curves)]
+    parts += [np.vstack([d.nominal, d.measured]) for d in s.deviations]
+    parts += [np.asarray(p.centre).reshape(1, 3) for p in s.planes]
+    return np.vstack(parts) if parts else np.zeros((1, 3))
+
+
+def _centre(view: SceneView) -> np.ndarray:
+    return _all_points(view).mean(axis=0)
+
+
+def _extent(view: SceneView) -> float:
+    """mm: the size of what was measured (cameras left out), at least 1 mm."""
+    pts = _all_points(view)
+    sizes = [float(np.ptp(pts, axis=0).max())] + [max(p.size) for p in view.scene.planes]
+    return max(max(sizes), 1.0)
+
+
+def _up(view: SceneView) -> np.ndarray:
+    """(3,) the scene axis that points most towards the cameras (+Z without cameras)."""
+    if not view.scene.cameras:
+        return np.array([0.0, 0.0, 1.0])
+    towards = np.mean([c.t_scene_cam for c in view.scene.cameras], axis=0) - _centre(view)
+    axis = int(np.argmax(np.abs(towards)))
+    up = np.zeros(3)
+    up[axis] = np.sign(towards[axis]) or 1.0
+    return up
+
+
+def _set_camera_direction(scene: viser.SceneApi, view: SceneView) -> None:
+    scene.set_up_direction(tuple(float(v) for v in _up(view)))  # type: ignore[arg-type]
+
+
+def initial_camera(view: SceneView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(position, look_at, up) in metres for a three-quarter view of the measured part."""
+    centre, extent, up = _centre(view), _extent(view), _up(view)
+    side = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    eye = centre + extent * (1.2 * up + 0.9 * side / np.linalg.norm(side))
+    return eye * MM, centre * MM, up

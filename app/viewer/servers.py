@@ -1,0 +1,54 @@
+"""Starting and stopping viser servers quietly (viser prints a banner on each)."""
+
+import contextlib
+import io
+from collections.abc import Iterator
+
+import viser
+
+from app.viewer.build import (
+    SceneView,
+    add_deviations,
+    add_scene,
+    default_exaggeration,
+    initial_camera,
+)
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    # viser's banner and stop notice go through rich to sys.stdout whatever ``verbose`` says;
+    # they name the internal port, which people must not use (the app proxies it).
+    with contextlib.redirect_stdout(io.StringIO()):
+        yield
+
+
+def start_server(host: str, port: int) -> viser.ViserServer:
+    """A server on host:port (port 0: any free one; read it with get_port())."""
+    with _quiet():
+        return viser.ViserServer(host=host, port=port, verbose=False)
+
+
+def stop_server(server: viser.ViserServer) -> None:
+    with _quiet():
+        server.stop()
+
+
+def show(server: viser.ViserServer, view: SceneView) -> None:
+    """The job's static scene on the server, seen from a three-quarter view."""
+    add_scene(server.scene, view)
+    position, look_at, up = initial_camera(view)
+    server.initial_camera.position = position
+    server.initial_camera.look_at = look_at
+    server.initial_camera.up = up
+
+
+def snapshot_html(view: SceneView) -> str:
+    """A self-contained HTML page of the scene (deviations at the default exaggeration)."""
+    server = start_server("127.0.0.1", 0)
+    try:
+        show(server, view)
+        add_deviations(server.scene, view, default_exaggeration(view))
+        return server.scene.as_html()
+    finally:
+        stop_server(server)

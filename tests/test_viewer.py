@@ -1,0 +1,157 @@
+"""The 3D view: stored scene JSON, the viser nodes built from it, the bounded server pool."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from app.errors import Conflict
+from app.viewer.build import (
+    FAIL,
+    MM,
+    NEUTRAL,
+    PASS,
+    FeatureMark,
+    SceneView,
+    add_deviations,
+    add_scene,
+    default_exaggeration,
+    exaggerated,
+)
+from app.viewer.pool import ViewerBusy, ViewerPool
+from app.viewer.scene_json import scene_from_json, scene_to_json
+from app.viewer.servers import snapshot_html, start_server, stop_server
+from measurement.pipelines.base import (
+    Scene3D,
+    SceneCamera,
+    SceneCurve,
+    SceneDeviation,
+    ScenePlane,
+    ScenePoints,
+)
+
+
+def hole_scene() -> Scene3D:
+    """Two hole rims on a plate seen by one camera 500 mm above; hole 'h2' sits 0.1 mm off."""
+    t = np.linspace(0, 2 * np.pi, 37)
+    rim = np.column_stack([5 * np.cos(t), 5 * np.sin(t), np.zeros_like(t)])
+    K = np.array([[2000.0, 0, 640], [0, 2000.0, 480], [0, 0, 1]])
+    return Scene3D(
+        frame="part",
+        points=(ScenePoints("h1 rim", rim.copy(), "h1_position"),),
+        curves=(
+            SceneCurve("h1", rim, "h1_position"),
+            SceneCurve("h2", rim + np.array([40.0, 0, 0]), "h2_position"),
+        ),
+        planes=(ScenePlane("datum A", np.array([20.0, 0, 0]), np.array([0, 0, 1.0]), (80, 30)),),
+        deviations=(
+            SceneDeviation("h2", np.array([40.0, 0, 0]), np.array([40.1, 0, 0]), "h2_position"),
+        ),
+        cameras=(
+            SceneCamera("c1", np.diag([1.0, -1, -1]), np.array([20.0, 0, 500]), K, 1280, 960),
+        ),
+    )
+
+
+def marks() -> dict[str, FeatureMark]:
+    return {
+        "h1_position": FeatureMark("h1_position", 0.012, "mm", True),
+        "h2_position": FeatureMark("h2_position", 0.1, "mm", False),
+        "flatness": FeatureMark("flatness", 0.004, "mm", None),
+    }
+
+
+def colour(handle) -> tuple[int, ...]:  # type: ignore[no-untyped-def]
+    """The first element's colour of a node (one colour for all, or one per element)."""
+    return tuple(int(v) for v in np.asarray(handle.colors).reshape(-1, 3)[0])
+
+
+def test_scene_json_round_trips_exactly() -> None:
+    scene = hole_scene()
+    back = scene_from_json(json.loads(json.dumps(scene_to_json(scene))))
+    assert back.frame == "part"
+    assert np.array_equal(back.curves[1].points, scene.curves[1].points)
+    assert np.array_equal(back.deviations[0].measured, [40.1, 0, 0])
+    assert np.array_equal(back.cameras[0].camera_matrix, scene.cameras[0].camera_matrix)
+    assert back.planes[0].size == (80.0, 30.0)
+    assert back.points[0].feature == "h1_position"
+    with pytest.raises(ValueError, match="format"):
+        scene_from_json({"format": 99})
+
+
+def test_scene_nodes_keep_millimetres_and_colour_by_verdict() -> None:
+    view = SceneView(3, hole_scene(), marks())
+    server = start_server("127.0.0.1", 0)
+    try:
+        add_scene(server.scene, view)
+        add_deviations(server.scene, view, 100.0)
+        node = server.scene.get_handle_by_name
+        assert node("/job/3").scale == MM  # mm shown in metres
+        assert colour(node("/job/3/points/h1 rim")) == PASS
+        assert colour(node("/job/3/curves/h2")) == FAIL
+        pts = node("/job/3/points/h1 rim").points
+        assert pts.dtype == np.float32 and pts[0] == pytest.approx([5, 0, 0])
+        assert node("/job/3/planes/datum A").opacity == pytest.approx(0.3)
+        assert node("/job/3/cameras/c1/frustum") is not None
+        assert np.allclose(node("/job/3/cameras/c1").position, [20, 0, 500])
+        assert "h2_position = 0.1000 mm FAIL" in node("/job/3/labels/h2_position").text
+        # a feature without geometry is listed beside the scene
+        assert "flatness = 0.0040 mm" in node("/job/3/labels/other features").text
+        # the deviation of 0.1 mm drawn 100 x: the measured marker 10 mm from nominal
+        measured = node("/job/3/deviations/h2/measured").position
+        assert np.allclose(measured, [50.0, 0, 0])
+        arrow = node("/job/3/deviations/h2/arrow").points
+        assert np.allclose(arrow[0], [[40, 0, 0], [50, 0, 0]])
+    finally:
+        stop_server(server)
+
+
+def test_default_exaggeration_is_a_round_factor() -> None:
+    view = SceneView(1, hole_scene(), marks())
+    # 5 % of an 80 mm scene over 0.1 mm is 40: the 1-2-5 step below it
+    assert default_exaggeration(view) == 20.0
+    d = view.scene.deviations[0]
+    assert np.allclose(exaggerated(d, 1.0), d.measured)
+    no_devs = SceneView(1, Scene3D("part", points=hole_scene().points), {})
+    assert default_exaggeration(no_devs) == 1.0
+    assert view.colour(None) == NEUTRAL
+
+
+def test_snapshot_is_one_self_contained_page() -> None:
+    html = snapshot_html(SceneView(1, hole_scene(), marks()))
+    assert html.startswith("<!") and "__VISER_EMBED_DATA__" in html
+    assert "http://" not in html.split("__VISER_EMBED_DATA__")[1][:200]
+
+
+def test_pool_shares_a_job_server_and_stays_bounded() -> None:
+    loaded = []
+
+    def load(job_id: int) -> SceneView:
+        if job_id == 404:
+            raise Conflict("job 404 has no 3D scene", "no_scene")
+        loaded.append(job_id)
+        return SceneView(job_id, hole_scene(), marks())
+
+    pool = ViewerPool(load, host="127.0.0.1", port=0, max_servers=2, idle_seconds=0.2)
+    try:
+        a1, a2, b = pool.open(1), pool.open(1), pool.open(2)
+        assert a1 is a2 and loaded == [1, 2]  # one server per job, shared
+        assert a1.server.get_host() == "127.0.0.1"
+        assert a1.url.startswith("ws://127.0.0.1:")
+        assert pool.get(1).server.scene.get_handle_by_name("/job/1/curves/h1") is not None
+        with pytest.raises(ViewerBusy, match="all 2 3D views are in use"):
+            pool.open(3)
+        with pytest.raises(Conflict):
+            pool.open(404)
+        pool.close(b)
+        assert pool.open(3).job_id == 3  # the idle job-2 server made room
+        assert pool.get(2) is None
+        pool.close(a1)
+        pool.close(a2)
+        assert pool.reap() == []  # job 1 was left just now
+        time.sleep(0.25)
+        assert pool.reap() == [1]
+    finally:
+        pool.shutdown()
+    assert pool.get(3) is None
