@@ -89,10 +89,12 @@ def build_cell(scale: float, n_views: int, rng: np.random.Generator, moved: bool
 
 
 def random_block(length: float, slide: float, rng: np.random.Generator) -> gauging.GaugeBlock:
-    """A pose within 15 mm of the point below the camera (paper 001's principal-point rule)."""
-    return gauging.GaugeBlock(
-        length, rng.uniform(-15, 15), rng.uniform(-15, 15), rng.uniform(0, np.pi), slide
-    )
+    """A pose within 12 mm of the point below the camera, at any angle: the camera axis stays
+    between the end faces of even a 40 mm block (paper 001's principal-point rule)."""
+    foot = gauging.camera().t_world_cam[:2]
+    r, phi = 12.0 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+    x, y = foot + r * np.array([np.cos(phi), np.sin(phi)])
+    return gauging.GaugeBlock(length, x, y, rng.uniform(0, np.pi), slide)
 
 
 def measure(
@@ -217,19 +219,22 @@ def stacking_table(cell: Cell, cal: Calibration, repeats: int, rng: np.random.Ge
     print()
 
 
-def coverage_table(
+def coverage_runs(
     scale: float, n_views: int, calibrations: int, runs: int, rng: np.random.Generator
-) -> None:
-    """Each calibration from newly posed, newly rendered boards and a newly laid reference
+) -> np.ndarray:
+    """(error / u) of ``calibrations`` x ``runs`` block lengths.
+
+    Each calibration comes from newly posed, newly rendered boards and a newly laid reference
     board (so its systematic corner errors are drawn anew, as between real calibrations);
-    blocks on slides whose true thickness is off the nominal by N(0, SLIDE_STD_MM), which the
-    recipe states as the height's uncertainty; fresh image noise on every frame."""
+    blocks stand on slides whose true thickness is off the nominal by N(0, SLIDE_STD_MM),
+    which the recipe states as the height's uncertainty; every frame has fresh image noise.
+    """
     cam = gauging.camera(scale)
     blocks = []
     for k in range(runs):
         block = random_block(LENGTHS[k % len(LENGTHS)], SLIDE_MM + rng.normal(0, SLIDE_STD_MM), rng)
         blocks.append((_cached(gauging.gauge_block_scene(block), cam), block))
-    z, inside = [], []
+    z = []
     for _ in range(calibrations):
         cell = build_cell(scale, n_views, rng, moved=True)
         cal, _ = cell.calibrate(rng)
@@ -243,15 +248,20 @@ def coverage_table(
             )
             v, u = _value(measure(rad, params, cal, rng)[0], "length")
             z.append((v - block.length_mm) / u)
-            inside.append(abs(v - block.length_mm) <= 2 * u)
-    z = np.array(z)
+    return np.array(z)
+
+
+def coverage_table(
+    scale: float, n_views: int, calibrations: int, runs: int, rng: np.random.Generator
+) -> None:
+    z = coverage_runs(scale, n_views, calibrations, runs, rng)
     print(
         f"Uncertainty coverage over {len(z)} randomised runs ({calibrations} calibrations from "
         f"{n_views} new board views each, x {runs} blocks)"
     )
     print(
-        f"  true length within the stated 2u: {np.mean(inside) * 100:.1f} % (95 % expected, "
-        f"90-98 % accepted); RMS of error/u {np.sqrt(np.mean(z**2)):.2f} (1 expected)\n"
+        f"  true length within the stated 2u: {np.mean(np.abs(z) <= 2) * 100:.1f} % (95 % "
+        f"expected, 90-98 % accepted); RMS of error/u {np.sqrt(np.mean(z**2)):.2f} (1 expected)\n"
     )
 
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from bench.planar import coverage_runs
 from measurement.calibration.session import Shot, run_session
 from measurement.camera import Calibration
 from measurement.errors import InvalidInput, PatternNotFound
@@ -142,3 +143,15 @@ def test_regions_without_an_edge_and_bad_recipes(cell) -> None:
         )
     with pytest.raises(InvalidInput, match="needs size_mm"):
         Region("r", "rectangle", (0.0, 0.0))
+
+
+def test_stated_uncertainty_covers_the_error() -> None:
+    """Issue 5's coverage check, small: 3 calibrations from new rendered boards x 6 blocks on
+    slides of uncertain thickness, at a quarter of the resolution (bench planar runs 200)."""
+    z = coverage_runs(0.25, 6, 3, 6, np.random.default_rng(21))
+    # One of these blocks lies within a degree of the pixel axes, where the renderer's blur
+    # (applied after pixel integration) locks edges to the pixel phase by ~0.015 px, which
+    # the uncertainty does not model: it sits near 4 u. The others must be covered.
+    assert 0.5 < np.sqrt(np.mean(z**2)) < 2.5, z
+    assert np.mean(np.abs(z) <= 2) >= 0.75, z
+    assert np.sort(np.abs(z))[-4] < 3, z
