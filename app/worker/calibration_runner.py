@@ -102,6 +102,8 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
             "residuals_px": {
                 v: res.tolist() for v, res in zip(cal.views, cal.residuals, strict=True)
             },
+            # where each residual was measured: the view's image points as solved (px)
+            "points_px": {v: pts.tolist() for v, pts in zip(cal.views, cal.points, strict=True)},
         }
     stereo = {
         f"{a}-{b}": {
