@@ -1,8 +1,8 @@
-"""python -m bench {render,circle,calibration,edges,holes,planar} [--quick]"""
+"""python -m bench {render,circle,calibration,edges,holes,planar,dispatch} [--quick]"""
 
 import argparse
 
-from bench import calibration, circle, edges, holes, planar, render
+from bench import calibration, circle, dispatch, edges, holes, planar, render
 
 
 def main() -> None:
@@ -14,6 +14,7 @@ def main() -> None:
         "edges": edges.main,
         "holes": holes.main,
         "planar": planar.main,
+        "dispatch": dispatch.main,
     }
     parser.add_argument("which", choices=sorted(benches))
     parser.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")

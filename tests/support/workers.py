@@ -14,9 +14,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def start_worker(settings: Settings, processes: int, log: Path) -> subprocess.Popen[bytes]:
+    """The worker dies with the calling thread's process, even when that is killed."""
     env = os.environ | settings.as_environ() | {"PYTHONPATH": str(ROOT)}
+    command = [sys.executable, "-m", "app.cli", "worker", "--workers", str(processes)]
     return subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "worker", "--workers", str(processes)],
+        ["setpriv", "--pdeathsig", "KILL", *command],
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
