@@ -79,7 +79,8 @@ class CeleryDispatcher:
             self._down_until = time.monotonic() + self._settings.sweep_seconds / 2
 
     def in_flight(self) -> set[int]:
-        """The jobs with a message waiting in the queue or reserved by a worker."""
+        """The jobs with a message waiting in the queue or reserved by a worker (reads every
+        message: a sweep's cost grows with the queue, fine for the queues of a plant)."""
         queue = self._settings.celery_queue
         try:
             waiting = self._redis.lrange(queue, 0, -1)
