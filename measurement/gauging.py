@@ -7,7 +7,7 @@ point sets are independent).
 """
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -69,9 +69,29 @@ def fit_edge(points_mm: np.ndarray, shape: Literal["line", "circle"]) -> tuple[E
     """Fit ``shape`` to points (N, 2) mm, rejecting points beyond 4 robust sigmas of the fit;
     every round judges all points against the current fit, so good points dropped by an early,
     outlier-pulled fit come back. Returns the edge and the inlier mask (N,)."""
-    return fit_rejecting_outliers(
+    edge, keep = fit_rejecting_outliers(
         points_mm, lambda p: _fit(p, shape), _distances, sigmas=OUTLIER_SIGMAS
     )
+    return _with_correlated_residuals(edge, points_mm[keep]), keep
+
+
+def _with_correlated_residuals(edge: Edge, points: np.ndarray) -> Edge:
+    """The edge with its covariance scaled by (1 + rho) / (1 - rho), rho the lag-1
+    autocorrelation of the residuals in order along the edge.
+
+    The fit's covariance assumes independent points; neighbouring edge points share pixels,
+    blur and the pixel grid's phase, so their errors are correlated along the edge and the
+    effective number of points is smaller (AR(1) approximation; never scaled below 1).
+    """
+    if isinstance(edge, Line):
+        order = np.argsort((points - edge.point) @ edge.direction)
+    else:
+        d = points - edge.centre
+        order = np.argsort(np.arctan2(d[:, 1], d[:, 0]))
+    r = _distances(edge, points)[order]
+    r = r - r.mean()
+    rho = float(np.clip((r[1:] @ r[:-1]) / max(float(r @ r), 1e-300), 0.0, 0.9))
+    return replace(edge, covariance=edge.covariance * (1 + rho) / (1 - rho))
 
 
 def _distances(edge: Edge, points: np.ndarray) -> np.ndarray:
