@@ -9,7 +9,6 @@ import pytest
 from app.errors import Conflict
 from app.viewer.build import (
     FAIL,
-    MM,
     NEUTRAL,
     PASS,
     FeatureMark,
@@ -87,12 +86,11 @@ def test_scene_nodes_keep_millimetres_and_colour_by_verdict() -> None:
         add_scene(server.scene, view)
         add_deviations(server.scene, view, 100.0)
         node = server.scene.get_handle_by_name
-        assert node("/job/3").scale == MM  # mm shown in metres
         assert colour(node("/job/3/points/h1 rim")) == PASS
         assert colour(node("/job/3/curves/h2")) == FAIL
         pts = node("/job/3/points/h1 rim").points
         assert pts.dtype == np.float32 and pts[0] == pytest.approx([5, 0, 0])
-        assert node("/job/3/planes/datum A").opacity == pytest.approx(0.3)
+        assert node("/job/3/planes/datum A").opacity == pytest.approx(0.35)
         assert node("/job/3/cameras/c1/frustum") is not None
         assert np.allclose(node("/job/3/cameras/c1").position, [20, 0, 500])
         assert "h2_position = 0.1000 mm FAIL" in node("/job/3/labels/h2_position").text

@@ -1,9 +1,9 @@
 """A job's Scene3D and feature results -> viser scene nodes.
 
-The scene stays in millimetres under one root frame scaled to metres: viser's default camera,
-grid and clipping planes are sized for metres, while node positions keep the measured values.
-Node paths: /job/{id}/points/{name}, .../curves/{name}, .../planes/{name},
-.../cameras/{role}/frustum, .../labels/{feature}, .../deviations/{name}/{nominal,measured,arrow}.
+The scene is drawn in millimetres, as measured (node positions are the stored values); the
+initial camera's clipping planes are set for that size. Node paths: /job/{id}/points/{name},
+.../curves/{name}, .../planes/{name}, .../cameras/{role}/frustum, .../labels/{feature},
+.../deviations/{name}/{nominal,measured,arrow}.
 """
 
 import math
@@ -16,11 +16,10 @@ import viser.transforms as vtf
 
 from measurement.pipelines.base import Scene3D, SceneDeviation
 
-MM = 1e-3  # the root frame's scale: mm -> m
 PASS = (34, 150, 70)
 FAIL = (210, 40, 40)
 NEUTRAL = (60, 120, 200)  # no tolerance, or no feature
-PLANE = (150, 160, 175)
+PLANE = (110, 130, 160)
 NOMINAL = (120, 120, 120)
 CAMERA = (40, 40, 40)
 
@@ -66,7 +65,7 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
     """The static part of the view: points, curves, planes, cameras and labels."""
     s, root = view.scene, view.root
     extent = _extent(view)
-    scene.add_frame(root, scale=MM, axes_length=extent / 10, axes_radius=extent / 500)
+    scene.add_frame(root, axes_length=extent / 10, axes_radius=extent / 500)
     for p in s.points:
         scene.add_point_cloud(
             f"{root}/points/{p.name}",
@@ -173,7 +172,7 @@ def _add_plane(
         np.array(corners, dtype=np.float32),
         np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32),
         color=PLANE if feature is None else view.colour(feature),
-        opacity=0.3,
+        opacity=0.35,
         side="double",
         cast_shadow=False,
         receive_shadow=False,
@@ -241,9 +240,23 @@ def _set_camera_direction(scene: viser.SceneApi, view: SceneView) -> None:
     scene.set_up_direction(tuple(float(v) for v in _up(view)))  # type: ignore[arg-type]
 
 
-def initial_camera(view: SceneView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(position, look_at, up) in metres for a three-quarter view of the measured part."""
+@dataclass(frozen=True)
+class CameraStart:
+    """Where a viewer's camera starts (mm) and its clipping planes."""
+
+    position: np.ndarray
+    look_at: np.ndarray
+    up: np.ndarray
+    near: float
+    far: float
+
+
+def initial_camera(view: SceneView) -> CameraStart:
+    """A three-quarter view of the measured part; the clipping planes reach the cameras."""
     centre, extent, up = _centre(view), _extent(view), _up(view)
     side = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
     eye = centre + extent * (1.2 * up + 0.9 * side / np.linalg.norm(side))
-    return eye * MM, centre * MM, up
+    reach = max(
+        [extent] + [float(np.linalg.norm(c.t_scene_cam - centre)) for c in view.scene.cameras]
+    )
+    return CameraStart(eye, centre, up, near=extent / 1000, far=20 * reach)

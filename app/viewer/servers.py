@@ -37,10 +37,10 @@ def stop_server(server: viser.ViserServer) -> None:
 def show(server: viser.ViserServer, view: SceneView) -> None:
     """The job's static scene on the server, seen from a three-quarter view."""
     add_scene(server.scene, view)
-    position, look_at, up = initial_camera(view)
-    server.initial_camera.position = position
-    server.initial_camera.look_at = look_at
-    server.initial_camera.up = up
+    start = initial_camera(view)
+    cam = server.initial_camera
+    cam.position, cam.look_at, cam.up = start.position, start.look_at, start.up
+    cam.near, cam.far = start.near, start.far
 
 
 def snapshot_html(view: SceneView) -> str:

@@ -1,0 +1,58 @@
+// The dashboard: a hash router over small page modules; each page may return a cleanup.
+import { clearMessages, setConnection, showError } from "./notify.js";
+import * as calibration from "./pages/calibration.js";
+import * as calibrations from "./pages/calibrations.js";
+import * as job from "./pages/job.js";
+import * as jobs from "./pages/jobs.js";
+import * as newJob from "./pages/newjob.js";
+import * as recipes from "./pages/recipes.js";
+import * as trends from "./pages/trends.js";
+
+const ROUTES = [
+  [/^\/jobs\/(\d+)$/, job, "jobs"],
+  [/^\/jobs$/, jobs, "jobs"],
+  [/^\/new$/, newJob, "new"],
+  [/^\/calibrations\/(\d+)$/, calibration, "calibrations"],
+  [/^\/calibrations$/, calibrations, "calibrations"],
+  [/^\/recipes(?:\/(\d+))?$/, recipes, "recipes"],
+  [/^\/trends$/, trends, "trends"],
+];
+
+let cleanup = null;
+
+function parse() {
+  const raw = location.hash.replace(/^#/, "") || "/jobs";
+  const [path, query = ""] = raw.split("?");
+  return { path, query: new URLSearchParams(query) };
+}
+
+async function route() {
+  const { path, query } = parse();
+  const match = ROUTES.map(([re, page, nav]) => [path.match(re), page, nav]).find(([m]) => m);
+  if (typeof cleanup === "function") cleanup();
+  cleanup = null;
+  clearMessages();
+  setConnection("idle");
+  const main = document.getElementById("main");
+  main.replaceChildren();
+  for (const a of document.querySelectorAll(".top nav a")) {
+    a.toggleAttribute("aria-current", match && a.getAttribute("href") === `#/${match[2]}`);
+    if (a.hasAttribute("aria-current")) a.setAttribute("aria-current", "page");
+  }
+  if (!match) {
+    main.append(Object.assign(document.createElement("p"), { textContent: `No page at ${path}.` }));
+    return;
+  }
+  const [m, page] = match;
+  document.title = `CellGauge`;
+  try {
+    cleanup = await page.render(main, { id: m[1] ? Number(m[1]) : null, query });
+  } catch (err) {
+    showError(err, "This page could not be loaded");
+  }
+  if (!main.contains(document.activeElement)) main.focus({ preventScroll: true });
+}
+
+window.addEventListener("hashchange", route);
+window.addEventListener("unhandledrejection", (e) => showError(e.reason, "Unexpected error"));
+route();

@@ -1,0 +1,128 @@
+// SVG charts for the quality report and the trends (no library: a few shapes each).
+import { fmt, svg } from "./dom.js";
+
+const PASS = "#1d7a3a";
+const FAIL = "#b3261e";
+const ACCENT = "#1f5fa8";
+
+function chartBox(width, height, label) {
+  return svg("svg", { viewBox: `0 0 ${width} ${height}`, class: "chart", role: "img", "aria-label": label });
+}
+
+function linear(d0, d1, r0, r1) {
+  const span = d1 - d0 || 1;
+  return (v) => r0 + ((v - d0) / span) * (r1 - r0);
+}
+
+// Per-view RMS bars; rejected views drawn as red stubs with the reason (hover).
+export function viewRmsBars(viewRms, rejected) {
+  const views = [...Object.keys(viewRms), ...rejected.map((r) => r.view)];
+  const W = 640, H = 240, L = 48, B = 70, T = 12;
+  const max = Math.max(0.05, ...Object.values(viewRms)) * 1.15;
+  const y = linear(0, max, H - B, T);
+  const bw = Math.min(40, (W - L - 10) / Math.max(views.length, 1));
+  const g = chartBox(W, H, `RMS reprojection error per view, ${rejected.length} rejected`);
+  for (const t of [0, max / 2, max]) {
+    g.append(svg("line", { x1: L, x2: W - 4, y1: y(t), y2: y(t), stroke: "#e3e7eb" }),
+      svg("text", { x: L - 6, y: y(t) + 4, "text-anchor": "end" }, fmt(t, 3)));
+  }
+  g.append(svg("text", { x: 12, y: T + 4, transform: `rotate(-90 12 ${T + 4})`, "text-anchor": "end" }, "RMS px"));
+  views.forEach((v, i) => {
+    const x = L + 6 + i * bw;
+    const rej = rejected.find((r) => r.view === v);
+    const value = viewRms[v];
+    const bar = rej
+      ? svg("rect", { x, y: H - B - 14, width: bw * 0.7, height: 14, fill: FAIL, class: "rejected" },
+        svg("title", {}, `${v}: rejected (${rej.reason}) ${rej.detail ?? ""}`))
+      : svg("rect", { x, y: y(value), width: bw * 0.7, height: H - B - y(value), fill: ACCENT },
+        svg("title", {}, `${v}: ${fmt(value, 4)} px`));
+    g.append(bar, svg("text", {
+      x: x + bw * 0.35, y: H - B + 10, transform: `rotate(60 ${x + bw * 0.35} ${H - B + 10})`,
+      fill: rej ? FAIL : "#444",
+    }, rej ? `${v} ✕` : v));
+  });
+  return g;
+}
+
+// Residual vectors at the image points where they were measured, exaggerated to be seen.
+export function residualVectors(width, height, pointsByView, residualsByView) {
+  const W = 640;
+  const H = Math.round((W * height) / width);
+  const s = W / width;
+  const lengths = Object.values(residualsByView).flat().map(([dx, dy]) => Math.hypot(dx, dy)).sort((a, b) => a - b);
+  const longest = lengths.at(-1) ?? 0;
+  const typical = lengths[Math.floor(0.95 * (lengths.length - 1))] ?? 0;
+  const gain = typical > 0 ? (0.03 * width) / typical : 1; // 95 % of the vectors within 3 % of the image
+  const g = chartBox(W, H + 24, `Residual vectors over the ${width} x ${height} image, drawn ${Math.round(gain)} x`);
+  g.append(svg("rect", { x: 0, y: 0, width: W, height: H, fill: "#fbfcfd", stroke: "#9aa5b1" }));
+  for (const [view, res] of Object.entries(residualsByView)) {
+    const pts = pointsByView?.[view];
+    if (!pts) continue;
+    res.forEach(([dx, dy], i) => {
+      const [px, py] = pts[i];
+      g.append(svg("line", {
+        x1: px * s, y1: py * s, x2: (px + gain * dx) * s, y2: (py + gain * dy) * s,
+        stroke: ACCENT, "stroke-width": 1,
+      }), svg("circle", { cx: px * s, cy: py * s, r: 1.2, fill: "#333" }));
+    });
+  }
+  const bar = (0.1 * gain) * s;
+  g.append(svg("line", { x1: 8, x2: 8 + bar, y1: H + 14, y2: H + 14, stroke: ACCENT, "stroke-width": 2 }),
+    svg("text", { x: 14 + bar, y: H + 18 }, `0.1 px (vectors × ${Math.round(gain)}); longest ${fmt(longest, 3)} px`));
+  return g;
+}
+
+// Target points per image cell: empty cells show where more views are needed.
+export function coverageMap(grid) {
+  const rows = grid.length, cols = grid[0]?.length ?? 0;
+  const W = 640, cw = W / Math.max(cols, 1), H = rows * cw;
+  const max = Math.max(1, ...grid.flat());
+  const g = chartBox(W, H, "Coverage of the image by target points");
+  grid.forEach((row, r) => row.forEach((n, c) => {
+    const fill = n === 0 ? "#f6d5d1" : `rgba(29, 122, 58, ${0.2 + 0.8 * (n / max)})`;
+    g.append(svg("rect", { x: c * cw, y: r * cw, width: cw - 1, height: cw - 1, fill },
+      svg("title", {}, `row ${r + 1}, column ${c + 1}: ${n} points`)),
+    svg("text", { x: c * cw + cw / 2, y: r * cw + cw / 2 + 4, "text-anchor": "middle" }, n));
+  }));
+  return g;
+}
+
+// A run chart: values in job order with the tolerance band, nominal, mean and +-3 sigma.
+export function runChart(points, cap, unit) {
+  const W = 960, H = 340, L = 70, R = 110, T = 24, B = 36;
+  const values = points.filter((p) => p.measured !== null).map((p) => p.measured);
+  const refs = [cap.lsl, cap.usl, cap.mean === null ? null : cap.mean + 3 * (cap.sigma ?? 0),
+    cap.mean === null ? null : cap.mean - 3 * (cap.sigma ?? 0)].filter((v) => v !== null);
+  let lo = Math.min(...values, ...refs), hi = Math.max(...values, ...refs);
+  const pad = (hi - lo || Math.abs(hi) * 1e-3 || 1) * 0.08;
+  lo -= pad; hi += pad;
+  const x = linear(0, Math.max(points.length - 1, 1), L, W - R);
+  const y = linear(lo, hi, H - B, T);
+  const g = chartBox(W, H, `Run chart of ${points.length} values`);
+  if (cap.lsl !== null && cap.usl !== null) {
+    g.append(svg("rect", { x: L, width: W - R - L, y: y(cap.usl), height: y(cap.lsl) - y(cap.usl), fill: "#e3f4e8" }));
+  }
+  for (let i = 0; i <= 4; i++) {
+    const v = lo + ((hi - lo) * i) / 4;
+    g.append(svg("text", { x: L - 6, y: y(v) + 4, "text-anchor": "end" }, fmt(v, 4)));
+  }
+  g.append(svg("text", { x: L - 6, y: 12, "text-anchor": "end" }, unit ?? ""));
+  const hline = (v, label, color, dash) => v !== null && g.append(
+    svg("line", { x1: L, x2: W - R, y1: y(v), y2: y(v), stroke: color, "stroke-dasharray": dash ?? "" }),
+    svg("text", { x: W - R + 6, y: y(v) + 4, fill: color }, `${label} ${fmt(v, 4)}`));
+  hline(cap.usl, "USL", PASS); hline(cap.lsl, "LSL", PASS);
+  hline(cap.mean, "mean", ACCENT);
+  if (cap.sigma) { hline(cap.mean + 3 * cap.sigma, "+3σ", "#888", "4 3"); hline(cap.mean - 3 * cap.sigma, "−3σ", "#888", "4 3"); }
+  const path = points.map((p, i) => (p.measured === null ? null : `${x(i)},${y(p.measured)}`)).filter(Boolean);
+  g.append(svg("polyline", { points: path.join(" "), fill: "none", stroke: "#7d8894" }));
+  points.forEach((p, i) => {
+    if (p.measured === null) {
+      g.append(svg("text", { x: x(i), y: H - B - 4, "text-anchor": "middle", fill: FAIL }, "✕"));
+      return;
+    }
+    g.append(svg("circle", { cx: x(i), cy: y(p.measured), r: 4.5, fill: p.passed === false ? FAIL : PASS, class: "point" },
+      svg("title", {}, `job ${p.job_id} ${p.part_serial ?? ""}: ${fmt(p.measured, 4)} ${unit ?? ""}`)));
+  });
+  g.append(svg("text", { x: (L + W - R) / 2, y: H - 8, "text-anchor": "middle" }, "jobs, oldest first"));
+  return g;
+}

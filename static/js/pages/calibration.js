@@ -1,0 +1,125 @@
+// A calibration session: upload views per camera, run it, watch it, read its quality report,
+// activate it for the rig.
+import { api, upload } from "../api.js";
+import { coverageMap, residualVectors, viewRmsBars } from "../charts.js";
+import { badge, fill, FINAL, fmt, h, progressBar, table, when } from "../dom.js";
+import { dropZone } from "../dropzone.js";
+import { watchJobs } from "../live.js";
+import { showError, showInfo } from "../notify.js";
+
+export async function render(main, { id }) {
+  let stop = null;
+  async function refresh() {
+    const cal = await api(`/calibrations/${id}`);
+    const rig = await api(`/rigs/${cal.rig_id}`);
+    draw(main, cal, rig, refresh);
+    const job = cal.last_job;
+    if (job && !FINAL.has(job.status)) {
+      stop = watchJobs({
+        jobId: job.id,
+        onJob: (j) => main.querySelector("#run-status")?.replaceChildren(badge(j.status), " ", progressBar(j)),
+        onEnd: () => refresh().catch((err) => showError(err, "The calibration could not be reloaded")),
+      });
+    }
+  }
+  await refresh();
+  return () => stop?.();
+}
+
+function draw(main, cal, rig, refresh) {
+  const job = cal.last_job;
+  fill(main, 
+    h("h1", {}, `Calibration #${cal.id}: ${cal.name}`, badge(cal.status), cal.verdict ? badge(cal.verdict) : null,
+      cal.is_active ? badge("active") : null,
+      cal.status === "succeeded" && !cal.is_active
+        ? h("button", { type: "button", id: "activate", onclick: () => activate(cal, refresh) }, `Activate for ${rig.name}`) : null,
+      cal.result ? h("a", { class: "button secondary", href: `/api/v1/calibrations/${cal.id}/export?format=yaml` }, "Export YAML") : null),
+    h("dl", { class: "kv card" },
+      [["Rig", rig.name], ["Mode", cal.mode], ["Camera model", cal.camera_model], ["Source", cal.source],
+        ["Target", targetText(cal.target)], ["Created", when(cal.created_at)], ["Views", cal.views.length]]
+        .map(([k, v]) => [h("dt", {}, k), h("dd", {}, v)])),
+    job && !FINAL.has(job.status) ? h("p", { id: "run-status" }, "Calibrating: ", badge(job.status), " ", progressBar(job)) : null,
+    job?.status === "failed" ? h("div", { class: "banner fail", role: "alert" }, "The calibration failed",
+      h("p", {}, job.error ?? "")) : null,
+    ["draft", "failed"].includes(cal.status) ? views(cal, rig, refresh) : null,
+    cal.quality ? report(cal, rig) : null,
+  );
+}
+
+function targetText(t) {
+  if (!t || !t.kind || t.kind === "unknown") return "–";
+  return `${t.kind} ${t.cols} × ${t.rows}, pitch ${t.pitch_mm} mm${t.thickness_mm ? `, ${t.thickness_mm} mm thick` : ""}`;
+}
+
+function views(cal, rig, refresh) {
+  const zones = rig.cameras.map((c) => ({ role: c.role, zone: dropZone(c.role, {
+    hint: `${c.width} × ${c.height} px${cal.mode === "reference_plane" ? "; name the board-on-plane views ref*.png" : ""}`,
+  }) }));
+  const error = h("div", { class: "field-error", role: "alert", id: "views-error" });
+  const add = h("button", { type: "button", id: "upload-views", onclick: async () => {
+    const data = new FormData();
+    for (const z of zones) for (const f of z.zone.files()) { data.append("images", f, f.name); data.append("roles", z.role); }
+    if (!data.has("images")) { error.textContent = "Add target images first."; return; }
+    add.disabled = true;
+    error.textContent = "";
+    try {
+      await upload(`/calibrations/${cal.id}/views`, data);
+      await refresh();
+    } catch (err) {
+      error.textContent = `Upload refused: ${err.message}`;
+      add.disabled = false;
+    }
+  } }, "Upload views");
+  const run = h("button", { type: "button", id: "run", disabled: !cal.views.length, onclick: async () => {
+    run.disabled = true;
+    try {
+      await api(`/calibrations/${cal.id}/run`, { method: "POST" });
+      await refresh();
+    } catch (err) {
+      error.textContent = `Cannot run: ${err.message}`;
+      run.disabled = false;
+    }
+  } }, "Run calibration");
+  return h("section", { class: "card" }, h("h2", {}, "Views"),
+    cal.views.length ? table(["#", "Camera", "File", "SHA-256"], cal.views.map((v) => h("tr", {},
+      h("td", {}, v.index), h("td", {}, v.camera_role), h("td", {}, v.filename), h("td", { class: "mono" }, v.blob_sha256.slice(0, 16))))) : null,
+    h("div", { class: "grid" }, zones.map((z) => z.zone.el)),
+    h("div", { class: "actions" }, add, run, error));
+}
+
+function report(cal, rig) {
+  const q = cal.quality;
+  const size = Object.fromEntries(rig.cameras.map((c) => [c.role, [c.width, c.height]]));
+  return h("section", { id: "quality" }, h("h2", {}, "Quality report"),
+    h("div", { class: `banner ${q.verdict === "good" ? "pass" : q.verdict === "poor" ? "fail" : "warn"}`, id: "verdict" },
+      h("span", { class: "big" }, q.verdict.toUpperCase()), q.rule,
+      q.advice.length ? h("ul", { class: "advice" }, q.advice.map((a) => h("li", {}, a))) : null),
+    Object.entries(q.cameras).map(([role, c]) => h("div", { class: "card", dataset: { camera: role } },
+      h("h3", {}, `Camera ${role}`, " ", badge(c.verdict)),
+      h("div", { class: "stats" },
+        stat("RMS", `${fmt(c.rms_px, 3)} px`), stat("Coverage", `${Math.round(c.coverage * 100)} %`),
+        stat("Views used", Object.keys(c.view_rms_px).length), stat("Rejected", c.rejected.length),
+        ...Object.entries(c.std).slice(0, 4).map(([k, v]) => stat(`σ ${k}`, fmt(v, 3)))),
+      h("div", { class: "grid wide" },
+        figure("Residual vectors over the image", residualVectors(...size[role], c.points_px ?? {}, c.residuals_px)),
+        figure("RMS per view (rejected views in red)", viewRmsBars(c.view_rms_px, c.rejected)),
+        figure("Coverage: target points per image cell", coverageMap(c.coverage_grid))),
+      c.rejected.length ? table(["Rejected view", "Reason", "Detail"], c.rejected.map((r) => h("tr", {},
+        h("td", {}, r.view), h("td", {}, r.reason), h("td", {}, r.detail ?? "")))) : null)),
+    Object.keys(q.stereo ?? {}).length ? table(["Pair", "RMS px", "Baseline mm", "Row error px"],
+      Object.entries(q.stereo).map(([pair, s]) => h("tr", {}, h("td", {}, pair), h("td", {}, fmt(s.rms_px, 3)),
+        h("td", {}, fmt(s.baseline_mm, 2)), h("td", {}, fmt(s.row_error_rms_px, 3))))) : null);
+}
+
+const stat = (label, value) => h("div", {}, h("span", { class: "muted" }, label), h("b", {}, value));
+const figure = (caption, chart) => h("figure", {}, chart, h("figcaption", {}, caption));
+
+async function activate(cal, refresh) {
+  try {
+    await api(`/calibrations/${cal.id}/activate`, { method: "POST" });
+    showInfo(`Calibration #${cal.id} is now the rig's active calibration.`);
+    await refresh();
+  } catch (err) {
+    showError(err, "Activation refused");
+  }
+}

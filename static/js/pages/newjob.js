@@ -1,0 +1,105 @@
+// New job: recipe, rig and calibration; images per camera role, checked before upload.
+import { api, upload } from "../api.js";
+import { add, h } from "../dom.js";
+import { dropZone } from "../dropzone.js";
+
+export async function render(main, { query }) {
+  const [recipes, rigs, pipelines, calibrations] = await Promise.all([
+    api("/recipes"), api("/rigs"), api("/pipelines"), api("/calibrations"),
+  ]);
+  const latest = [...recipes].reverse().filter((r, i, all) => all.findIndex((o) => o.name === r.name) === i);
+  const byPipeline = Object.fromEntries(pipelines.map((p) => [p.name, p]));
+  const recipeSel = h("select", { name: "recipe_id", id: "recipe", required: true },
+    latest.map((r) => h("option", { value: r.id, selected: String(r.id) === query.get("recipe") }, `${r.name} v${r.version} (${r.pipeline})`)));
+  const rigSel = h("select", { name: "rig_id", id: "rig", required: true },
+    rigs.map((r) => h("option", { value: r.id, selected: String(r.id) === query.get("rig") }, `${r.name} (${r.cameras.length} camera${r.cameras.length > 1 ? "s" : ""})`)));
+  const calSel = h("select", { name: "calibration_id", id: "calibration" });
+  const serial = h("input", { name: "part_serial", id: "part-serial", placeholder: "e.g. SN-1042" });
+  const lot = h("input", { name: "lot", placeholder: "optional" });
+  const zones = h("div", { class: "grid", id: "zones" });
+  const summary = h("div", { class: "field-error", role: "alert", id: "form-error" });
+  const submit = h("button", { type: "submit", id: "submit" }, "Upload and measure");
+  const sent = h("progress", { max: 100, value: 0, hidden: true, "aria-label": "upload progress" });
+  let roles = [];
+
+  const recipe = () => recipes.find((r) => String(r.id) === recipeSel.value);
+  const rig = () => rigs.find((r) => String(r.id) === rigSel.value);
+
+  function drawRig() {
+    const r = rig();
+    calSel.replaceChildren(h("option", { value: "" }, "the rig's active calibration"),
+      ...calibrations.filter((c) => c.rig_id === r?.id && c.status === "succeeded")
+        .map((c) => h("option", { value: c.id }, `#${c.id} ${c.name}${c.is_active ? " (active)" : ""}${c.verdict ? ` — ${c.verdict}` : ""}`)));
+    roles = (r?.cameras ?? []).map((c) => ({ role: c.role, zone: dropZone(c.role, { onChange: check, hint: `${c.width} × ${c.height} px` }) }));
+    zones.replaceChildren(...roles.map((z) => h("div", {}, z.zone.el)));
+    check();
+  }
+
+  // The pipeline's image count and one image per camera for a multi-camera rig.
+  function check() {
+    const p = byPipeline[recipe()?.pipeline];
+    const counts = roles.map((z) => z.zone.files().length);
+    const total = counts.reduce((a, b) => a + b, 0);
+    let problem = "";
+    if (!p) problem = "Choose a recipe.";
+    else if (total === 0) problem = "Add the part's images.";
+    else if (total < p.min_images || total > p.max_images) {
+      problem = `${p.name} takes ${p.min_images === p.max_images ? p.min_images : `${p.min_images} to ${p.max_images}`} image(s); ${total} added.`;
+    } else if (roles.length > 1) {
+      const missing = roles.filter((z, i) => counts[i] === 0).map((z) => z.role);
+      if (missing.length) problem = `Every camera needs its image: none for ${missing.join(", ")}.`;
+    }
+    summary.textContent = total === 0 ? "" : problem;
+    submit.disabled = Boolean(problem);
+    return !problem;
+  }
+
+  const form = h("form", { class: "card", id: "new-job", onsubmit: async (e) => {
+    e.preventDefault();
+    if (!check()) return;
+    const data = new FormData();
+    data.set("recipe_id", recipeSel.value);
+    data.set("rig_id", rigSel.value);
+    if (calSel.value) data.set("calibration_id", calSel.value);
+    if (serial.value) data.set("part_serial", serial.value);
+    if (lot.value) data.set("lot", lot.value);
+    data.set("requester", "dashboard");
+    for (const z of roles) for (const f of z.zone.files()) { data.append("images", f, f.name); data.append("roles", z.role); }
+    submit.disabled = true;
+    sent.hidden = false;
+    summary.textContent = "";
+    try {
+      const job = await upload("/jobs/upload", data, (f) => { sent.value = Math.round(f * 100); });
+      location.hash = `#/jobs/${job.id}`;
+    } catch (err) {
+      summary.textContent = `Upload refused: ${err.message}`;
+      const bad = roles.find((z) => z.zone.files().some((f) => err.message.includes(f.name)));
+      bad?.zone.setError(err.message);
+      submit.disabled = false;
+      sent.hidden = true;
+    }
+  } },
+  h("div", { class: "filters" },
+    h("label", { for: "recipe" }, "Recipe", recipeSel), h("label", {}, "Rig", rigSel),
+    h("label", {}, "Calibration", calSel), h("label", {}, "Part serial", serial), h("label", {}, "Lot", lot)),
+  h("h2", {}, "Images per camera"), zones,
+  h("div", { class: "actions" }, submit, sent, summary));
+  // The rig this recipe ran on last is the likely one.
+  async function rigOfRecipe() {
+    const page = await api(`/jobs?recipe_id=${recipeSel.value}&limit=1`).catch(() => null);
+    const used = page?.items[0]?.rig_id;
+    if (used && String(used) !== rigSel.value && rigs.some((r) => r.id === used)) {
+      rigSel.value = String(used);
+      drawRig();
+    }
+    check();
+  }
+  recipeSel.addEventListener("change", rigOfRecipe);
+  rigSel.addEventListener("change", drawRig);
+  add(main, h("h1", {}, "New job"), recipes.length && rigs.length ? form
+    : h("p", { class: "banner warn" }, "A job needs a recipe and a rig: create them first (Recipes, or the API docs)."));
+  drawRig();
+  if (!query.get("rig")) await rigOfRecipe();
+  return null;
+}
+
