@@ -8,6 +8,7 @@ paper's 2 x 4000 x 3000; --quick runs at quarter scale with fewer views.
 
 import statistics
 import time
+import warnings
 
 import cv2
 import numpy as np
@@ -153,13 +154,21 @@ def main(quick: bool) -> None:
         if not found:
             print(f"{name:20}{0:6d}  no hole matched between the views")
             continue
-        arr = np.array(found)
-        seen = np.isfinite(arr).all(axis=(0, 2))
-        a = arr[:, seen]
-        dev = np.linalg.norm(a - a.mean(axis=0), axis=2).max()
-        errs = [rigid_transform(run, truth[seen]).residuals for run in a]  # as the paper's ICP
-        rms_d = np.sqrt(np.mean([np.sum(e**2, axis=1) for e in errs]))
-        print(f"{name:20}{int(seen.sum()):6d}{dev:16.4f}{rms_d:17.4f}{statistics.median(ms):12.0f}")
+        arr = np.array(found)  # (captures, 12, 3), NaN where the detector missed a hole
+        found_in = np.isfinite(arr).all(axis=2)
+        # repeatability per hole over the captures that found it; 3D error per capture
+        # after a rigid alignment to the truth (the paper's ICP to ATOS)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # holes no capture found
+            dev = np.nanmax(np.linalg.norm(arr - np.nanmean(arr, axis=0), axis=2))
+        sq = [
+            np.sum(rigid_transform(run[ok], truth[ok]).residuals ** 2, axis=1)
+            for run, ok in zip(arr, found_in, strict=True)
+            if ok.sum() >= 3
+        ]
+        rms_d = np.sqrt(np.mean(np.concatenate(sq))) if sq else np.nan
+        holes = found_in.sum(axis=1).mean()
+        print(f"{name:20}{holes:6.1f}{dev:16.4f}{rms_d:17.4f}{statistics.median(ms):12.0f}")
 
     # speed
     print("\nSpeed (median of 5 runs, 2 cores; the paper's times include image capture)")
