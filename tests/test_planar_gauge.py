@@ -3,16 +3,13 @@
 import numpy as np
 import pytest
 
-from bench.planar import coverage_runs
-from measurement.calibration.session import Shot, run_session
-from measurement.camera import Calibration
+from bench.planar import build_cell, coverage_runs
 from measurement.errors import InvalidInput, PatternNotFound
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
 from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
 from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
-from measurement.synthetic.targets import calibration_views
 
 SENSOR = gauging.SENSOR
 PIPE = get_pipeline("planar_gauge")
@@ -88,29 +85,16 @@ def test_cylinder_diameter(cell) -> None:
     assert f["roundness"].value < 8 * f["roundness"].uncertainty  # noise peak-to-valley
 
 
-def test_calibrated_from_rendered_boards(cell) -> None:
+def test_calibrated_from_rendered_boards() -> None:
     """The whole chain at half resolution: calibration from 8 rendered chessboard views and
     the reference view, then a 70 mm block; the stated uncertainty includes the calibration."""
-    cam, _, _ = cell
     rng = np.random.default_rng(9)
-    views = calibration_views(gauging.CALIBRATION_TARGET, [cam], 8, SENSOR, rng)
-    ref = gauging.reference_plane_capture(cam, SENSOR, rng)
-    shots = [Shot(f"v{k}", f"view{k}", v.frames["c1"]) for k, v in enumerate(views)]
-    shots.append(Shot("ref", "ref", ref.frames["c1"]))
-    size = {"c1": (cam.intrinsics.width, cam.intrinsics.height)}
-    session = run_session(
-        {"c1": shots},
-        gauging.CALIBRATION_TARGET,
-        "pinhole",
-        "reference_plane",
-        size,
-        lambda f, s: None,
-    )
-    cal = Calibration(
-        {"c1": session.cameras["c1"].calibration.intrinsics}, session.reference_planes
-    )
+    cell = build_cell(0.5, 8, rng)
+    cal, _ = cell.calibrate(rng)
+    cam = cell.cam
+
     block = gauging.GaugeBlock(70.0, -3.0, 5.0, 1.1, 2.9)
-    f = _measure(block, cam, cal, ref.truth, rng)[0]["length"]
+    f = _measure(block, cam, cal, cell.reference_truth, rng)[0]["length"]
     assert f.details["uncertainty_scope"].startswith("edge fits, calibration covariance")
     assert f.details["u_calibration"] > 0
     assert abs(f.value - 70.0) < 0.008
