@@ -56,8 +56,12 @@ async def _relay(websocket: WebSocket, viewer: JobViewer) -> None:
     async with websockets.connect(viewer.url, subprotocols=[PROTOCOL], max_size=None) as upstream:  # type: ignore[list-item]
         await websocket.accept(subprotocol=PROTOCOL)
 
+        # Either side may go first: the browser's tab closes (WebSocketDisconnect, or OSError
+        # from the transport) or the viser server stops (ConnectionClosed); either ends both.
+        gone = (WebSocketDisconnect, OSError, websockets.ConnectionClosed)
+
         async def up() -> None:
-            with contextlib.suppress(WebSocketDisconnect):
+            with contextlib.suppress(*gone):
                 while True:
                     msg = await websocket.receive()
                     if msg["type"] == "websocket.disconnect":
@@ -66,18 +70,19 @@ async def _relay(websocket: WebSocket, viewer: JobViewer) -> None:
                     await upstream.send(data if data is not None else msg.get("text") or "")
 
         async def down() -> None:
-            async for data in upstream:
-                if isinstance(data, bytes):
-                    await websocket.send_bytes(data)
-                else:
-                    await websocket.send_text(data)
+            with contextlib.suppress(*gone):
+                async for data in upstream:
+                    if isinstance(data, bytes):
+                        await websocket.send_bytes(data)
+                    else:
+                        await websocket.send_text(data)
 
         tasks = [asyncio.create_task(up()), asyncio.create_task(down())]
         _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         for t in pending:
             t.cancel()
         for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError, websockets.ConnectionClosed):
+            with contextlib.suppress(asyncio.CancelledError):
                 await t
     with contextlib.suppress(RuntimeError):  # already closed by the browser
         await websocket.close()

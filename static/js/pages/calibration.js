@@ -92,7 +92,7 @@ function report(cal, rig) {
   const size = Object.fromEntries(rig.cameras.map((c) => [c.role, [c.width, c.height]]));
   return h("section", { id: "quality" }, h("h2", {}, "Quality report"),
     h("div", { class: `banner ${q.verdict === "good" ? "pass" : q.verdict === "poor" ? "fail" : "warn"}`, id: "verdict" },
-      h("span", { class: "big" }, q.verdict.toUpperCase()), q.rule,
+      h("span", { class: "big" }, q.verdict.toUpperCase()), h("span", {}, q.rule),
       q.advice.length ? h("ul", { class: "advice" }, q.advice.map((a) => h("li", {}, a))) : null),
     Object.entries(q.cameras).map(([role, c]) => h("div", { class: "card", dataset: { camera: role } },
       h("h3", {}, `Camera ${role}`, " ", badge(c.verdict)),

@@ -1,0 +1,275 @@
+"""The dashboard in headless Chromium, as people in the cell use it: calibrate from uploaded
+board images, measure a gauge block, look at it in 3D, and meet the errors. Each page is
+saved as a screenshot under artifacts/screenshots/ (CELLGAUGE_SCREENSHOTS)."""
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+from fastapi import FastAPI
+
+from app.gauge_cell import (
+    BLOCK,
+    FEATURES,
+    blank_frame,
+    block_frames,
+    calibration_images,
+    gauge_cell,
+    png,
+)
+from app.main import create_app
+from app.services.calibrations import from_measurement
+from tests.conftest import make_settings
+from tests.support.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, require_browser, serve
+
+pytestmark = pytest.mark.e2e
+CELL = gauge_cell()
+VIEWPORT = {"width": 1280, "height": 800}
+LONG_WAIT_MS = 90_000  # a calibration on two busy cores
+
+
+@pytest.fixture(scope="module")
+def app_url(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Iterator[tuple[str, httpx.Client, FastAPI]]:
+    """The app on a real port, with a gauge rig, its exact calibration and a recipe."""
+    require_browser()
+    app = create_app(make_settings(tmp_path_factory.mktemp("e2e")))
+    with serve(app) as url, httpx.Client(base_url=url, timeout=30) as api:
+        rig = api.post("/api/v1/rigs", json=CELL.rig_body("gauge-cell")).json()["id"]
+        r = api.post(
+            "/api/v1/calibrations/import",
+            json={
+                "rig_id": rig,
+                "name": "renderer truth",
+                "mode": "reference_plane",
+                "result": from_measurement(CELL.calibration()),
+                "activate": True,
+            },
+        )
+        assert r.status_code == 201, r.text
+        r = api.post(
+            "/api/v1/recipes",
+            json={
+                "name": "gauge-block-60",
+                "pipeline": "planar_gauge",
+                "params": CELL.recipe_params(),
+                "features": list(FEATURES),
+            },
+        )
+        assert r.status_code == 201, r.text
+        yield url, api, app
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    require_browser()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, app_url):  # type: ignore[no-untyped-def]
+    context = browser.new_context(viewport=VIEWPORT)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    yield pg
+    context.close()
+    assert not errors, errors  # no uncaught script error on any page
+
+
+@pytest.fixture(scope="module")
+def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
+    folder = tmp_path_factory.mktemp("images")
+
+    def write(name: str, data: bytes) -> Path:
+        (folder / name).write_bytes(data)
+        return folder / name
+
+    views = [write(n, png(p)) for n, p in calibration_images(CELL, 6, seed=3)]
+    block = [write("block.png", png(block_frames(CELL, BLOCK, [11])[0]))]
+    empty = [write("no-part.png", png(blank_frame(CELL, 12)))]
+    corrupt = [write("corrupt.png", png(blank_frame(CELL, 13))[:4000])]  # truncated
+    return {"views": views, "block": block, "empty": empty, "corrupt": corrupt}
+
+
+def shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
+
+
+def test_calibration_upload_run_and_quality_report(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
+    url, api, _ = app_url
+    page.goto(f"{url}/#/calibrations")
+    form = page.locator("#new-calibration")
+    form.locator("[name=name]").fill("weekly check")
+    form.locator("[name=mode]").select_option("reference_plane")
+    form.locator("[name=camera_model]").select_option("pinhole")
+    form.locator("[name=cols]").fill("11")
+    form.locator("[name=rows]").fill("8")
+    form.locator("[name=pitch_mm]").fill("15")
+    form.locator("[name=thickness_mm]").fill("2")
+    shot(page, "calibrations")
+    form.get_by_role("button", name="Create session").click()
+    page.wait_for_url("**/#/calibrations/*")
+    page.locator("#files-c1").set_input_files([str(p) for p in images["views"]])
+    assert page.locator(".thumb").count() == len(images["views"])
+    page.locator("#upload-views").click()
+    page.get_by_role("button", name="Run calibration").click()
+    page.locator("#verdict").wait_for(timeout=LONG_WAIT_MS)
+    report = page.locator("#quality")
+    assert report.locator("svg.chart").count() == 3  # residuals, per-view RMS, coverage
+    assert report.locator("svg.chart line").count() > 100  # residual vectors
+    assert page.locator("#verdict .big").inner_text() in ("GOOD", "USABLE", "POOR")
+    shot(page, "calibration-report")
+    page.locator("#activate").click()
+    page.get_by_text("is now the rig's active calibration").wait_for()
+    cal_id = int(page.url.rsplit("/", 1)[1])
+    assert api.get(f"/api/v1/calibrations/{cal_id}").json()["is_active"] is True
+
+
+def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
+    url, api, app = app_url
+    page.goto(f"{url}/#/new")
+    page.locator("#recipe").select_option(label="gauge-block-60 v1 (planar_gauge)")
+    page.locator("#part-serial").fill("GB-E2E-1")
+    assert page.locator("#submit").is_disabled()  # no image yet
+    page.locator("#files-c1").set_input_files([str(p) for p in images["block"]])
+    page.locator(".thumb img").wait_for()
+    shot(page, "new-job")
+    page.locator("#submit").click()
+    page.wait_for_url("**/#/jobs/*")
+    job_id = int(page.url.rsplit("/", 1)[1])
+    page.locator("#outcome.pass, #outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    assert page.locator("#outcome").inner_text().startswith("PASS")
+    rows = page.locator("#features tbody tr")
+    assert rows.count() == len(FEATURES)
+    length = page.locator('#features tr[data-feature="length"]')
+    assert "60.0" in length.inner_text() and "PASS" in length.inner_text()
+
+    # the 3D view embedded in the job page: a painted canvas and the expected scene nodes
+    frame = page.frame_locator("iframe.viewer")
+    frame.locator("canvas").first.wait_for(timeout=30_000)
+    page.wait_for_function(
+        "() => document.querySelector('iframe.viewer').contentDocument"
+        ".body.innerText.includes('Connected')",
+        timeout=30_000,
+    )
+    page.wait_for_timeout(2500)  # software WebGL paints a few frames
+    shot(page, "job-detail")
+    viewer = app.state.viewers.get(job_id)
+    assert viewer is not None and viewer.viewers >= 1
+    node = viewer.server.scene.get_handle_by_name
+    root = f"/job/{job_id}"
+    for name in ("left", "right", "side"):
+        assert node(f"{root}/points/{name}") is not None
+        assert node(f"{root}/curves/{name}") is not None
+    assert node(f"{root}/planes/reference plane") is not None
+    assert node(f"{root}/cameras/c1/frustum") is not None
+    label = node(f"{root}/labels/length").text  # "length = 59.9992 mm PASS"
+    assert abs(float(label.split()[2]) - 60.0) < 0.01 and label.endswith("PASS")
+    canvas = page.locator("iframe.viewer").screenshot()
+    pixels = cv2.imdecode(np.frombuffer(canvas, np.uint8), cv2.IMREAD_GRAYSCALE)
+    drawn = np.count_nonzero(np.abs(pixels.astype(int) - np.median(pixels)) > 40)
+    assert drawn > 500, f"the 3D view looks blank ({drawn} drawn pixels)"
+
+    page.goto(f"{url}/viewer/{job_id}/")
+    page.get_by_text("Connected").wait_for(timeout=30_000)
+    page.wait_for_timeout(2000)
+    shot(page, "viewer")
+    snapshot = next(
+        a
+        for a in api.get(f"/api/v1/jobs/{job_id}").json()["artifacts"]
+        if a["kind"] == "scene_snapshot"
+    )
+    assert "__VISER_EMBED_DATA__" in api.get(snapshot["url"]).text
+
+    page.goto(f"{url}/#/jobs")
+    page.locator(f'tr[data-job="{job_id}"]').wait_for()
+    shot(page, "jobs")
+    page.set_viewport_size({"width": 1920, "height": 1080})
+    shot(page, "jobs-1920")
+    page.goto(f"{url}/#/trends?recipe=gauge-block-60&feature=length")
+    page.locator("h2").first.wait_for()
+    shot(page, "trends")
+
+
+def test_failed_job_and_corrupt_upload_show_their_errors(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
+    url, _, _ = app_url
+    page.goto(f"{url}/#/new")
+    page.locator("#recipe").select_option(label="gauge-block-60 v1 (planar_gauge)")
+    page.locator("#files-c1").set_input_files([str(p) for p in images["corrupt"]])
+    page.locator("#submit").click()
+    error = page.locator("#form-error")
+    error.get_by_text("Upload refused").wait_for()
+    assert "corrupt.png" in error.inner_text()
+    assert page.locator(".dropzone.bad").count() == 1  # marked on the camera it came with
+    shot(page, "new-job-corrupt-image")
+
+    page.locator(".thumb button").click()  # remove it, measure an empty backlight instead
+    page.locator("#files-c1").set_input_files([str(p) for p in images["empty"]])
+    page.locator("#submit").click()
+    page.wait_for_url("**/#/jobs/*")
+    page.locator("#outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    assert "FAILED" in page.locator("#outcome").inner_text()
+    assert "edge" in page.locator("#outcome").inner_text()
+    shot(page, "job-failed")
+
+
+def test_recipe_errors_sit_next_to_their_field(page, app_url) -> None:  # type: ignore[no-untyped-def]
+    url, _, _ = app_url
+    page.goto(f"{url}/#/recipes")
+    editor = page.locator("#recipe-editor")
+    editor.locator('[data-field="features.0.lower_tol"]').fill("0.5")
+    editor.locator("#save-recipe").click()
+    message = editor.locator('.field-message[data-for="features.0.lower_tol"]')
+    message.wait_for()
+    assert "exceeds upper_tol" in message.inner_text()
+    params = editor.locator("#params")
+    params.fill('{"regions": [], "measurements": [], "part_height_mm": -1}')
+    editor.locator('[data-field="features.0.lower_tol"]').fill("-0.01")
+    editor.locator("#save-recipe").click()
+    editor.locator(".field-message").first.wait_for()
+    assert editor.locator("#params.invalid").count() == 1
+    shot(page, "recipes-invalid")
+
+
+def test_keyboard_reaches_pages_and_drop_zones(page, app_url) -> None:  # type: ignore[no-untyped-def]
+    url, _, _ = app_url
+    page.goto(f"{url}/#/jobs")
+    page.keyboard.press("Tab")  # the skip link first
+    assert page.evaluate("document.activeElement.id") == "skip"
+    for _ in range(3):
+        page.keyboard.press("Tab")
+    assert page.evaluate("document.activeElement.getAttribute('href')") == "#/new"
+    page.keyboard.press("Enter")
+    page.wait_for_url("**/#/new")
+    page.locator(".dropzone").focus()
+    with page.expect_file_chooser() as chooser:
+        page.keyboard.press("Enter")
+    assert chooser.value.is_multiple()
+
+
+def test_a_lost_connection_is_announced(page, app_url, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from app.api.routes import events
+
+    monkeypatch.setattr(events, "STREAM_S", 2.0)  # streams end soon, then reconnect
+    url, _, _ = app_url
+    page.goto(f"{url}/#/jobs")
+    page.locator("#connection", has_text="live").wait_for()
+    page.route("**/api/v1/**", lambda route: route.abort())  # the server is gone
+    page.locator("#connection", has_text="Connection lost").wait_for(timeout=20_000)
+    page.get_by_role("link", name="Recipes").click()
+    page.get_by_text("This page could not be loaded: Cannot reach the server").wait_for()
+    shot(page, "connection-lost")
+    page.unroute("**/api/v1/**")
+    page.get_by_role("link", name="Jobs", exact=True).click()
+    page.locator("#connection", has_text="live").wait_for(timeout=20_000)  # back by itself
