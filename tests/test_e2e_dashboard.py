@@ -155,15 +155,13 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     length = page.locator('#features tr[data-feature="length"]')
     assert "60.0" in length.inner_text() and "PASS" in length.inner_text()
 
-    # the 3D view embedded in the job page: a painted canvas and the expected scene nodes
+    # the 3D view embedded in the job page: the expected scene nodes and a painted canvas
+    viewer_frame = page.locator("iframe.viewer")
+    viewer_frame.scroll_into_view_if_needed()
     frame = page.frame_locator("iframe.viewer")
     frame.locator("canvas").first.wait_for(timeout=30_000)
-    page.wait_for_function(
-        "() => document.querySelector('iframe.viewer').contentDocument"
-        ".body.innerText.includes('Connected')",
-        timeout=30_000,
-    )
-    page.wait_for_timeout(2500)  # software WebGL paints a few frames
+    frame.get_by_text("Connected").wait_for(timeout=30_000)
+    page.wait_for_timeout(3000)  # software WebGL paints a few frames
     shot(page, "job-detail")
     viewer = app.state.viewers.get(job_id)
     assert viewer is not None and viewer.viewers >= 1
@@ -176,10 +174,14 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     assert node(f"{root}/cameras/c1/frustum") is not None
     label = node(f"{root}/labels/length").text  # "length = 59.9992 mm PASS"
     assert abs(float(label.split()[2]) - 60.0) < 0.01 and label.endswith("PASS")
-    canvas = page.locator("iframe.viewer").screenshot()
-    pixels = cv2.imdecode(np.frombuffer(canvas, np.uint8), cv2.IMREAD_GRAYSCALE)
-    drawn = np.count_nonzero(np.abs(pixels.astype(int) - np.median(pixels)) > 40)
-    assert drawn > 500, f"the 3D view looks blank ({drawn} drawn pixels)"
+    png_bytes = frame.locator("canvas").first.screenshot()
+    pixels = cv2.imdecode(np.frombuffer(png_bytes, np.uint8), cv2.IMREAD_COLOR)
+    h, w = pixels.shape[:2]
+    middle = pixels[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4].astype(int)  # no GUI panels there
+    green = (middle[..., 1] - np.maximum(middle[..., 0], middle[..., 2])) > 40  # passed edges
+    plane = np.abs(middle - np.median(middle.reshape(-1, 3), axis=0)).sum(axis=2) > 20
+    assert green.sum() > 30, f"no passed (green) edges drawn: {green.sum()} px"
+    assert plane.sum() > 2000, f"the 3D view looks blank ({plane.sum()} drawn px)"
 
     page.goto(f"{url}/viewer/{job_id}/")
     page.get_by_text("Connected").wait_for(timeout=30_000)

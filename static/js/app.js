@@ -49,6 +49,9 @@ async function route() {
     cleanup = await page.render(main, { id: m[1] ? Number(m[1]) : null, query });
   } catch (err) {
     showError(err, "This page could not be loaded");
+    const retry = Object.assign(document.createElement("button"), { type: "button", textContent: "Try again" });
+    retry.addEventListener("click", route);
+    main.replaceChildren(retry);
   }
   if (!main.contains(document.activeElement)) main.focus({ preventScroll: true });
 }

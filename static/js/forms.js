@@ -21,7 +21,9 @@ export function fieldErrors(form, fallback = null) {
       input.classList.add("invalid");
       input.setAttribute("aria-invalid", "true");
       const text = input === fallback ? `${f.field}: ${f.message}` : f.message;
-      input.after(h("span", { class: "field-error field-message", dataset: { for: f.field } }, text));
+      let anchor = input; // after the messages already there, in the API's order
+      while (anchor.nextElementSibling?.classList.contains("field-message")) anchor = anchor.nextElementSibling;
+      anchor.after(h("span", { class: "field-error field-message", dataset: { for: f.field } }, text));
     }
   };
   return { clear, show };
