@@ -247,6 +247,7 @@ def test_recipe_errors_sit_next_to_their_field(page, app_url) -> None:  # type: 
 def test_keyboard_reaches_pages_and_drop_zones(page, app_url) -> None:  # type: ignore[no-untyped-def]
     url, _, _ = app_url
     page.goto(f"{url}/#/jobs")
+    page.locator("h1", has_text="Jobs").wait_for()
     page.keyboard.press("Tab")  # the skip link first
     assert page.evaluate("document.activeElement.id") == "skip"
     for _ in range(3):

@@ -255,7 +255,7 @@ def initial_camera(view: SceneView) -> CameraStart:
     """A three-quarter view of the measured part; the clipping planes reach the cameras."""
     centre, extent, up = _centre(view), _extent(view), _up(view)
     side = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
-    eye = centre + extent * (1.2 * up + 0.9 * side / np.linalg.norm(side))
+    eye = centre + extent * (0.75 * up + 0.55 * side / np.linalg.norm(side))
     reach = max(
         [extent] + [float(np.linalg.norm(c.t_scene_cam - centre)) for c in view.scene.cameras]
     )

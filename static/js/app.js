@@ -26,7 +26,8 @@ function parse() {
   return { path, query: new URLSearchParams(query) };
 }
 
-async function route() {
+// navigated: after a hash change, focus moves to the new page's content (keyboard, readers).
+async function route(navigated = false) {
   const { path, query } = parse();
   const match = ROUTES.map(([re, page, nav]) => [path.match(re), page, nav]).find(([m]) => m);
   if (typeof cleanup === "function") cleanup();
@@ -50,12 +51,12 @@ async function route() {
   } catch (err) {
     showError(err, "This page could not be loaded");
     const retry = Object.assign(document.createElement("button"), { type: "button", textContent: "Try again" });
-    retry.addEventListener("click", route);
+    retry.addEventListener("click", () => route(true));
     main.replaceChildren(retry);
   }
-  if (!main.contains(document.activeElement)) main.focus({ preventScroll: true });
+  if (navigated === true && !main.contains(document.activeElement)) main.focus({ preventScroll: true });
 }
 
-window.addEventListener("hashchange", route);
+window.addEventListener("hashchange", () => route(true));
 window.addEventListener("unhandledrejection", (e) => showError(e.reason, "Unexpected error"));
 route();
