@@ -153,3 +153,26 @@ def test_pool_shares_a_job_server_and_stays_bounded() -> None:
     finally:
         pool.shutdown()
     assert pool.get(3) is None
+
+
+def test_each_viewer_has_an_own_exaggeration_slider() -> None:
+    """The controls a viewer gets on connecting (here on the server's own GUI and scene,
+    which take the same calls as a client's)."""
+    from types import SimpleNamespace
+
+    from app.viewer.pool import client_controls
+
+    view = SceneView(5, hole_scene(), marks())
+    server = start_server("127.0.0.1", 0)
+    try:
+        client = SimpleNamespace(gui=server.gui, scene=server.scene)
+        slider = client_controls(client, view)  # type: ignore[arg-type]
+        measured = server.scene.get_handle_by_name("/job/5/deviations/h2/measured")
+        assert np.allclose(measured.position, [42.0, 0, 0])  # the default 20 x
+        assert slider is not None and slider.value == 20.0
+        slider.value = 100.0
+        time.sleep(0.2)  # callbacks run on viser's thread pool
+        measured = server.scene.get_handle_by_name("/job/5/deviations/h2/measured")
+        assert np.allclose(measured.position, [50.0, 0, 0])
+    finally:
+        stop_server(server)

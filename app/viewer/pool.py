@@ -143,7 +143,7 @@ class ViewerPool:
         server = start_server(self._host, port)
         try:
             show(server, view)
-            server.on_client_connect(lambda client: _client_controls(client, view))
+            server.on_client_connect(lambda client: client_controls(client, view))
         except Exception:
             stop_server(server)
             raise
@@ -155,11 +155,14 @@ class ViewerPool:
         stop_server(viewer.server)
 
 
-def _client_controls(client: viser.ClientHandle, view: SceneView) -> None:
-    """Each viewer's own exaggeration slider, its own deviation arrows and the feature table."""
+def client_controls(
+    client: viser.ClientHandle, view: SceneView
+) -> viser.GuiSliderHandle[float] | None:
+    """Each viewer's feature table, and its own deviation arrows with an exaggeration slider
+    (returned; None without deviations)."""
     client.gui.add_markdown(_feature_table(view))
     if not view.scene.deviations:
-        return
+        return None
     factor = default_exaggeration(view)
     slider = client.gui.add_slider(
         "Deviation x", min=1.0, max=max(1000.0, factor), step=1.0, initial_value=factor
@@ -169,6 +172,8 @@ def _client_controls(client: viser.ClientHandle, view: SceneView) -> None:
     @slider.on_update
     def _(_: object) -> None:
         add_deviations(client.scene, view, float(slider.value))
+
+    return slider
 
 
 def _feature_table(view: SceneView) -> str:
