@@ -16,10 +16,17 @@ from measurement.calibration.session import Shot, run_session
 from measurement.camera import Calibration
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage, PipelineResult
-from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
+from measurement.pipelines.planar_gauge import (
+    EDGE_SYSTEMATIC_PX,
+    Measurement,
+    PlanarGaugeParams,
+    Region,
+    locate_edges,
+)
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.render import Radiance, Scene, render_radiance
+from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import board_scene, random_board_pose
 
 SENSOR = gauging.SENSOR
@@ -265,6 +272,41 @@ def coverage_table(
     )
 
 
+def edge_offsets_px(scale: float, poses: int, rng: np.random.Generator) -> np.ndarray:
+    """Noise-free renders of 60 mm blocks measured with the exact calibration: each end
+    face's mean edge offset from the true edge (px, outwards positive), one per edge: what
+    the pixel grid's phase and the edge model leave once noise is gone."""
+    cam = gauging.camera(scale)
+    _, truth = gauging.reference_plane_setup(cam)
+    cal = gauging.true_calibration(cam, truth)
+    quiet = SensorModel(blur_sigma_px=SENSOR.blur_sigma_px)
+    mm_per_px = cam.t_world_cam[2] / cam.intrinsics.camera_matrix[0, 0]
+    offsets = []
+    for _ in range(poses):
+        block = random_block(60.0, 0.0, rng)
+        params = gauging.block_recipe(block, truth)
+        frame = exposure(_cached(gauging.gauge_block_scene(block), cam), quiet, rng)
+        edges = locate_edges(
+            frame.astype(np.float64), params, cal.cameras["c1"], cal.reference_planes["c1"]
+        )
+        corners = gauging.plane_frame_mm(truth, block.corners())[4:]
+        centre, axis = corners.mean(axis=0), corners[1] - corners[0]
+        axis /= np.linalg.norm(axis)
+        for name, sign in (("left", -1.0), ("right", 1.0)):
+            line = edges[name].edge
+            offsets.append((sign * (line.point - centre) @ axis - 30.0) / mm_per_px)
+    return np.array(offsets)
+
+
+def edge_systematic_table(scale: float, poses: int, rng: np.random.Generator) -> None:
+    off = edge_offsets_px(scale, poses, rng)
+    print(f"Edge offsets without noise ({len(off)} block end faces, random angles and phases)")
+    print(
+        f"  RMS {np.sqrt(np.mean(off**2)):.4f} px, mean {off.mean():+.4f} px, worst "
+        f"{np.abs(off).max():.4f} px; planar_gauge states {EDGE_SYSTEMATIC_PX} px per edge\n"
+    )
+
+
 def main(quick: bool) -> None:
     rng = np.random.default_rng(2026)
     scale, views = (0.5, 8) if quick else (1.0, 15)
@@ -273,6 +315,7 @@ def main(quick: bool) -> None:
     cal, result = cell.calibrate(rng)
     print(f"(calibration views rendered and solved in {time.perf_counter() - t0:.0f} s)\n")
     calibration_table(cell, cal, result)
+    edge_systematic_table(0.5, 4 if quick else 16, rng)
     block_table(cell, cal, 2 if quick else 10, rng)
     cylinder_table(cell, cal, 1 if quick else 5, rng)
     stacking_table(cell, cal, 5 if quick else 20, rng)

@@ -109,6 +109,15 @@ def _fit(points: np.ndarray, shape: str) -> Edge:
     return Circle(c.centre, c.radius, c.covariance, c.residuals)
 
 
+def with_position_floor(edge: Edge, std_mm: float) -> Edge:
+    """The edge with an independent position uncertainty ``std_mm`` added (a line's offset
+    along its normal, a circle's radius): systematic edge errors that no residual shows."""
+    cov = edge.covariance.copy()
+    k = 1 if isinstance(edge, Line) else 2
+    cov[k, k] += std_mm**2
+    return replace(edge, covariance=cov)
+
+
 def oriented(line: Line, axis: np.ndarray) -> Line:
     """The same line with its direction turned to within 90 degrees of ``axis`` (2,)."""
     if line.direction @ axis >= 0:

@@ -31,6 +31,7 @@ from measurement.gauging import (
     fit_edge,
     fit_uncertainty,
     oriented,
+    with_position_floor,
 )
 from measurement.images import to_display_bgr, to_grey
 from measurement.orientation import contour_normals
@@ -52,6 +53,9 @@ from measurement.pipelines.base import (
 )
 from measurement.uncertainty import calibration_uncertainty
 
+# Type B: a straight edge's position still errs by this much once noise is gone (the pixel
+# grid's phase against the edge model; `python -m bench planar` measures it on rendered edges).
+EDGE_SYSTEMATIC_PX = 0.004
 MIN_EDGE_POINTS = 10
 MIN_CONTOUR_PX = 20  # shorter contours are specks of dust or noise
 
@@ -255,8 +259,15 @@ def locate_edges(
         edge, inliers = fit_edge(image_to_plane(pts, camera, at_height), region.edge_shape)
         if isinstance(edge, Line):
             edge = oriented(edge, region.axis)
+        edge = with_position_floor(edge, EDGE_SYSTEMATIC_PX * _mm_per_px(camera, at_height))
         out[region.name] = RegionEdge(pts, inliers, edge)
     return out
+
+
+def _mm_per_px(camera: CameraIntrinsics, plane: PlanePose) -> float:
+    """Millimetres on the plane per pixel near the image centre."""
+    distance = abs((-plane.R_cam_plane.T @ plane.t_cam_plane)[2])
+    return float(distance / camera.camera_matrix[0, 0])
 
 
 def _undo_blur_curvature(points_px: np.ndarray, width_px: np.ndarray) -> np.ndarray:
