@@ -13,7 +13,6 @@ import io
 import logging
 from datetime import timedelta
 
-import cv2
 import numpy as np
 from sqlalchemy import select
 
@@ -58,11 +57,7 @@ def _seed_holes(ctx: Context) -> list[int]:
     stored = []
     for i, (name, diameter) in enumerate(HOLES):
         hole = demo_scene(centre_mm=(1.0 * i, -0.5 * i), radius_mm=diameter / 2)
-        pixels = render_plane_disk(hole, np.random.default_rng(i))
-        ok, png = cv2.imencode(".png", pixels)
-        if not ok:
-            raise RuntimeError("PNG encoding failed")
-        stored.append(store_image_file(ctx.blobs, ctx.settings, io.BytesIO(png.tobytes()), name))
+        stored.append(_store(ctx, name, render_plane_disk(hole, np.random.default_rng(i))))
     with ctx.db.transaction() as s:
         rig = rigs.create_rig(
             s,

@@ -18,7 +18,8 @@ from app.viewer.build import (
 @contextlib.contextmanager
 def _quiet() -> Iterator[None]:
     # viser's banner and stop notice go through rich to sys.stdout whatever ``verbose`` says;
-    # they name the internal port, which people must not use (the app proxies it).
+    # they name the internal port, which people must not use (the app proxies it). Logging
+    # handlers keep the stream they were given, so no log line is lost meanwhile.
     with contextlib.redirect_stdout(io.StringIO()):
         yield
 
