@@ -157,9 +157,11 @@ def match_holes(
         # holes a pitch apart along an epipolar line tie on it; what breaks the tie is that
         # the right pairs lie on one surface: the plane most candidates agree on
         off_plane = np.zeros(i.size)
-        if ok.sum() >= 4:
+        try:
             plane, _ = fit_plane_ransac(points[ok], PLANE_TOLERANCE_MM, np.random.default_rng(0))
             off_plane = np.abs(points @ plane.normal + plane.d)
+        except DegenerateFit:
+            pass  # fewer than 4 candidates agree on a plane: the epipolar distance decides
         cost[i[ok], j[ok]] = (
             dist[i[ok], j[ok]] + max_epipolar_px * off_plane[ok] / PLANE_TOLERANCE_MM
         )
