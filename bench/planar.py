@@ -319,4 +319,5 @@ def main(quick: bool) -> None:
     block_table(cell, cal, 2 if quick else 10, rng)
     cylinder_table(cell, cal, 1 if quick else 5, rng)
     stacking_table(cell, cal, 5 if quick else 20, rng)
-    coverage_table(scale, views if quick else 10, 3 if quick else 10, 5 if quick else 20, rng)
+    # at half resolution: 110 more calibration renders at full size would take too long here
+    coverage_table(0.5, views if quick else 10, 3 if quick else 10, 5 if quick else 20, rng)
