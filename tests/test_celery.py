@@ -16,7 +16,6 @@ import redis
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.db.engine import Database
 from app.db.models import Job
 from app.main import create_app
 from app.settings import Settings
@@ -62,7 +61,6 @@ def celery_settings(data_dir: Path, **overrides: object) -> Settings:
 class Deployment:
     client: TestClient
     settings: Settings
-    redis: redis.Redis
     logs: Path
     workers: list[Popen[bytes]] = field(default_factory=list)
 
@@ -76,12 +74,8 @@ class Deployment:
         return self.client.get("/readyz").json()["checks"]["workers"]
 
     def job_row(self, job_id: int) -> Job:
-        db = Database(str(self.settings.database_url))
-        try:
-            with db.session() as s:
-                return s.scalars(select(Job).where(Job.id == job_id)).one()
-        finally:
-            db.dispose()
+        with self.client.app.state.ctx.db.session() as s:  # type: ignore[attr-defined]
+            return s.scalars(select(Job).where(Job.id == job_id)).one()
 
 
 def drop_queue(r: redis.Redis, queue: str) -> None:
@@ -96,7 +90,7 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
     for url in postgres_database():
         settings = celery_settings(data_dir, database_url=url)
         with TestClient(create_app(settings)) as client:
-            d = Deployment(client, settings, r, data_dir)
+            d = Deployment(client, settings, data_dir)
             try:
                 d.start_worker()
                 yield d
