@@ -1,4 +1,4 @@
-"""python -m bench {render,circle,calibration,edges,holes,planar,dispatch} [--quick]"""
+"""python -m bench NAME [--quick]: benchmarks that print tables (names: see --help)."""
 
 import argparse
 
@@ -14,6 +14,8 @@ def main() -> None:
         "edges": edges.main,
         "holes": holes.main,
         "planar": planar.main,
+        "planar-blocks": lambda quick: planar.main(quick, "blocks"),
+        "planar-others": lambda quick: planar.main(quick, "others"),
         "dispatch": dispatch.main,
     }
     parser.add_argument("which", choices=sorted(benches))

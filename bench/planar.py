@@ -307,7 +307,9 @@ def edge_systematic_table(scale: float, poses: int, rng: np.random.Generator) ->
     )
 
 
-def main(quick: bool) -> None:
+def main(quick: bool, part: str = "all") -> None:
+    """part: "blocks" (calibration, edge offsets, gauge blocks), "others" (cylinder,
+    stacking, coverage) or "all"; the two parts run side by side on a second core."""
     rng = np.random.default_rng(2026)
     scale, views = (0.5, 8) if quick else (1.0, 15)
     t0 = time.perf_counter()
@@ -315,9 +317,11 @@ def main(quick: bool) -> None:
     cal, result = cell.calibrate(rng)
     print(f"(calibration views rendered and solved in {time.perf_counter() - t0:.0f} s)\n")
     calibration_table(cell, cal, result)
-    edge_systematic_table(0.5, 4 if quick else 16, rng)
-    block_table(cell, cal, 2 if quick else 10, rng)
-    cylinder_table(cell, cal, 1 if quick else 5, rng)
-    stacking_table(cell, cal, 5 if quick else 20, rng)
-    # at half resolution: 110 more calibration renders at full size would take too long here
-    coverage_table(0.5, views if quick else 10, 3 if quick else 10, 5 if quick else 20, rng)
+    if part in ("all", "blocks"):
+        edge_systematic_table(0.5, 4 if quick else 16, rng)
+        block_table(cell, cal, 2 if quick else 10, rng)
+    if part in ("all", "others"):
+        cylinder_table(cell, cal, 1 if quick else 5, rng)
+        stacking_table(cell, cal, 5 if quick else 20, rng)
+        # at half resolution: 110 more calibration renders at full size take too long here
+        coverage_table(0.5, views if quick else 10, 3 if quick else 10, 5 if quick else 20, rng)
