@@ -37,7 +37,7 @@ from app.worker.local_pool import LocalPoolDispatcher
 from app.worker.supervisor import Supervisor
 from measurement.camera import Calibration
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
-from tests.support.workers import start_worker, stop, wait_until_alive
+from tests.support.workers import forget_queue, start_worker, stop, wait_until_alive
 
 POSTGRES_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 REDIS = "redis://127.0.0.1:6379/0"
@@ -188,6 +188,7 @@ def celery(processes: int) -> Iterator[Backend]:
         finally:
             stop(worker)
             supervisor.stop()
+            forget_queue(REDIS, queue)
 
 
 def main(quick: bool) -> None:

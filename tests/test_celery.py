@@ -28,7 +28,7 @@ from tests.conftest import (
     upload_job,
     wait_for,
 )
-from tests.support.workers import children, start_worker, stop, wait_until_alive
+from tests.support.workers import children, forget_queue, start_worker, stop, wait_until_alive
 
 pytestmark = pytest.mark.slow
 REDIS = "redis://127.0.0.1:6379/0"
@@ -78,14 +78,10 @@ class Deployment:
             return s.scalars(select(Job).where(Job.id == job_id)).one()
 
 
-def drop_queue(r: redis.Redis, queue: str) -> None:
-    r.delete(queue, *r.keys(f"_kombu.binding*.{queue}"))
-
-
 @pytest.fixture(scope="module")
 def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
     """The API on PostgreSQL publishing to its own Redis queue, and one worker."""
-    r = broker()
+    broker()  # fails plainly when Redis is down
     data_dir = tmp_path_factory.mktemp("cellgauge")
     for url in postgres_database():
         settings = celery_settings(data_dir, database_url=url)
@@ -97,7 +93,7 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
             finally:
                 for w in d.workers:
                     stop(w)
-                drop_queue(r, settings.celery_queue)
+                forget_queue(REDIS, settings.celery_queue)
 
 
 @pytest.fixture(scope="module")
@@ -223,4 +219,4 @@ def test_queue_depth_and_reoffer_without_workers(tmp_path: Path) -> None:
             assert c.app.state.supervisor.dispatcher.in_flight() == {job_id}  # type: ignore[attr-defined]
             assert c.post(f"/api/v1/jobs/{job_id}/cancel").json()["status"] == "cancelled"
     finally:
-        drop_queue(r, settings.celery_queue)
+        forget_queue(REDIS, settings.celery_queue)

@@ -8,6 +8,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import redis
+
 from app.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -51,3 +53,10 @@ def stop(worker: subprocess.Popen[bytes]) -> None:
     if worker.poll() is None:
         os.killpg(worker.pid, signal.SIGKILL)
     worker.wait()
+
+
+def forget_queue(broker_url: str, queue: str) -> None:
+    """Delete a finished run's queue, its bindings and its control exchange from Redis."""
+    r = redis.Redis.from_url(broker_url)
+    r.delete(queue, *r.keys(f"_kombu.binding*.{queue}*"))
+    r.close()
