@@ -7,7 +7,12 @@ from bench.planar import build_cell, coverage_runs
 from measurement.errors import InvalidInput, PatternNotFound
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
-from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
+from measurement.pipelines.planar_gauge import (
+    EDGE_SYSTEMATIC_PX,
+    Measurement,
+    PlanarGaugeParams,
+    Region,
+)
 from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
 
@@ -61,8 +66,13 @@ def test_stacking_frames_lowers_the_spread(cell) -> None:
     one = _measure(block, cam, cal, ref_truth, np.random.default_rng(6))[0]["length"]
     four = _measure(block, cam, cal, ref_truth, np.random.default_rng(7), frames=4)[0]["length"]
     assert four.details["frames"] == 4
-    # noise halves; the renderer's and the interpolation's per-point errors (~0.01 px) stay
-    assert four.details["u_fit"] < 0.85 * one.details["u_fit"]
+    # the stated systematic edge term stays; the rest (noise, and per-point errors of the
+    # renderer and the interpolation that stacking does not average) falls
+    mm_per_px = (cam.t_world_cam[2] - 9.0) / cam.intrinsics.camera_matrix[0, 0]
+    floor2 = 2 * (EDGE_SYSTEMATIC_PX * mm_per_px) ** 2
+    rest_one = np.sqrt(one.details["u_fit"] ** 2 - floor2)
+    rest_four = np.sqrt(four.details["u_fit"] ** 2 - floor2)
+    assert rest_four < 0.8 * rest_one, (rest_four, rest_one)
     assert abs(four.value - 60.0) < abs(one.value - 60.0) + 0.001
 
 
