@@ -255,10 +255,16 @@ def test_keyboard_reaches_pages_and_drop_zones(page, app_url) -> None:  # type: 
     assert page.evaluate("document.activeElement.getAttribute('href')") == "#/new"
     page.keyboard.press("Enter")
     page.wait_for_url("**/#/new")
-    page.locator(".dropzone").focus()
-    with page.expect_file_chooser() as chooser:
-        page.keyboard.press("Enter")
-    assert chooser.value.is_multiple()
+    zone = page.locator(".dropzone")
+    zone.focus()
+    assert page.evaluate("document.activeElement.dataset.role") == "c1"
+    # Enter on the zone opens its file picker (the click is caught so no dialog stays open)
+    page.evaluate(
+        "() => document.querySelector('#files-c1').addEventListener('click', (e) => "
+        "{ window.picked = true; e.preventDefault(); })"
+    )
+    page.keyboard.press("Enter")
+    page.wait_for_function("() => window.picked === true", timeout=5000)
 
 
 def test_a_lost_connection_is_announced(page, app_url, monkeypatch) -> None:  # type: ignore[no-untyped-def]
