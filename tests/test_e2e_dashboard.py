@@ -194,14 +194,28 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     )
     assert "__VISER_EMBED_DATA__" in api.get(snapshot["url"]).text
 
+    # re-run it: the same inputs, recipe version and calibration give a second point
+    page.goto(f"{url}/#/jobs/{job_id}")
+    page.locator("#rerun").click()
+    page.wait_for_url(lambda u: not u.endswith(f"/jobs/{job_id}"))
+    page.locator("#outcome.pass").wait_for(timeout=LONG_WAIT_MS)
+    rerun_id = int(page.url.rsplit("/", 1)[1])
+    again = api.get(f"/api/v1/jobs/{rerun_id}").json()
+    first = api.get(f"/api/v1/jobs/{job_id}").json()
+    assert [i["blob_sha256"] for i in again["inputs"]] == [
+        i["blob_sha256"] for i in first["inputs"]
+    ]
+    assert again["results"][0]["measured"] == first["results"][0]["measured"]  # reproducible
+
+    page.goto(f"{url}/#/trends?recipe=gauge-block-60&feature=length")
+    page.locator("#capability").wait_for()
+    assert page.locator("svg.chart circle.point").count() == 2
+    shot(page, "trends")
     page.goto(f"{url}/#/jobs")
-    page.locator(f'tr[data-job="{job_id}"]').wait_for()
+    page.locator(f'tr[data-job="{rerun_id}"]').wait_for()
     shot(page, "jobs")
     page.set_viewport_size({"width": 1920, "height": 1080})
     shot(page, "jobs-1920")
-    page.goto(f"{url}/#/trends?recipe=gauge-block-60&feature=length")
-    page.locator("h2").first.wait_for()
-    shot(page, "trends")
 
 
 def test_failed_job_and_corrupt_upload_show_their_errors(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
