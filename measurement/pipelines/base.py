@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from measurement.camera import Calibration
+from measurement.camera import Calibration, CameraIntrinsics
 from measurement.errors import InvalidInput
 
 Progress = Callable[[float, str], None]
@@ -23,6 +23,15 @@ class InputImage:
     name: str
     pixels: np.ndarray
     station: int | None = None
+
+
+def check_image_size(image: InputImage, grey: np.ndarray, camera: CameraIntrinsics) -> None:
+    """InvalidInput unless the frame ``grey`` (H, W) has the size its camera was calibrated at."""
+    if grey.shape != (camera.height, camera.width):
+        raise InvalidInput(
+            f"image '{image.name}' is {grey.shape[1]}x{grey.shape[0]} but camera "
+            f"'{image.role}' is calibrated at {camera.width}x{camera.height}"
+        )
 
 
 @dataclass(frozen=True)

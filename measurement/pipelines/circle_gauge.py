@@ -33,6 +33,7 @@ from measurement.pipelines.base import (
     PipelineResult,
     Progress,
     StageClock,
+    check_image_size,
     register,
 )
 from measurement.uncertainty import calibration_uncertainty
@@ -114,11 +115,7 @@ def run(
     camera = calibration.camera(image.role)
     plane = calibration.reference_plane(image.role)
     grey_full = to_grey(image.pixels)
-    if grey_full.shape != (camera.height, camera.width):
-        raise InvalidInput(
-            f"image '{image.name}' is {grey_full.shape[1]}x{grey_full.shape[0]} but camera "
-            f"'{image.role}' is calibrated at {camera.width}x{camera.height}"
-        )
+    check_image_size(image, grey_full, camera)
     x0, y0 = 0, 0
     grey = grey_full
     if params.roi_px is not None:

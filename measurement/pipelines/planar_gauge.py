@@ -20,6 +20,7 @@ from annotated_types import Ge, Gt, Interval, Len
 from measurement.camera import CameraIntrinsics, PlanePose, image_to_plane, plane_to_image
 from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, refine_edge_points
 from measurement.errors import InvalidInput, PatternNotFound
+from measurement.fitting import fit_circle
 from measurement.gauging import (
     ROUND_KINDS,
     Circle,
@@ -49,6 +50,7 @@ from measurement.pipelines.base import (
     ScenePlane,
     ScenePoints,
     StageClock,
+    check_image_size,
     register,
 )
 from measurement.uncertainty import calibration_uncertainty
@@ -195,11 +197,7 @@ def stack_frames(images: Sequence[InputImage], camera: CameraIntrinsics) -> np.n
     total = None
     for image in images:
         grey = to_grey(image.pixels).astype(np.float64)
-        if grey.shape != (camera.height, camera.width):
-            raise InvalidInput(
-                f"image '{image.name}' is {grey.shape[1]}x{grey.shape[0]} but camera "
-                f"'{image.role}' is calibrated at {camera.width}x{camera.height}"
-            )
+        check_image_size(image, grey, camera)
         total = grey if total is None else total + grey
     return total / len(images)  # type: ignore[operator]
 
@@ -273,18 +271,11 @@ def _mm_per_px(camera: CameraIntrinsics, plane: PlanePose) -> float:
 def _undo_blur_curvature(points_px: np.ndarray, width_px: np.ndarray) -> np.ndarray:
     """Move points of a curved edge outwards by sigma^2 / (2 r): a blurred disk's half-level
     contour lies that far inside its true edge (r: radius of curvature in pixels)."""
-    centre, radius = _algebraic_circle(points_px)
+    rough = fit_circle(points_px)
+    centre, radius = rough.centre, rough.radius
     sigma = np.median(width_px) * LOGISTIC_TO_GAUSS_SIGMA
     d = points_px - centre
     return points_px + d / np.linalg.norm(d, axis=1, keepdims=True) * (sigma**2 / (2 * radius))
-
-
-def _algebraic_circle(p: np.ndarray) -> tuple[np.ndarray, float]:
-    A = np.column_stack([p, np.ones(len(p))])
-    b = (p**2).sum(axis=1)
-    (u, v, w), *_ = np.linalg.lstsq(A, b, rcond=None)
-    c = np.array([u / 2, v / 2])
-    return c, float(np.sqrt(w + c @ c))
 
 
 def dimensions(params: PlanarGaugeParams, edges: Mapping[str, Edge]) -> np.ndarray:
