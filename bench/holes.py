@@ -131,7 +131,13 @@ def main(quick: bool) -> None:
         "circular Hough": lambda f, cam: hough_holes(f, cam, lim10, edge),
         "k-medoids": lambda f, cam: kmedoid_holes(f, cam, lim10, edge, np.random.default_rng(0)),
     }
-    print("\nDetectors on station 1, same 5 captures (local stereo, no stitching)")
+    # the baselines' centres are off by pixels, more at higher resolution: pair them within
+    # 5 px per 1000 px of width, so that their error shows as error, not as missed holes
+    baseline_tol = 5.0 * w / 1000
+    print(
+        "\nDetectors on station 1, same 5 captures (local stereo, no stitching, paired "
+        f"within {baseline_tol:.0f} px of the epipolar line)"
+    )
     print(
         f"{'detector':20}{'holes':>6}{'repeat. max mm':>16}{'3D error RMS mm':>17}"
         f"{'ms / image':>12}"
@@ -143,7 +149,7 @@ def main(quick: bool) -> None:
             start = time.perf_counter()
             vs = [detect(fr[c.role], cal.camera(c.role)) for c in cams]
             ms.append((time.perf_counter() - start) * 500)
-            mm = match_holes(pair, *vs, np.array([10.0]), (150.0, 400.0), 5.0)
+            mm = match_holes(pair, *vs, np.array([10.0]), (150.0, 400.0), baseline_tol)
             if len(mm.pairs) == 0:  # a baseline may pair nothing: that capture counts as lost
                 continue
             cc = triangulate_holes(pair, *vs, mm).centres

@@ -194,6 +194,10 @@ class PipelineOut(BaseModel):
     min_images: int
     max_images: int
     needs_calibration: bool
+    multi_station: bool = Field(
+        description="several images of one camera are stations of a moving part: give each "
+        "image its station"
+    )
     features: dict[str, PipelineFeatureOut]
     params_schema: dict[str, Any]
 

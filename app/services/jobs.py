@@ -81,6 +81,11 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     if pipeline.needs_calibration:
         calibration = resolve_for_job(session, rig=rig, calibration_id=req.calibration_id)
     for ref in req.inputs:
+        if ref.station is not None and ref.station < 0:
+            raise Unprocessable(
+                f"'{ref.filename}' has station {ref.station}: stations count from 0",
+                "bad_station",
+            )
         if ref.role not in cameras:
             raise Unprocessable(
                 f"'{ref.filename}' is for camera '{ref.role}', but rig '{rig.name}' has "
@@ -97,6 +102,8 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
                 f"'{ref.role}' of rig '{rig.name}' is {cam.width}x{cam.height}",
                 "image_size_mismatch",
             )
+    if pipeline.multi_station:
+        _check_one_image_per_station(req.inputs)
     job = Job(
         recipe_id=recipe.id,
         rig_id=rig.id,
@@ -122,6 +129,21 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     session.add(job)
     session.flush()
     return job
+
+
+def _check_one_image_per_station(inputs: tuple[InputRef, ...]) -> None:
+    """A multi-station pipeline takes one image per camera and station."""
+    seen: dict[tuple[str, int], str] = {}
+    for ref in inputs:
+        key = (ref.role, ref.station or 0)
+        if key in seen:
+            raise Unprocessable(
+                f"'{seen[key]}' and '{ref.filename}' are both camera '{ref.role}' at station "
+                f"{key[1]}: give each image its station (form field 'stations', or "
+                "inputs[].station)",
+                "duplicate_station_image",
+            )
+        seen[key] = ref.filename
 
 
 def get_job(session: Session, job_id: int) -> Job:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from measurement.camera import CameraIntrinsics
 from measurement.errors import PatternNotFound
@@ -29,7 +30,7 @@ from measurement.holes.extract import (
 
 HOUGH_SIGMA_PX = 0.3
 KMEDOIDS_SIGMA_PX = 0.5
-KMEDOIDS_SAMPLE = 4000
+KMEDOIDS_SAMPLE = 2000
 
 
 @dataclass(frozen=True)
@@ -75,30 +76,32 @@ def hough_holes(
     ]
 
 
-def kmedoids(
-    points: np.ndarray, k: int, rng: np.random.Generator, max_iter: int = 50
-) -> np.ndarray:
-    """Medoids (k, D) of points (N, D) by alternating assignment and medoid update (Voronoi
-    iteration), started k-means++ style."""
+def kmedoids(points: np.ndarray, k: int, max_iter: int = 50) -> np.ndarray:
+    """Medoids (k, D) of points (N, D): PAM's greedy BUILD start (each new medoid the point
+    that lowers the total distance most), then alternating assignment and medoid update
+    (Voronoi iteration). BUILD, unlike a random start, does not leave two medoids in one
+    cluster and none in another on well-separated clusters."""
     if len(points) < k:
         raise PatternNotFound(f"{len(points)} points cannot form {k} clusters")
-    medoids = [points[rng.integers(len(points))]]
+    D = cdist(points, points)
+    chosen = [int(np.argmin(D.sum(axis=1)))]
+    nearest = D[chosen[0]].copy()
     for _ in range(1, k):
-        d2 = np.min([np.sum((points - m) ** 2, axis=1) for m in medoids], axis=0)
-        medoids.append(points[rng.choice(len(points), p=d2 / d2.sum())])
-    current = np.array(medoids)
+        gain = np.maximum(nearest[:, None] - D, 0).sum(axis=0)
+        chosen.append(int(np.argmax(gain)))
+        nearest = np.minimum(nearest, D[chosen[-1]])
+    current = np.array(chosen)
     for _ in range(max_iter):
-        label = np.argmin(np.linalg.norm(points[:, None] - current[None], axis=2), axis=1)
+        label = np.argmin(D[:, current], axis=1)
         updated = current.copy()
         for c in range(k):
-            members = points[label == c]
+            members = np.flatnonzero(label == c)
             if len(members):
-                cost = np.linalg.norm(members[:, None] - members[None], axis=2).sum(axis=1)
-                updated[c] = members[np.argmin(cost)]
+                updated[c] = members[np.argmin(D[np.ix_(members, members)].sum(axis=1))]
         if np.array_equal(updated, current):
             break
         current = updated
-    return current
+    return points[current]
 
 
 def kmedoid_holes(
@@ -121,7 +124,7 @@ def kmedoid_holes(
         pts.append(np.column_stack([xs + r.window[0] + x0, ys + r.window[1] + y0]))
     every = np.vstack(pts).astype(np.float64)
     sample = every[rng.choice(len(every), min(KMEDOIDS_SAMPLE, len(every)), replace=False)]
-    medoids = kmedoids(sample, len(regions), rng)
+    medoids = kmedoids(sample, len(regions))
     return [
         _hole(m, float(np.sqrt(r.area_px / np.pi)), camera, KMEDOIDS_SIGMA_PX)
         for m, r in zip(medoids, _nearest_regions(medoids, regions, (x0, y0)), strict=True)

@@ -143,7 +143,9 @@ class Pipeline:
     params_type is a dataclass whose fields are the recipe parameters (validated at the API
     edge); run(images, calibration, params, progress) does the work. ``features`` lists what
     the pipeline can measure; where the recipe's parameters name the features (planar_gauge),
-    ``features_of(params)`` gives the names a recipe may put tolerances on.
+    ``features_of(params)`` gives the names a recipe may put tolerances on. A
+    ``multi_station`` pipeline takes several images of each camera as stations of a moving
+    part (each image carries its station), not as frames of one view to stack.
     """
 
     name: str
@@ -156,6 +158,7 @@ class Pipeline:
     max_images: int = 1
     needs_calibration: bool = True
     features_of: Callable[[Any], Mapping[str, FeatureSpec]] | None = None
+    multi_station: bool = False
 
     def features_for(self, params: Any) -> Mapping[str, FeatureSpec]:
         return self.features if self.features_of is None else self.features_of(params)

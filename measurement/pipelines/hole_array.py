@@ -322,7 +322,8 @@ def _group(
         frames = stations.setdefault(0 if image.station is None else image.station, {})
         if image.role in frames:
             raise InvalidInput(
-                f"station {image.station or 0} has two frames of camera '{image.role}'"
+                f"station {image.station or 0} has two frames of camera '{image.role}': give "
+                "each image its station"
             )
         frames[image.role] = image.pixels
     return stations
@@ -549,5 +550,6 @@ PIPELINE = register(
         features_of=features_of,
         min_images=2,
         max_images=128,
+        multi_station=True,
     )
 )

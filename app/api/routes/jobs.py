@@ -143,14 +143,22 @@ def create_job_with_images(
             "single-camera rig"
         ),
     ] = None,
+    stations: Annotated[
+        list[int] | None,
+        Form(
+            description="Station of each image, in order, for a multi-station pipeline "
+            "(hole_array: the part moved between stations)"
+        ),
+    ] = None,
     idempotency_key: IdempotencyKey = None,
 ) -> JobDetailOut:
     """A job with its images in the same multipart request."""
-    if roles is not None and len(roles) != len(images):
-        raise Unprocessable(
-            f"got {len(roles)} roles for {len(images)} images: give one role per image",
-            "roles_mismatch",
-        )
+    for name, given in (("roles", roles), ("stations", stations)):
+        if given is not None and len(given) != len(images):
+            raise Unprocessable(
+                f"got {len(given)} {name} for {len(images)} images: give one per image",
+                f"{name}_mismatch",
+            )
     if roles is None:
         with ctx.db.session() as s:
             try:
@@ -173,7 +181,10 @@ def create_job_with_images(
     req = JobRequest(
         recipe_id=recipe_id,
         rig_id=rig_id,
-        inputs=tuple(InputRef(i.sha256, r, i.filename) for i, r in zip(stored, roles, strict=True)),
+        inputs=tuple(
+            InputRef(i.sha256, r, i.filename, s)
+            for i, r, s in zip(stored, roles, stations or [None] * len(stored), strict=True)
+        ),
         **_meta(meta),
     )
     return _submit(ctx, supervisor, req, idempotency_key, response)

@@ -21,6 +21,7 @@ def list_pipelines() -> list[PipelineOut]:
             min_images=p.min_images,
             max_images=p.max_images,
             needs_calibration=p.needs_calibration,
+            multi_station=p.multi_station,
             features={
                 k: PipelineFeatureOut(unit=v.unit, description=v.description)
                 for k, v in p.features.items()

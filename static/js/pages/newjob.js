@@ -19,6 +19,7 @@ export async function render(main, { query }) {
   const zones = h("div", { class: "grid", id: "zones" });
   const summary = h("div", { class: "field-error", role: "alert", id: "form-error" });
   const submit = h("button", { type: "submit", id: "submit" }, "Upload and measure");
+  const stationNote = h("p", { class: "muted", id: "station-note", hidden: true });
   const sent = h("progress", { max: 100, value: 0, hidden: true, "aria-label": "upload progress" });
   let roles = [];
 
@@ -35,10 +36,15 @@ export async function render(main, { query }) {
     check();
   }
 
-  // The pipeline's image count and one image per camera for a multi-camera rig.
+  // The pipeline's image count, one image per camera for a multi-camera rig, and for a
+  // multi-station pipeline as many images (stations) for every camera.
   function check() {
     const p = byPipeline[recipe()?.pipeline];
     const counts = roles.map((z) => z.zone.files().length);
+    stationNote.hidden = !p?.multi_station;
+    stationNote.textContent = p?.multi_station
+      ? `${p.name} measures the part at several stations: the first image of each camera is station 0, the second station 1, and so on (in the order shown).`
+      : "";
     const total = counts.reduce((a, b) => a + b, 0);
     let problem = "";
     if (!p) problem = "Choose a recipe.";
@@ -48,6 +54,9 @@ export async function render(main, { query }) {
     } else if (roles.length > 1) {
       const missing = roles.filter((z, i) => counts[i] === 0).map((z) => z.role);
       if (missing.length) problem = `Every camera needs its image: none for ${missing.join(", ")}.`;
+      else if (p.multi_station && new Set(counts).size > 1) {
+        problem = `One image per station for every camera: ${roles.map((z, i) => `${z.role} has ${counts[i]}`).join(", ")}.`;
+      }
     }
     summary.textContent = total === 0 ? "" : problem;
     submit.disabled = Boolean(problem);
@@ -64,7 +73,14 @@ export async function render(main, { query }) {
     if (serial.value) data.set("part_serial", serial.value);
     if (lot.value) data.set("lot", lot.value);
     data.set("requester", "dashboard");
-    for (const z of roles) for (const f of z.zone.files()) { data.append("images", f, f.name); data.append("roles", z.role); }
+    const multiStation = byPipeline[recipe()?.pipeline]?.multi_station;
+    for (const z of roles) {
+      z.zone.files().forEach((f, station) => {
+        data.append("images", f, f.name);
+        data.append("roles", z.role);
+        if (multiStation) data.append("stations", String(station));
+      });
+    }
     submit.disabled = true;
     sent.hidden = false;
     summary.textContent = "";
@@ -82,7 +98,7 @@ export async function render(main, { query }) {
   h("div", { class: "filters" },
     h("label", { for: "recipe" }, "Recipe", recipeSel), h("label", {}, "Rig", rigSel),
     h("label", {}, "Calibration", calSel), h("label", {}, "Part serial", serial), h("label", {}, "Lot", lot)),
-  h("h2", {}, "Images per camera"), zones,
+  h("h2", {}, "Images per camera"), stationNote, zones,
   h("div", { class: "actions" }, submit, sent, summary));
   // The rig this recipe ran on last is the likely one.
   async function rigOfRecipe() {
