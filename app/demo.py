@@ -4,7 +4,10 @@
 - a gauge-block cell (planar_gauge, with 3D scenes): the renderer's calibration (active), a
   calibration session computed from rendered boards (its quality report), a recipe with
   three toleranced features, a history of measured blocks for the trends (one out of
-  tolerance) and a job that fails (no part in the image).
+  tolerance) and a job that fails (no part in the image);
+- a weld-plate cell (hole_array, paper 000, with 3D scenes): a stereo pair's renderer
+  calibration, a 12-hole recipe (true position to 0.2 mm) and two plates measured from three
+  stations each, the second with a hole covered at one station (its station reports it).
 
 The images come from the synthetic renderer, so every measured value has an exact truth.
 """
@@ -32,11 +35,19 @@ from app.services import calibrations, recipes, rigs
 from app.services.jobs import InputRef, JobRequest, create_job
 from app.services.uploads import StoredImage, record_image, store_image_file
 from measurement.camera import Calibration
+from measurement.synthetic.capture import exposure
+from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
+from measurement.synthetic.sensor import SensorModel
 
 log = logging.getLogger(__name__)
 RIG = "demo-cell"
 GAUGE_RIG = "demo-gauge-cell"
+PLATE_RIG = "demo-weld-plate-cell"
+PLATE_SCALE = 0.25  # 1000 x 750 px: three stations render in under 2 s
+PLATE_TURNS = (1.2, -0.8, 0.5)  # the plate's small turn at each station, degrees
+COVERED = (2, 5)  # the second plate's hole 06 is covered at station 2
+PLATE_SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
 GAUGE_PARTS = 8  # measured blocks in the history, every 90 minutes up to now
 CALIBRATION_VIEWS = 6
 # (file name, true diameter in mm): the last hole is out of tolerance.
@@ -48,7 +59,7 @@ def seed_demo(ctx: Context) -> list[int]:
     with ctx.db.session() as s:
         if s.scalar(select(Rig.id).where(Rig.name == RIG)) is not None:
             return []
-    return _seed_holes(ctx) + _seed_gauge_cell(ctx)
+    return _seed_holes(ctx) + _seed_gauge_cell(ctx) + _seed_weld_plate(ctx)
 
 
 def _seed_holes(ctx: Context) -> list[int]:
@@ -181,4 +192,102 @@ def _seed_gauge_cell(ctx: Context) -> list[int]:
             job.created_at -= timedelta(minutes=90 * (len(images) - k))  # a history to chart
             job_ids.append(job.id)
     log.info("demo gauge cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
+    return job_ids
+
+
+def _plate_features() -> list[dict[str, object]]:
+    def tol(name: str, nominal: float, lower: float, upper: float) -> dict[str, object]:
+        return {"name": name, "nominal": nominal, "lower_tol": lower, "upper_tol": upper}
+
+    holes = [f"{k:02d}" for k in range(1, 13)]
+    return (
+        [tol(f"hole_{h}.position", 0.0, 0.0, 0.2) for h in holes]
+        + [tol(f"hole_{h}.diameter", hole_plate.HOLE_DIAMETER, -0.05, 0.05) for h in holes]
+        + [
+            tol("pitch_01_02", 65.0, -0.05, 0.05),
+            tol("pitch_01_07", 55.0, -0.05, 0.05),
+            tol("flatness", 0.0, 0.0, 0.05),
+        ]
+    )
+
+
+def _seed_weld_plate(ctx: Context) -> list[int]:
+    cams = hole_plate.rig(PLATE_SCALE)
+    flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
+    rng = np.random.default_rng(21)
+    parts = []
+    radiances = [
+        hole_plate.station_radiances(k, cams, flaws, turn, supersample=4)
+        for k, turn in enumerate(PLATE_TURNS)
+    ]
+    for n in range(2):
+        frames = {
+            (k, role): exposure(r, PLATE_SENSOR, rng)
+            for k, rad in enumerate(radiances)
+            for role, r in rad.items()
+        }
+        if n == 1:
+            k, hole = COVERED
+            frames[k, cams[0].role] = hole_plate.cover_hole(
+                frames[k, cams[0].role], cams[0], k, hole, PLATE_TURNS[k]
+            )
+        parts.append(
+            [
+                (k, role, _store(ctx, f"plate{n + 1}-s{k}-{role}.png", px))
+                for (k, role), px in frames.items()
+            ]
+        )
+    w, h = cams[0].intrinsics.width, cams[0].intrinsics.height
+    with ctx.db.transaction() as s:
+        for part in parts:
+            for *_, img in part:
+                record_image(s, img)
+        rig = rigs.create_rig(
+            s,
+            name=PLATE_RIG,
+            description="Synthetic 12 MP stereo pair (quarter scale), 215 mm above a "
+            "battery-module plate",
+            cameras=[
+                {"role": c.role, "width": w, "height": h, "model": "synthetic IMX226, 6 mm"}
+                for c in cams
+            ],
+        )
+        truth = calibrations.import_calibration(
+            s,
+            rig_id=rig.id,
+            name="weld plate: renderer truth",
+            mode="stereo",
+            camera_model="pinhole_k3",
+            target={"kind": "unknown", "thickness_mm": 0.0},
+            result=calibrations.from_measurement(hole_plate.true_calibration(cams)),
+            activate=True,
+        )
+        recipe = recipes.create_recipe(
+            s,
+            name="weld-plate-12",
+            pipeline="hole_array",
+            params=hole_plate.recipe_params(cams[0]),
+            features=_plate_features(),
+            description="12 electrode holes from three stations: true position 0.2 mm, "
+            "diameter, pitch, flatness",
+        )
+        job_ids = []
+        for n, part in enumerate(parts):
+            job = create_job(
+                s,
+                JobRequest(
+                    recipe_id=recipe.id,
+                    rig_id=rig.id,
+                    calibration_id=truth.id,
+                    inputs=tuple(
+                        InputRef(img.sha256, role, img.filename, k) for k, role, img in part
+                    ),
+                    requester="demo",
+                    part_serial=f"PLATE-{n + 1:03d}",
+                    lot="demo",
+                ),
+                idempotency_key=None,
+            )
+            job_ids.append(job.id)
+    log.info("demo weld-plate cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids

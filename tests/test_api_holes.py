@@ -131,7 +131,11 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
     for k in range(3):
         station = got[f"station_{k}.holes"]
         assert station["measured"] >= 6 and station["details"]["status"] == "ok"
-    assert got["station_1.holes"]["details"]["shared_holes"]
+    # station 1 sees most holes: the others are stitched onto it through the holes they share
+    assert got["station_1.holes"]["details"]["stitch"].startswith("base")
+    assert got["station_0.holes"]["details"]["shared_holes"] == "02 03 08 09"
+    assert got["station_2.holes"]["details"]["shared_holes"] == "04 05 10 11"
+    assert got["station_2.holes"]["details"]["stitch_rms_mm"] < 0.02
     pitch = got["pitch_01_02"]
     assert abs(pitch["measured"] - 65.0) < 0.005 and pitch["passed"] is True
     assert abs(got["hole_06.diameter"]["measured"] - 10.0) < 0.005
@@ -141,11 +145,29 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
 
     # stage timings and debugging images
     stages = {f"station{k}.{s}" for k in range(3) for s in ("extract", "stereo", "identify")}
-    assert set(job["stage_ms"]) == stages | {"stitch", "features", "overlay"}
+    assert set(job["stage_ms"]) == stages | {"stitch", "features", "overlay", "scene"}
     assert all(v >= 0 for v in job["stage_ms"].values())
     names = {a["name"] for a in job["artifacts"]}
     assert {f"station{k}_holes.png" for k in range(3)} <= names
     assert {f"station{k}_{c.role}_stages.png" for k in range(3) for c in cams} <= names
+
+    # the 3D view, in the part frame: the holes as measured, the cameras where they were
+    art = {a["name"]: a for a in job["artifacts"]}
+    scene = client.get(art["scene.json"]["url"]).json()
+    assert scene["frame"] == "part"
+    for d in scene["deviations"]:
+        hole = d["name"].split()[1]
+        assert d["measured"] == pytest.approx([got[f"hole_{hole}.{a}"]["measured"] for a in "xyz"])
+    assert len(scene["deviations"]) == 12 and len(scene["curves"]) == 12
+    assert scene["planes"][0]["feature"] == "flatness"
+    for k in range(3):
+        R, t = hole_plate.station_pose(k, turn_deg=TURNS[k])
+        for c in cams:
+            true_centre = R.T @ (c.t_world_cam - t)  # the camera's centre in the part frame
+            shown = next(s for s in scene["cameras"] if s["role"] == f"station {k} {c.role}")
+            assert np.linalg.norm(np.array(shown["t_scene_cam"]) - true_centre) < 0.2
+            true_axis = R.T @ c.R_world_cam[:, 2]
+            assert np.array(shown["R_scene_cam"])[:, 2] @ true_axis > np.cos(np.deg2rad(0.05))
 
 
 def test_images_without_their_stations_are_refused(client: TestClient, cell) -> None:

@@ -11,8 +11,9 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
     settings = make_settings(tmp_path)
     with TestClient(create_app(settings, demo=True)) as c:
         jobs = c.get("/api/v1/jobs", params={"limit": 100}).json()["items"]
-        # holes, the gauge blocks (one of them too long), the empty backlight, a calibration
-        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3
+        # holes, the gauge blocks (one of them too long), the empty backlight, a calibration,
+        # two weld plates
+        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3 + 2
         done = {j["id"]: wait_for(c, j["id"], timeout=120) for j in jobs}
         by_serial = {j["part_serial"]: j for j in done.values()}
         for i, (_, diameter) in enumerate(HOLES):
@@ -30,6 +31,14 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         )
         too_long = [j for j in measured if j["verdict"] == "fail"]
         assert [j["inputs"][0]["filename"] for j in too_long] == ["block-long.png"]
+        plate, covered = by_serial["PLATE-001"], by_serial["PLATE-002"]
+        assert plate["verdict"] == "pass", plate["error"]
+        assert {a["name"] for a in plate["artifacts"]} >= {"scene.json", "station0_holes.png"}
+        result = {r["name"]: r for r in covered["results"]}
+        assert result["station_2.holes"]["details"]["status"] == "incomplete"
+        assert result["hole_06.position"]["measured"] is None
+        assert result["hole_01.position"]["passed"] is True
+        assert covered["verdict"] == "fail"
         cals = {cal["name"]: cal for cal in c.get("/api/v1/calibrations").json()}
         computed = cals["weekly board check"]
         assert computed["status"] == "succeeded" and computed["quality"]["advice"]

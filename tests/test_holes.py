@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from pydantic import TypeAdapter
 
-from measurement.camera import project_points
 from measurement.holes.baselines import hough_holes, kmedoid_holes
 from measurement.holes.extract import EdgeEnhancement, RegionLimits, extract_holes
 from measurement.holes.stereo import StereoPair, match_holes, triangulate_holes
@@ -144,18 +143,17 @@ def test_burrs_defects_and_highlights_do_not_move_centres(cell) -> None:
 def test_a_failing_station_keeps_the_others(cell) -> None:
     cams, _, radiances, _, _ = cell
     frames = {k: _frames(r, 300 + k) for k, r in radiances.items()}
-    # occlude hole 06 (seen by station 2 only) in the left frame: paint it plate-grey
-    left = frames[2]["left"].copy()
-    px = _hole_px(cams[0], 2, 5)
-    yy, xx = np.mgrid[: left.shape[0], : left.shape[1]]
-    left[(xx - px[0]) ** 2 + (yy - px[1]) ** 2 < 30**2] = 140
-    frames[2]["left"] = left
+    # occlude hole 06 (seen by station 2 only) in the left frame
+    frames[2]["left"] = hole_plate.cover_hole(frames[2]["left"], cams[0], 2, 5, turn_deg=0.5)
     result = _run(cell, frames)
     values = {f.name: f for f in result.features}
     s2 = values["station_2.holes"]
     assert s2.value == 5 and s2.details["status"] == "incomplete" and "06" in s2.details["error"]
     assert not np.isfinite(values["hole_06.position"].value)
-    assert "06" in values["hole_06.position"].details["not_measured"]
+    assert (
+        "hole 06 was in view of both cameras at station 2 but not found"
+        in (values["hole_06.position"].details["not_measured"])
+    )
     assert np.isfinite(values["hole_12.position"].value)
     # stations 0 and 2 share no hole: station 2 cannot be stitched, station 0 is kept
     result = _run(cell, {0: frames[0], 2: frames[2]})
@@ -165,13 +163,6 @@ def test_a_failing_station_keeps_the_others(cell) -> None:
     assert "shares 0 hole(s)" in values["station_2.holes"].details["error"]
     assert np.isfinite(values["hole_01.position"].value)
     assert "station 2" in values["hole_12.position"].details["not_measured"]
-
-
-def _hole_px(cam, station: int, hole: int) -> np.ndarray:
-    """Exact pixel of nominal hole ``hole`` (0-based) at station 2's pose in camera ``cam``."""
-    R, t = hole_plate.station_pose(station, turn_deg=0.5)
-    world = np.r_[hole_plate.hole_centres()[hole], 0.0] @ R.T + t
-    return project_points(cam.world_to_cam(world[None]), cam.intrinsics)[0]
 
 
 def test_baselines_run_on_the_same_frames(cell) -> None:

@@ -11,6 +11,7 @@ from measurement.errors import InvalidInput
 from measurement.fitting import fit_ellipse
 from measurement.geometry import triangulate
 from measurement.holes.report import neighbour_pairs
+from measurement.holes.scene import StationCamera, hole_scene
 from measurement.holes.stereo import StereoPair, circle_centre_offset, match_holes
 from measurement.holes.stitch import Layout
 from measurement.synthetic.cells import hole_plate
@@ -133,3 +134,25 @@ def test_calibration_poses_round_trip_and_old_results_still_load() -> None:
         to_measurement(old).pose("right")
     with pytest.raises(InvalidInput, match="no such camera"):
         Calibration({"left": CAM}, {}, {"right": CameraPose("left", R, np.zeros(3))})
+
+
+def test_hole_scene_draws_each_rim_at_its_diameter_in_the_plane_of_the_centres() -> None:
+    tilt = _turned(3.0)  # the measured centres lie on a plane tilted 3 degrees
+    nominal = np.array([[0.0, 0, 0], [65, 0, 0], [0, 55, 0], [65, 55, 0]])
+    centres = nominal @ tilt.T + [0.01, -0.02, 0.0]
+    camera = StationCamera("station 0 left", np.diag([1.0, -1, -1]), np.array([30, 25, 215.0]), CAM)
+    scene = hole_scene(
+        ("01", "02", "07", "08"), centres, np.array([10.0, 10.02, np.nan, 9.98]), nominal, [camera]
+    )
+    assert [c.name for c in scene.curves] == ["hole 01 rim", "hole 02 rim", "hole 08 rim"]
+    normal = tilt[:, 2]
+    for curve, centre, d in zip(scene.curves, centres[[0, 1, 3]], (10.0, 10.02, 9.98), strict=True):
+        assert np.linalg.norm(curve.points - centre, axis=1) == pytest.approx(np.full(73, d / 2))
+        assert (curve.points - centre) @ normal == pytest.approx(np.zeros(73), abs=1e-9)
+    plane = scene.planes[0]
+    assert plane.feature == "flatness" and abs(plane.normal @ normal) == pytest.approx(1.0)
+    assert plane.size[0] > 65 + 10 and plane.size[1] > 55 + 10
+    dev = {d.feature: d for d in scene.deviations}
+    assert np.array_equal(dev["hole_07.position"].nominal, nominal[2])
+    assert np.array_equal(dev["hole_07.position"].measured, centres[2])
+    assert scene.cameras[0].role == "station 0 left" and scene.frame == "part"

@@ -21,7 +21,7 @@ from app.viewer.build import (
 from app.viewer.pool import ViewerBusy, ViewerPool
 from app.viewer.scene_json import scene_from_json, scene_to_json
 from app.viewer.servers import snapshot_html, start_server, stop_server
-from measurement.pipelines.base import (
+from measurement.scene import (
     Scene3D,
     SceneCamera,
     SceneCurve,
@@ -101,6 +101,43 @@ def test_scene_nodes_keep_millimetres_and_colour_by_verdict() -> None:
         assert np.allclose(measured, [50.0, 0, 0])
         arrow = node("/job/3/deviations/h2/arrow").points
         assert np.allclose(arrow[0], [[40, 0, 0], [50, 0, 0]])
+    finally:
+        stop_server(server)
+
+
+def test_a_large_job_labels_its_toleranced_features_one_label_per_hole() -> None:
+    ring = np.column_stack(
+        [np.cos(np.linspace(0, 2 * np.pi, 25)), np.sin(np.linspace(0, 2 * np.pi, 25)), np.zeros(25)]
+    )
+    points, curves, marks = [], [], {}
+    for k in range(13):
+        centre = np.array([20.0 * k, 0.0, 0.0])
+        points.append(ScenePoints(f"hole {k}", centre[None], f"hole_{k:02d}.position"))
+        curves.append(SceneCurve(f"hole {k} rim", centre + 5 * ring, f"hole_{k:02d}.diameter"))
+        passed = True if k < 3 else None  # only the first three holes have tolerances
+        for what, value in (("position", 0.01), ("diameter", 10.0)):
+            name = f"hole_{k:02d}.{what}"
+            marks[name] = FeatureMark(name, value, "mm", passed)
+    for k in range(10):
+        marks[f"pitch_{k}"] = FeatureMark(f"pitch_{k}", 20.0, "mm", True)
+    plane = ScenePlane("centres", np.array([120.0, 0, 0]), np.array([0, 0, 1.0]), (260, 10))
+    view = SceneView(4, Scene3D("part", tuple(points), tuple(curves), (plane,)), marks)
+    server = start_server("127.0.0.1", 0)
+    try:
+        add_scene(server.scene, view)
+        node = server.scene.get_handle_by_name
+        # a hole's two features share one label, headed by the hole
+        text = node("/job/4/labels/hole_01.position").text
+        assert text == "hole_01\nposition = 0.0100 mm PASS\ndiameter = 10.0000 mm PASS"
+        assert node("/job/4/labels/hole_01.diameter") is None
+        assert node("/job/4/labels/hole_05.position") is None  # no tolerance: the table has it
+        others = node("/job/4/labels/other features").text.split("\n")
+        assert others[0] == "pitch_0 = 20.0000 mm PASS" and others[-1] == "... 2 more in the table"
+        # the plane's first side runs along X
+        corners = node("/job/4/planes/centres").vertices
+        assert np.ptp(corners[:, 0]) == pytest.approx(260) and np.ptp(
+            corners[:, 1]
+        ) == pytest.approx(10)
     finally:
         stop_server(server)
 

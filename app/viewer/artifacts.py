@@ -9,7 +9,7 @@ from app.blobs import BlobStore
 from app.viewer.build import FeatureMark, SceneView
 from app.viewer.scene_json import scene_to_json
 from app.viewer.servers import snapshot_html
-from measurement.pipelines.base import Scene3D
+from measurement.scene import Scene3D
 
 SCENE_JSON = "scene.json"
 SCENE_HTML = "scene.html"

@@ -14,7 +14,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from measurement.pipelines.base import Scene3D, SceneDeviation
+from measurement.scene import Scene3D, SceneDeviation
 
 PASS = (34, 150, 70)
 FAIL = (210, 40, 40)
@@ -22,6 +22,8 @@ NEUTRAL = (60, 120, 200)  # no tolerance, or no feature
 PLANE = (110, 130, 160)
 NOMINAL = (120, 120, 120)
 CAMERA = (40, 40, 40)
+OTHER_LABEL_LINES = 8
+LABEL_ALL = 12
 
 
 @dataclass(frozen=True)
@@ -101,7 +103,7 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
             f"{node}/frustum",
             fov=2 * math.atan2(cy, fy),
             aspect=cam.width / cam.height,
-            scale=0.15 * distance,
+            scale=0.08 * distance,
             color=CAMERA,
             thickness=2.0,
             thickness_units="screen",
@@ -161,8 +163,10 @@ def _add_plane(
     view: SceneView,
     feature: str | None,
 ) -> None:
+    # size[0] along the scene's X as it lies in the plane (Y for a plane facing X)
     n = normal / np.linalg.norm(normal)
-    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    axis = np.array([1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u = axis - (axis @ n) * n
     u /= np.linalg.norm(u)
     v = np.cross(n, u)
     a, b = size[0] / 2, size[1] / 2
@@ -180,20 +184,49 @@ def _add_plane(
 
 
 def _add_labels(scene: viser.SceneApi, view: SceneView, extent: float) -> None:
-    """One label per feature at the centre of its elements; features without any elements
-    are listed in one label beside the scene."""
+    """A label per feature at the centre of its elements (features whose centres coincide,
+    such as a hole's position and diameter, share one label); the features without elements
+    in one label beside the scene, toleranced first and at most OTHER_LABEL_LINES of them.
+    A job of more than LABEL_ALL features labels only the toleranced ones (the panel's table
+    has them all)."""
+    features = view.features
+    if len(features) > LABEL_ALL:
+        features = {n: m for n, m in features.items() if m.passed is not None}
     placed: dict[str, list[np.ndarray]] = {}
     for feature, pts in _feature_points(view):
         placed.setdefault(feature, []).append(pts)
     lift = _up(view) * extent / 15
-    for name, mark in view.features.items():
+    anchors: list[tuple[str, np.ndarray, list[FeatureMark]]] = []
+    for name, mark in features.items():
         if name in placed:
             position = np.vstack(placed[name]).mean(axis=0) + lift
-            scene.add_label(f"{view.root}/labels/{name}", mark.text, position=position)
-    others = [m.text for n, m in view.features.items() if n not in placed]
+            near = [a for a in anchors if np.linalg.norm(a[1] - position) < extent / 100]
+            if near:
+                near[0][2].append(mark)
+            else:
+                anchors.append((name, position, [mark]))
+    for first, position, marks in anchors:
+        scene.add_label(f"{view.root}/labels/{first}", _label_text(marks), position=position)
+    others = sorted(
+        (m for n, m in features.items() if n not in placed), key=lambda m: m.passed is None
+    )
     if others:
+        lines = [m.text for m in others[:OTHER_LABEL_LINES]]
+        if len(others) > OTHER_LABEL_LINES:
+            lines.append(f"... {len(others) - OTHER_LABEL_LINES} more in the table")
+        # in front of the scene's nearest low corner, clear of the elements' labels
         lo = np.vstack([pts for _, pts in _feature_points(view)] or [np.zeros((1, 3))]).min(0)
-        scene.add_label(f"{view.root}/labels/other features", "\n".join(others), position=lo)
+        where = lo + _front(view) * extent / 8
+        scene.add_label(f"{view.root}/labels/other features", "\n".join(lines), position=where)
+
+
+def _label_text(marks: list[FeatureMark]) -> str:
+    """One feature's text, or for features of one element ("hole_06.position",
+    "hole_06.diameter") the element's name over its features' short lines."""
+    heads = {m.name.rpartition(".")[0] for m in marks}
+    if len(marks) == 1 or len(heads) != 1 or "" in heads:
+        return "\n".join(m.text for m in marks)
+    return "\n".join([heads.pop(), *(m.text.partition(".")[2] for m in marks)])
 
 
 def _feature_points(view: SceneView) -> Iterable[tuple[str, np.ndarray]]:
@@ -236,6 +269,14 @@ def _up(view: SceneView) -> np.ndarray:
     return up
 
 
+def _front(view: SceneView) -> np.ndarray:
+    """(3,) unit direction, across ``up``, from which the view starts: the scene's X (or Y
+    when up is X) then runs to the viewer's right."""
+    up = _up(view)
+    side = np.cross([1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0], up)
+    return side / np.linalg.norm(side)
+
+
 def _set_camera_direction(scene: viser.SceneApi, view: SceneView) -> None:
     scene.set_up_direction(tuple(float(v) for v in _up(view)))  # type: ignore[arg-type]
 
@@ -254,8 +295,7 @@ class CameraStart:
 def initial_camera(view: SceneView) -> CameraStart:
     """A three-quarter view of the measured part; the clipping planes reach the cameras."""
     centre, extent, up = _centre(view), _extent(view), _up(view)
-    side = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
-    eye = centre + extent * (0.75 * up + 0.55 * side / np.linalg.norm(side))
+    eye = centre + extent * (0.55 * up + 0.65 * _front(view))
     reach = max(
         [extent] + [float(np.linalg.norm(c.t_scene_cam - centre)) for c in view.scene.cameras]
     )

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import viser
 
 from app.errors import ServiceError
-from app.viewer.build import SceneView, add_deviations, default_exaggeration
+from app.viewer.build import LABEL_ALL, SceneView, add_deviations, default_exaggeration
 from app.viewer.servers import show, start_server, stop_server
 
 log = logging.getLogger(__name__)
@@ -158,21 +158,23 @@ class ViewerPool:
 def client_controls(
     client: viser.ClientHandle, view: SceneView
 ) -> viser.GuiSliderHandle[float] | None:
-    """Each viewer's feature table, and its own deviation arrows with an exaggeration slider
-    (returned; None without deviations)."""
-    client.gui.add_markdown(_feature_table(view))
-    if not view.scene.deviations:
-        return None
-    factor = default_exaggeration(view)
-    slider = client.gui.add_slider(
-        "Deviation x", min=1.0, max=max(1000.0, factor), step=1.0, initial_value=factor
-    )
-    add_deviations(client.scene, view, factor)
+    """Each viewer's own deviation arrows with an exaggeration slider (returned; None without
+    deviations), above the feature table (folded for a job of many features)."""
+    slider = None
+    if view.scene.deviations:
+        factor = default_exaggeration(view)
+        slider = client.gui.add_slider(
+            "Deviation x", min=1.0, max=max(1000.0, factor), step=1.0, initial_value=factor
+        )
+        add_deviations(client.scene, view, factor)
 
-    @slider.on_update
-    def _(_: object) -> None:
-        add_deviations(client.scene, view, float(slider.value))
+        @slider.on_update
+        def _(_: object) -> None:
+            add_deviations(client.scene, view, float(slider.value))
 
+    title = f"Features ({len(view.features)})"
+    with client.gui.add_folder(title, expand_by_default=len(view.features) <= LABEL_ALL):
+        client.gui.add_markdown(_feature_table(view))
     return slider
 
 

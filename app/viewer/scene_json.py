@@ -4,7 +4,7 @@ from typing import Any
 
 import numpy as np
 
-from measurement.pipelines.base import (
+from measurement.scene import (
     Scene3D,
     SceneCamera,
     SceneCurve,

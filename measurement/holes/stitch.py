@@ -134,14 +134,16 @@ class StationHoles:
 @dataclass(frozen=True)
 class StationFit:
     """How a station joined the others: its transform into the stitched frame (None if it
-    could not), the hole ids it was fitted on, the RMS of their 3-D residuals (mm; 0 for
-    the base station), and the reason it failed."""
+    could not), the hole ids it was fitted on, the RMS of their 3-D residuals (mm), and the
+    reason it failed. The base station (base) defines the stitched frame: the identity, no
+    shared holes, RMS 0."""
 
     station: int
     transform: RigidTransform | None
     shared: tuple[str, ...]
     residual_rms_mm: float
     error: str | None = None
+    base: bool = False
 
 
 @dataclass(frozen=True)
@@ -228,7 +230,7 @@ def stitch(stations: Sequence[StationHoles], icp_distance_mm: float | None = Non
 
     identity = RigidTransform.from_pose(np.eye(3), np.zeros(3))
     add(base, base.centres, base.covariances)
-    fits[base.station] = StationFit(base.station, identity, base.ids, 0.0)
+    fits[base.station] = StationFit(base.station, identity, (), 0.0, base=True)
     waiting = [s for s in stations if s is not base]
     while waiting:
         waiting.sort(key=lambda s: (-sum(h in known for h in s.ids), s.station))

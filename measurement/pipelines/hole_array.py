@@ -35,6 +35,7 @@ from measurement.holes.extract import (
     stage_montage,
 )
 from measurement.holes.report import array_features, neighbour_pairs
+from measurement.holes.scene import StationCamera, hole_scene
 from measurement.holes.stereo import (
     StereoHoles,
     StereoPair,
@@ -43,8 +44,10 @@ from measurement.holes.stereo import (
     triangulate_holes,
 )
 from measurement.holes.stitch import (
+    Datum,
     Layout,
     StationHoles,
+    Stitched,
     best_fit_datum,
     hole_datum,
     identify,
@@ -63,6 +66,7 @@ from measurement.pipelines.base import (
     StageClock,
     register,
 )
+from measurement.scene import Scene3D
 
 HOLE_ID = re.compile(r"^[A-Za-z0-9]{1,16}$")
 OVERLAY_WIDTH_PX = 1600
@@ -346,7 +350,7 @@ def run(
     names = [
         f"station{s}.{what}" for s in sorted(grouped) for what in ("extract", "stereo", "identify")
     ]
-    clock = StageClock(progress, [*names, "stitch", "features", "overlay"])
+    clock = StageClock(progress, [*names, "stitch", "features", "overlay", "scene"])
     reports = []
     for station in sorted(grouped):
         try:
@@ -362,8 +366,12 @@ def run(
         features = _features(params, layout, reports, stitched)
     with clock.stage("overlay"):
         overlays = _overlays(reports, params)
+    with clock.stage("scene"):
+        scene = _scene(layout, params, stitched, cameras)
     progress(1.0, "done")
-    return PipelineResult(features=tuple(features), overlays=overlays, stage_ms=clock.ms)
+    return PipelineResult(
+        features=tuple(features), overlays=overlays, stage_ms=clock.ms, scene=scene
+    )
 
 
 def _not_measured(name: str, unit: str, reason: str) -> MeasuredFeature:
@@ -374,7 +382,7 @@ def _features(
     params: HoleArrayParams,
     layout: Layout,
     reports: Sequence[StationReport],
-    stitched,
+    stitched: Stitched | None,
 ) -> list[MeasuredFeature]:
     failed = {r.station: r.error for r in reports if r.error}
     fits = {f.station: f for f in stitched.stations} if stitched is not None else {}
@@ -389,8 +397,11 @@ def _features(
         if r.station in failed:
             details["error"] = failed[r.station]
         elif fit is not None:
-            details["stitch_rms_mm"] = fit.residual_rms_mm
-            details["shared_holes"] = " ".join(fit.shared)
+            if fit.base:
+                details["stitch"] = "base: the stitched frame is this station's"
+            else:
+                details["stitch_rms_mm"] = fit.residual_rms_mm
+                details["shared_holes"] = " ".join(sorted(fit.shared))
         if r.missing and r.station not in failed:
             details["status"] = "incomplete"
             details["error"] = (
@@ -402,7 +413,6 @@ def _features(
         out.append(
             MeasuredFeature(f"station_{r.station}.holes", float(count), "count", None, details)
         )
-    keep = [s.station for s in (stitched.stations if stitched else ()) if s.transform is not None]
     if stitched is None or not stitched.ids:
         reason = "no station measured any hole: " + "; ".join(
             f"station {s}: {e}" for s, e in failed.items()
@@ -412,15 +422,10 @@ def _features(
             for n, spec in features_of(params).items()
             if not n.startswith("station_")
         ]
-    # holes of stations that could not be stitched are out
-    usable = [k for k, seen in enumerate(stitched.seen_in) if any(s in keep for s in seen)]
+    usable = _usable(stitched)
     ids = tuple(stitched.ids[k] for k in usable)
-    datum = (
-        best_fit_datum(layout, ids)
-        if params.datum == "best_fit"
-        else hole_datum(layout, ids, *params.datum_holes)  # type: ignore[misc]
-    )
-    reason_by_hole = _why_unmeasured(layout, failed, ids)
+    datum = _datum(params, layout, ids)
+    reason_by_hole = _why_unmeasured(layout, reports, failed, ids)
     try:
         computed = array_features(
             ids,
@@ -461,13 +466,78 @@ def _features(
     return out
 
 
+def _usable(stitched: Stitched) -> list[int]:
+    """Indices of the stitched holes seen by a station that was stitched (holes only
+    stations left out saw are out)."""
+    keep = {s.station for s in stitched.stations if s.transform is not None}
+    return [k for k, seen in enumerate(stitched.seen_in) if keep.intersection(seen)]
+
+
+def _datum(params: HoleArrayParams, layout: Layout, ids: Sequence[str]) -> Datum:
+    if params.datum == "best_fit":
+        return best_fit_datum(layout, ids)
+    return hole_datum(layout, ids, *params.datum_holes)  # type: ignore[misc]
+
+
+def _scene(
+    layout: Layout,
+    params: HoleArrayParams,
+    stitched: Stitched | None,
+    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+) -> Scene3D | None:
+    """The 3D view in the part frame: the stitched holes against nominal, their plane, and
+    each stitched station's cameras; None where no part frame could be set."""
+    if stitched is None:
+        return None
+    usable = _usable(stitched)
+    ids = tuple(stitched.ids[k] for k in usable)
+    centres = stitched.centres[usable]
+    try:
+        to_part = _datum(params, layout, ids)(centres)
+    except MeasurementError:
+        return None
+    posed = []
+    for fit in stitched.stations:
+        if fit.transform is None:
+            continue
+        for role, (cam, R_cam_ref, t_cam_ref) in zip(params.roles, cameras, strict=True):
+            R = to_part.R_target_source @ fit.transform.R_target_source @ R_cam_ref.T
+            centre = to_part.apply(fit.transform.apply((-R_cam_ref.T @ t_cam_ref)[None]))[0]
+            posed.append(StationCamera(f"station {fit.station} {role}", R, centre, cam))
+    return hole_scene(
+        ids,
+        to_part.apply(centres),
+        stitched.diameters[usable],
+        layout.positions[layout.index(ids)],
+        posed,
+    )
+
+
 def _why_unmeasured(
-    layout: Layout, failed: Mapping[int, str | None], ids: Sequence[str]
+    layout: Layout,
+    reports: Sequence[StationReport],
+    failed: Mapping[int, str | None],
+    ids: Sequence[str],
 ) -> dict[str, str]:
-    why = "seen by no station that was measured and stitched"
-    if failed:
-        why += " (" + "; ".join(f"station {s}: {e}" for s, e in failed.items()) + ")"
-    return {h: f"hole {h} {why}" for h in layout.ids if h not in ids}
+    """Why each layout hole missing from ``ids`` was not measured: the stations that had it
+    in view but did not find it, else the failed stations."""
+    out = {}
+    for h in layout.ids:
+        if h in ids:
+            continue
+        missed = [r.station for r in reports if h in r.missing and r.station not in failed]
+        if missed:
+            where = ", ".join(str(s) for s in missed)
+            out[h] = (
+                f"hole {h} was in view of both cameras at station {where} but not found there: "
+                "occluded, damaged or dirty?"
+            )
+            continue
+        why = f"hole {h} was seen by no station that was measured and stitched"
+        if failed:
+            why += " (" + "; ".join(f"station {s}: {e}" for s, e in failed.items()) + ")"
+        out[h] = why
+    return out
 
 
 def _overlays(reports: Sequence[StationReport], params: HoleArrayParams) -> tuple[Overlay, ...]:

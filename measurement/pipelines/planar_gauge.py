@@ -44,15 +44,11 @@ from measurement.pipelines.base import (
     Pipeline,
     PipelineResult,
     Progress,
-    Scene3D,
-    SceneCamera,
-    SceneCurve,
-    ScenePlane,
-    ScenePoints,
     StageClock,
     check_image_size,
     register,
 )
+from measurement.scene import Scene3D, SceneCamera, SceneCurve, ScenePlane, ScenePoints
 from measurement.uncertainty import calibration_uncertainty
 
 # Type B: a straight edge's position still errs by this much once noise is gone (the pixel

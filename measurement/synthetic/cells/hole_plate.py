@@ -215,13 +215,39 @@ def recipe_params(cam: RigCamera, stations: int = 3) -> dict[str, object]:
 
 
 def station_radiances(
-    index: int, cams: tuple[RigCamera, RigCamera], flaws: PlateFlaws, turn_deg: float = 0.0
+    index: int,
+    cams: tuple[RigCamera, RigCamera],
+    flaws: PlateFlaws,
+    turn_deg: float = 0.0,
+    supersample: int = 8,
 ) -> dict[str, Radiance]:
     """The rendered radiance of station ``index`` per camera role: expose it again and again
     (capture.exposure) for repeated captures of the still part."""
     R, t = station_pose(index, turn_deg=turn_deg)
     scene = Scene([plate_surface(R, t, flaws)], background=(0.02,))
-    return {c.role: render_radiance(scene, c) for c in cams}
+    return {c.role: render_radiance(scene, c, supersample) for c in cams}
+
+
+def hole_pixel(cam: RigCamera, station: int, hole: int, turn_deg: float = 0.0) -> np.ndarray:
+    """(2,) the exact pixel of hole ``hole`` (0-based, row by row) at a station."""
+    R, t = station_pose(station, turn_deg=turn_deg)
+    return np.array(image_points(cam, np.r_[hole_centres()[hole], 0.0][None] @ R.T + t)[0])
+
+
+def cover_hole(
+    frame: np.ndarray, cam: RigCamera, station: int, hole: int, turn_deg: float = 0.0
+) -> np.ndarray:
+    """A copy of a station's frame with hole ``hole`` painted over in the plate's grey (as
+    a lid, or dirt, would hide it), 1.5 x its image radius."""
+    centre = hole_pixel(cam, station, hole, turn_deg)
+    radius = 0.75 * HOLE_DIAMETER * cam.intrinsics.camera_matrix[0, 0] / cam.t_world_cam[2]
+    yy, xx = np.mgrid[: frame.shape[0], : frame.shape[1]]
+    out = frame.copy()
+    covered = (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 < radius**2
+    out[covered] = np.median(
+        frame[~covered & ((xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 < (2 * radius) ** 2)]
+    )
+    return out
 
 
 def calibrate_rig(

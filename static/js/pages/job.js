@@ -38,6 +38,7 @@ function draw(main, job) {
     h("div", { class: "grid" },
       h("section", { class: "card" }, h("h2", {}, "What was measured"), provenance(job)),
       h("section", { class: "card" }, h("h2", {}, "Stage timings"), timings(job))),
+    stations(job),
     h("h2", {}, "Features"), features(job),
     overlays.length ? [h("h2", {}, "Annotated images"), h("div", { class: "grid wide" }, overlays.map((a) =>
       h("figure", {}, h("a", { href: a.url, target: "_blank" }, h("img", { src: a.url, alt: `overlay ${a.name}`, loading: "lazy" })),
@@ -70,11 +71,12 @@ function features(job) {
   const rows = job.results.map((r) => {
     const tol = r.lower_tol === null ? "–" : `${signed(r.lower_tol)} / ${signed(r.upper_tol)}`;
     const verdict = r.passed === null ? badge("–", "") : badge(r.passed ? "PASS" : "FAIL", r.passed ? "pass" : "fail");
-    const note = r.details?.not_measured ?? r.details?.warning;
+    const note = r.details?.not_measured ?? r.details?.warning ?? r.details?.error;
+    const digits = r.unit === "count" ? 0 : 4;
     return h("tr", { class: r.passed === false ? "row-fail" : r.passed ? "row-pass" : "", dataset: { feature: r.name } },
       h("th", { scope: "row" }, r.name, note ? h("div", { class: "field-error" }, note) : null),
       h("td", { class: "num" }, fmt(r.nominal)),
-      h("td", { class: "num" }, r.measured === null ? "not measured" : fmt(r.measured)),
+      h("td", { class: "num" }, r.measured === null ? "not measured" : fmt(r.measured, digits)),
       h("td", { class: "num" }, signed(r.deviation)),
       h("td", { class: "num" }, tol),
       h("td", { class: "num" }, r.uncertainty === null ? "–" : `±${fmt(r.uncertainty)}`),
@@ -84,6 +86,28 @@ function features(job) {
   return table(["Feature", h("th", { class: "num" }, "Nominal"), h("th", { class: "num" }, "Measured"),
     h("th", { class: "num" }, "Deviation"), h("th", { class: "num" }, "Tolerance"), h("th", { class: "num" }, "Uncertainty (k=1)"),
     "Unit", "Result"], rows, { id: "features" });
+}
+
+// Multi-station jobs (hole_array): what each station gave and how it was stitched.
+const STATION = /^station_(\d+)\.holes$/;
+
+function stations(job) {
+  const rows = job.results.filter((r) => STATION.test(r.name));
+  if (!rows.length) return null;
+  const status = { ok: "pass", incomplete: "warn", failed: "fail" };
+  return [h("h2", {}, "Stations"), table(["Station", h("th", { class: "num" }, "Holes"), "Status",
+    h("th", { class: "num" }, "Stitch RMS mm"), "Shared holes", h("th", { class: "num" }, "Reprojection RMS px"), "Problem"],
+  rows.map((r) => {
+    const d = r.details ?? {};
+    return h("tr", { dataset: { station: r.name.match(STATION)[1] } },
+      h("th", { scope: "row" }, r.name.match(STATION)[1]),
+      h("td", { class: "num" }, fmt(r.measured, 0)),
+      h("td", {}, badge(d.status ?? "–", status[d.status] ?? "")),
+      h("td", { class: "num", title: d.stitch ?? "" }, d.stitch ? "base" : d.stitch_rms_mm === undefined ? "–" : fmt(d.stitch_rms_mm)),
+      h("td", {}, d.shared_holes || "–"),
+      h("td", { class: "num" }, d.reprojection_rms_px === undefined ? "–" : fmt(d.reprojection_rms_px, 3)),
+      h("td", { class: d.error ? "field-error" : "muted" }, d.error ?? ""));
+  }), { id: "stations" })];
 }
 
 function provenance(job) {
@@ -106,8 +130,9 @@ function timings(job) {
 }
 
 function inputs(job) {
-  return table(["#", "Camera role", "File", "SHA-256", "Image"], job.inputs.map((i) => h("tr", {},
-    h("td", {}, i.index), h("td", {}, i.camera_role), h("td", {}, i.filename),
+  const staged = job.inputs.some((i) => i.station !== null);
+  return table(["#", "Camera role", ...(staged ? ["Station"] : []), "File", "SHA-256", "Image"], job.inputs.map((i) => h("tr", {},
+    h("td", {}, i.index), h("td", {}, i.camera_role), staged ? h("td", {}, i.station ?? "–") : null, h("td", {}, i.filename),
     h("td", { class: "mono", title: i.blob_sha256 }, i.blob_sha256),
     h("td", {}, h("a", { href: `/api/v1/blobs/${i.blob_sha256}`, target: "_blank" }, "open")))));
 }
