@@ -22,11 +22,16 @@ from app.gauge_cell import (
 )
 from app.main import create_app
 from app.services.calibrations import from_measurement
+from measurement.synthetic.capture import exposure
+from measurement.synthetic.cells import hole_plate
+from measurement.synthetic.sensor import SensorModel
 from tests.conftest import make_settings
 from tests.support.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, require_browser, serve
 
 pytestmark = pytest.mark.e2e
 CELL = gauge_cell()
+PLATE_CAMS = hole_plate.rig(0.25)
+PLATE_TURNS = (1.2, -0.8, 0.5)
 VIEWPORT = {"width": 1280, "height": 800}
 LONG_WAIT_MS = 90_000  # a calibration on two busy cores
 
@@ -61,7 +66,36 @@ def app_url(
             },
         )
         assert r.status_code == 201, r.text
+        _add_plate_cell(api)
         yield url, api, app
+
+
+def _add_plate_cell(api: httpx.Client) -> None:
+    """A stereo rig over the paper-000 plate, its exact calibration and a hole_array recipe."""
+    w, h = PLATE_CAMS[0].intrinsics.width, PLATE_CAMS[0].intrinsics.height
+    cameras = [{"role": c.role, "width": w, "height": h} for c in PLATE_CAMS]
+    rig = api.post("/api/v1/rigs", json={"name": "weld-cell", "cameras": cameras}).json()["id"]
+    r = api.post(
+        "/api/v1/calibrations/import",
+        json={
+            "rig_id": rig,
+            "name": "plate truth",
+            "mode": "stereo",
+            "result": from_measurement(hole_plate.true_calibration(PLATE_CAMS)),
+            "activate": True,
+        },
+    )
+    assert r.status_code == 201, r.text
+    r = api.post(
+        "/api/v1/recipes",
+        json={
+            "name": "plate-12",
+            "pipeline": "hole_array",
+            "params": hole_plate.recipe_params(PLATE_CAMS[0]),
+            "features": [{"name": "flatness", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.05}],
+        },
+    )
+    assert r.status_code == 201, r.text
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +132,14 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
     block = [write("block.png", png(block_frames(CELL, BLOCK, [11])[0]))]
     empty = [write("no-part.png", png(blank_frame(CELL, 12)))]
     corrupt = [write("corrupt.png", png(blank_frame(CELL, 13))[:4000])]  # truncated
-    return {"views": views, "block": block, "empty": empty, "corrupt": corrupt}
+    flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
+    sensor, rng = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0), np.random.default_rng(4)
+    plate = {c.role: [] for c in PLATE_CAMS}
+    for k, turn in enumerate(PLATE_TURNS):
+        radiance = hole_plate.station_radiances(k, PLATE_CAMS, flaws, turn, supersample=4)
+        for role, r in radiance.items():
+            plate[role].append(write(f"s{k}-{role}.png", png(exposure(r, sensor, rng))))
+    return {"views": views, "block": block, "empty": empty, "corrupt": corrupt, **plate}
 
 
 def shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
@@ -216,6 +257,39 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     shot(page, "jobs")
     page.set_viewport_size({"width": 1920, "height": 1080})
     shot(page, "jobs-1920")
+
+
+def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
+    url, api, _ = app_url
+    page.goto(f"{url}/#/new")
+    page.locator("#recipe").select_option(label="plate-12 v1 (hole_array)")
+    page.locator("#rig").select_option(label="weld-cell (2 cameras)")
+    assert (
+        "the first image of each camera is station 0" in page.locator("#station-note").inner_text()
+    )
+    page.locator("#files-left").set_input_files([str(p) for p in images["left"]])
+    page.locator("#files-right").set_input_files([str(p) for p in images["right"][:2]])
+    assert "left has 3, right has 2" in page.locator("#form-error").inner_text()
+    assert page.locator("#submit").is_disabled()
+    page.locator("#files-right").set_input_files([str(images["right"][2])])
+    assert page.locator("#submit").is_enabled()
+    shot(page, "new-plate-job")
+    page.locator("#submit").click()
+    page.wait_for_url("**/#/jobs/*")
+    job_id = int(page.url.rsplit("/", 1)[1])
+    page.locator("#outcome.pass, #outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    assert page.locator("#outcome").inner_text().startswith("PASS")
+    stations = page.locator("#stations tbody tr")
+    assert stations.count() == 3
+    for k in range(3):
+        row = page.locator(f'#stations tr[data-station="{k}"]').inner_text()
+        assert "ok" in row
+    assert "base" in page.locator('#stations tr[data-station="1"]').inner_text()
+    job = api.get(f"/api/v1/jobs/{job_id}").json()
+    assert [(i["camera_role"], i["station"]) for i in job["inputs"]] == [
+        (role, k) for role in ("left", "right") for k in range(3)
+    ]
+    shot(page, "plate-job")
 
 
 def test_failed_job_and_corrupt_upload_show_their_errors(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
