@@ -18,9 +18,10 @@ from datetime import timedelta
 
 import numpy as np
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from app.context import Context
-from app.db.models import Rig
+from app.db.models import Job, Rig
 from app.gauge_cell import (
     BLOCK,
     FEATURES,
@@ -108,22 +109,27 @@ def _seed_holes(ctx: Context) -> list[int]:
         job_ids = []
         for i, img in enumerate(stored):
             record_image(s, img)
-            job = create_job(
-                s,
-                JobRequest(
-                    recipe_id=recipe.id,
-                    rig_id=rig.id,
-                    calibration_id=cal.id,
-                    inputs=(InputRef(img.sha256, "c1", img.filename),),
-                    requester="demo",
-                    part_serial=f"DEMO-{i + 1:03d}",
-                    lot="demo",
-                ),
-                idempotency_key=None,
-            )
+            inputs = (InputRef(img.sha256, "c1", img.filename),)
+            job = _demo_job(s, recipe.id, rig.id, cal.id, inputs, f"DEMO-{i + 1:03d}")
             job_ids.append(job.id)
     log.info("demo data created: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids
+
+
+def _demo_job(
+    s: Session, recipe: int, rig: int, calibration: int, inputs: tuple[InputRef, ...], serial: str
+) -> Job:
+    """A queued demo job of the lot "demo"."""
+    request = JobRequest(
+        recipe_id=recipe,
+        rig_id=rig,
+        calibration_id=calibration,
+        inputs=inputs,
+        requester="demo",
+        part_serial=serial,
+        lot="demo",
+    )
+    return create_job(s, request, idempotency_key=None)
 
 
 def _store(ctx: Context, name: str, pixels: np.ndarray) -> StoredImage:
@@ -176,19 +182,8 @@ def _seed_gauge_cell(ctx: Context) -> list[int]:
         )
         job_ids = [calibration_job.id]
         for k, img in enumerate(images):
-            job = create_job(
-                s,
-                JobRequest(
-                    recipe_id=recipe.id,
-                    rig_id=rig.id,
-                    calibration_id=truth.id,
-                    inputs=(InputRef(img.sha256, "c1", img.filename),),
-                    requester="demo",
-                    part_serial=f"GB-{k + 1:03d}",
-                    lot="demo",
-                ),
-                idempotency_key=None,
-            )
+            inputs = (InputRef(img.sha256, "c1", img.filename),)
+            job = _demo_job(s, recipe.id, rig.id, truth.id, inputs, f"GB-{k + 1:03d}")
             job.created_at -= timedelta(minutes=90 * (len(images) - k))  # a history to chart
             job_ids.append(job.id)
     log.info("demo gauge cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
@@ -273,21 +268,8 @@ def _seed_weld_plate(ctx: Context) -> list[int]:
         )
         job_ids = []
         for n, part in enumerate(parts):
-            job = create_job(
-                s,
-                JobRequest(
-                    recipe_id=recipe.id,
-                    rig_id=rig.id,
-                    calibration_id=truth.id,
-                    inputs=tuple(
-                        InputRef(img.sha256, role, img.filename, k) for k, role, img in part
-                    ),
-                    requester="demo",
-                    part_serial=f"PLATE-{n + 1:03d}",
-                    lot="demo",
-                ),
-                idempotency_key=None,
-            )
+            inputs = tuple(InputRef(img.sha256, role, img.filename, k) for k, role, img in part)
+            job = _demo_job(s, recipe.id, rig.id, truth.id, inputs, f"PLATE-{n + 1:03d}")
             job_ids.append(job.id)
     log.info("demo weld-plate cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids

@@ -6,6 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
+import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -95,6 +96,18 @@ def calibration_body(rig_id: int, activate: bool = True) -> dict[str, object]:
         "result": from_measurement(Calibration({"c1": scene.camera}, {"c1": scene.plane})),
         "activate": activate,
     }
+
+
+def import_calibration(
+    client: httpx.Client, rig_id: int, calibration: Calibration, mode: str, name: str = "truth"
+) -> int:
+    """A calibration (an exact one, from the renderer) imported and activated for a rig."""
+    body = {"rig_id": rig_id, "name": name, "mode": mode, "activate": True}
+    r = client.post(
+        "/api/v1/calibrations/import", json=body | {"result": from_measurement(calibration)}
+    )
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
 
 
 def create_rig(client: TestClient, name: str, calibrated: bool = True) -> int:

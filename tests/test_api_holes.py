@@ -15,7 +15,7 @@ from measurement.pipelines.base import InputImage
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
-from tests.conftest import counts, png, wait_for
+from tests.conftest import counts, import_calibration, png, wait_for
 
 SCALE = 0.25
 SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
@@ -50,17 +50,7 @@ def _setup(client: TestClient, cell, rig_name: str) -> tuple[int, int]:
     )
     assert r.status_code == 201, r.text
     rig = r.json()["id"]
-    r = client.post(
-        "/api/v1/calibrations/import",
-        json={
-            "rig_id": rig,
-            "name": "exact",
-            "mode": "stereo",
-            "result": from_measurement(calibration),
-            "activate": True,
-        },
-    )
-    assert r.status_code == 201, r.text
+    import_calibration(client, rig, calibration, "stereo")
     features = [
         {"name": "hole_01.position", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.2},
         {"name": "hole_06.diameter", "nominal": 10.0, "lower_tol": -0.05, "upper_tol": 0.05},

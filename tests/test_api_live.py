@@ -14,7 +14,15 @@ from app.gauge_cell import BLOCK, FEATURES, block_frames, gauge_cell, png
 from app.main import create_app
 from app.services.trends import TrendPoint, capability
 from app.viewer.routes import PROTOCOL
-from tests.conftest import create_recipe, create_rig, disk_png, make_settings, upload_job, wait_for
+from tests.conftest import (
+    create_recipe,
+    create_rig,
+    disk_png,
+    import_calibration,
+    make_settings,
+    upload_job,
+    wait_for,
+)
 
 
 @pytest.fixture(scope="module")
@@ -90,21 +98,10 @@ def test_capability_of_a_window() -> None:
 @pytest.fixture(scope="module")
 def planar_job(client: TestClient) -> dict:
     """A gauge-block job on the demo cell (quarter scale): its scene is stored."""
-    from app.services.calibrations import from_measurement
 
     cell = gauge_cell()
     rig = client.post("/api/v1/rigs", json=cell.rig_body("gauge")).json()["id"]
-    r = client.post(
-        "/api/v1/calibrations/import",
-        json={
-            "rig_id": rig,
-            "name": "truth",
-            "mode": "reference_plane",
-            "result": from_measurement(cell.calibration()),
-            "activate": True,
-        },
-    )
-    assert r.status_code == 201, r.text
+    import_calibration(client, rig, cell.calibration(), "reference_plane")
     recipe = create_recipe(client, "block", "planar_gauge", cell.recipe_params(), list(FEATURES))
     frame = block_frames(cell, BLOCK, [1])[0]
     job = upload_job(client, recipe, rig, png(frame), part_serial="GB-T1").json()

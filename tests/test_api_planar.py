@@ -18,7 +18,7 @@ from measurement.pipelines.planar_gauge import PlanarGaugeParams
 from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.targets import _project, random_board_pose
-from tests.conftest import png, wait_for
+from tests.conftest import import_calibration, png, wait_for
 
 BLOCK = gauging.GaugeBlock(60.0, 2.0, -4.0, 0.6, 2.9)
 
@@ -60,17 +60,7 @@ def test_planar_job_over_http_matches_the_library(client: TestClient, cell) -> N
         json={"name": "backlight", "cameras": [{"role": "c1", "width": w, "height": h}]},
     )
     rig = r.json()["id"]
-    r = client.post(
-        "/api/v1/calibrations/import",
-        json={
-            "rig_id": rig,
-            "name": "corners",
-            "mode": "reference_plane",
-            "result": from_measurement(calibration),
-            "activate": True,
-        },
-    )
-    assert r.status_code == 201, r.text
+    import_calibration(client, rig, calibration, "reference_plane")
     params_json = TypeAdapter(PlanarGaugeParams).dump_python(params, mode="json")
     features = [
         {"name": "length", "nominal": 60.0, "lower_tol": -0.01, "upper_tol": 0.01},

@@ -21,11 +21,10 @@ from app.gauge_cell import (
     png,
 )
 from app.main import create_app
-from app.services.calibrations import from_measurement
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
-from tests.conftest import make_settings
+from tests.conftest import import_calibration, make_settings
 from tests.support.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, require_browser, serve
 
 pytestmark = pytest.mark.e2e
@@ -45,17 +44,7 @@ def app_url(
     app = create_app(make_settings(tmp_path_factory.mktemp("e2e")))
     with serve(app) as url, httpx.Client(base_url=url, timeout=30) as api:
         rig = api.post("/api/v1/rigs", json=CELL.rig_body("gauge-cell")).json()["id"]
-        r = api.post(
-            "/api/v1/calibrations/import",
-            json={
-                "rig_id": rig,
-                "name": "renderer truth",
-                "mode": "reference_plane",
-                "result": from_measurement(CELL.calibration()),
-                "activate": True,
-            },
-        )
-        assert r.status_code == 201, r.text
+        import_calibration(api, rig, CELL.calibration(), "reference_plane")
         r = api.post(
             "/api/v1/recipes",
             json={
@@ -75,17 +64,7 @@ def _add_plate_cell(api: httpx.Client) -> None:
     w, h = PLATE_CAMS[0].intrinsics.width, PLATE_CAMS[0].intrinsics.height
     cameras = [{"role": c.role, "width": w, "height": h} for c in PLATE_CAMS]
     rig = api.post("/api/v1/rigs", json={"name": "weld-cell", "cameras": cameras}).json()["id"]
-    r = api.post(
-        "/api/v1/calibrations/import",
-        json={
-            "rig_id": rig,
-            "name": "plate truth",
-            "mode": "stereo",
-            "result": from_measurement(hole_plate.true_calibration(PLATE_CAMS)),
-            "activate": True,
-        },
-    )
-    assert r.status_code == 201, r.text
+    import_calibration(api, rig, hole_plate.true_calibration(PLATE_CAMS), "stereo")
     r = api.post(
         "/api/v1/recipes",
         json={
@@ -343,7 +322,8 @@ def test_keyboard_reaches_pages_and_drop_zones(page, app_url) -> None:  # type: 
     assert page.evaluate("document.activeElement.getAttribute('href')") == "#/new"
     page.keyboard.press("Enter")
     page.wait_for_url("**/#/new")
-    zone = page.locator(".dropzone")
+    page.locator("#recipe").select_option(label="gauge-block-60 v1 (planar_gauge)")
+    zone = page.locator('.dropzone[data-role="c1"]')
     zone.focus()
     assert page.evaluate("document.activeElement.dataset.role") == "c1"
     # Enter on the zone opens its file picker (the click is caught so no dialog stays open)

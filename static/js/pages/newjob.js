@@ -102,7 +102,9 @@ export async function render(main, { query }) {
   h("div", { class: "actions" }, submit, sent, summary));
   // The rig this recipe ran on last is the likely one.
   async function rigOfRecipe() {
-    const page = await api(`/jobs?recipe_id=${recipeSel.value}&limit=1`).catch(() => null);
+    const [asked, rigBefore] = [recipeSel.value, rigSel.value];
+    const page = await api(`/jobs?recipe_id=${asked}&limit=1`).catch(() => null);
+    if (recipeSel.value !== asked || rigSel.value !== rigBefore) return; // the user chose meanwhile
     const used = page?.items[0]?.rig_id;
     if (used && String(used) !== rigSel.value && rigs.some((r) => r.id === used)) {
       rigSel.value = String(used);
