@@ -81,7 +81,7 @@ def main(quick: bool) -> None:
     pipe = get_pipeline("hole_array")
     params = TypeAdapter(pipe.params_type).validate_python(hole_plate.recipe_params(cams[0]))
     nominal = np.column_stack([hole_plate.hole_centres(), np.zeros(12)])
-    runs, totals, stages = [], [], []
+    runs, sigmas, totals, stages = [], [], [], []
     for n in range(5):
         frames = {k: _frames(r, 200 + 10 * n + k) for k, r in radiances.items()}
         images = [InputImage(r, f"{k}{r}", px, k) for k, f in frames.items() for r, px in f.items()]
@@ -89,8 +89,10 @@ def main(quick: bool) -> None:
         result = pipe.run(images, cal, params, lambda f, s: None)
         totals.append((time.perf_counter() - start) * 1e3)
         stages.append(result.stage_ms)
-        v = {f.name: f.value for f in result.features}
-        runs.append(np.array([[v[f"hole_{k:02d}.{a}"] for a in "xyz"] for k in range(1, 13)]))
+        v = {f.name: f for f in result.features}
+        names = [[f"hole_{k:02d}.{a}" for a in "xyz"] for k in range(1, 13)]
+        runs.append(np.array([[v[n].value for n in row] for row in names]))
+        sigmas.append(np.array([[v[n].uncertainty for n in row] for row in names]))
     stacked = np.array(runs)
     rms = np.sqrt(np.mean(np.sum((stacked - nominal) ** 2, axis=2)))
     repeat = np.linalg.norm(stacked - stacked.mean(axis=0), axis=2).max()
@@ -105,6 +107,13 @@ def main(quick: bool) -> None:
         f"{'repeatability max 3D dev. mm':34}{repeat:10.4f}{LIMITS['repeat']:8.3f}   < 0.03 "
         f"{_verdict(repeat, LIMITS['repeat'])}  (X {per_axis[0]:.4f}, Y {per_axis[1]:.4f}, "
         f"Z {per_axis[2]:.4f})"
+    )
+    # the stated uncertainties against the errors: z = error / u per hole and axis
+    z = (stacked - nominal) / np.array(sigmas)
+    print(
+        f"{'error / stated u (k=1), RMS':34}{np.sqrt(np.mean(z**2)):10.2f}{'':8}   -      "
+        f"(X {np.sqrt(np.mean(z[..., 0] ** 2)):.2f}, Y {np.sqrt(np.mean(z[..., 1] ** 2)):.2f}, "
+        f"Z {np.sqrt(np.mean(z[..., 2] ** 2)):.2f}; within 2u: {np.mean(np.abs(z) <= 2):.0%})"
     )
 
     # flaws: the same station with and without burrs, defects and highlights
