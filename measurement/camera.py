@@ -126,11 +126,17 @@ class PlanePose:
 @dataclass(frozen=True)
 class CameraPose:
     """A camera's pose in the frame of the rig's reference camera ``reference`` (a role):
-    ``x_cam = R_cam_ref @ x_ref + t_cam_ref`` (mm), as a stereo calibration gives it."""
+    ``x_cam = R_cam_ref @ x_ref + t_cam_ref`` (mm), as a stereo calibration gives it.
+
+    covariance: (6 + p_ref + p_cam) joint covariance of the pose (a rotation-vector
+    increment, 3, rad; the translation, 3, mm), the reference camera's estimated parameters
+    and this camera's (each in its ``covariance_params`` order), or None when unknown.
+    """
 
     reference: str
     R_cam_ref: np.ndarray
     t_cam_ref: np.ndarray
+    covariance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         R = np.asarray(self.R_cam_ref, dtype=np.float64)
@@ -162,6 +168,13 @@ class Calibration:
                 raise InvalidInput(f"camera pose of '{role}': the calibration has no such camera")
         if references & set(self.poses):
             raise InvalidInput("the reference camera cannot have a pose of its own")
+        for role, pose in self.poses.items():
+            n = 6 + sum(len(self.cameras[r].covariance_params) for r in (pose.reference, role))
+            if pose.covariance is not None and np.shape(pose.covariance) != (n, n):
+                raise InvalidInput(
+                    f"camera pose of '{role}': its covariance must be {n}x{n}, joint with the "
+                    "two cameras' parameter covariances"
+                )
         for role, plane in self.reference_planes.items():
             if plane.covariance is None:
                 continue

@@ -4,12 +4,14 @@ import cv2
 import numpy as np
 import pytest
 
+from app.services.calibrations import from_measurement, to_measurement
 from measurement.calibration.mono import View, calibrate_mono
 from measurement.calibration.reference import reference_plane
+from measurement.calibration.stereo import calibrate_stereo
 from measurement.calibration.target import TargetSpec
-from measurement.camera import Calibration, PlanePose
+from measurement.camera import Calibration, CameraPose, PlanePose
 from measurement.errors import InvalidInput
-from measurement.synthetic.cells import gauging
+from measurement.synthetic.cells import gauging, hole_plate
 from measurement.synthetic.targets import _project, random_board_pose
 
 SIGMA_PX = 0.05
@@ -81,3 +83,52 @@ def test_plane_covariance_must_match_the_camera() -> None:
     cam = gauging.camera(0.25).intrinsics
     with pytest.raises(InvalidInput, match="covariance"):
         Calibration({"c1": cam}, {"c1": PlanePose(np.eye(3), np.ones(3), np.eye(6))})
+
+
+def test_stereo_pose_covariance_matches_the_scatter_of_repeated_stereo_calibrations() -> None:
+    """The pose of the paper-000 pair (quarter scale) from noisy exact corners, 60 times: the
+    stated covariance (its own noise and the intrinsics' share) against the scatter of the
+    pose, and of both cameras' parameters, in the covariance's own parametrisation."""
+    cams = hole_plate.rig(0.25)
+    target = hole_plate.CALIBRATION_BOARD
+    obj = target.object_points()
+    rng = np.random.default_rng(0)
+    poses = [random_board_pose(target, list(cams), rng) for _ in range(10)]
+    size = (cams[0].intrinsics.width, cams[0].intrinsics.height)
+    rows, first = [], None
+    for _ in range(60):
+        views = {c.role: [] for c in cams}
+        for k, (R, t) in enumerate(poses):
+            for c in cams:
+                px = _project(c, R, t, obj)[0]
+                views[c.role].append(View(f"v{k}", px + rng.normal(0, 0.1, px.shape), obj))
+        mono = {
+            r: calibrate_mono(v, size, "pinhole_k3", reject_outliers=False)
+            for r, v in views.items()
+        }
+        pair = calibrate_stereo(
+            list(zip(views["left"], views["right"], strict=True)), mono["left"], mono["right"]
+        )
+        intr = [mono[r].intrinsics for r in ("left", "right")]
+        rows.append(
+            np.r_[
+                cv2.Rodrigues(pair.R)[0].ravel(),
+                pair.t,
+                *(i.parameters(i.covariance_params) for i in intr),
+            ]
+        )
+        first = first if first is not None else pair.pose_covariance
+    ratio = np.sqrt(np.diag(np.cov(np.array(rows).T)) / np.diag(first))
+    # 60 trials: a standard deviation is known to about +-18 % (2 sigma)
+    assert np.all((ratio > 0.72) & (ratio < 1.3)), ratio
+    pose = Calibration(
+        {c.role: i for c, i in zip(cams, intr, strict=True)},
+        poses={"right": CameraPose("left", pair.R, pair.t, first)},
+    )
+    assert pose.poses["right"].covariance.shape == (24, 24)
+    stored = to_measurement(from_measurement(pose))  # as a calibration session stores it
+    assert np.array_equal(stored.poses["right"].covariance, first)
+    with pytest.raises(InvalidInput, match="must be 24x24"):
+        Calibration(
+            pose.cameras, poses={"right": CameraPose("left", pair.R, pair.t, first[:6, :6])}
+        )

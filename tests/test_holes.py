@@ -100,6 +100,15 @@ def test_stitched_positions_match_the_truth(cell) -> None:
     assert all(abs(values[f"hole_{h}.diameter"].value - 10.0) < 0.01 for h in positions)
     assert values["flatness"].value < 0.06
     assert abs(values["pitch_01_02"].value - 65.0) < 0.01
+    # the stated uncertainties hold the calibration's share (the rig was calibrated from 8
+    # rendered views) and so describe the errors
+    u = np.array([[values[f"hole_{h}.{a}"].uncertainty for a in "xyz"] for h in positions])
+    share = np.array(
+        [[values[f"hole_{h}.{a}"].details["u_calibration"] for a in "xyz"] for h in positions]
+    )
+    assert np.all(share > 0) and np.all(share < u)
+    z_rms = np.sqrt(np.mean((err / u) ** 2))
+    assert 0.5 < z_rms < 1.8, z_rms
     # every station's stages are timed, and intermediate stage images come back
     assert {"station0.extract", "station1.stereo", "stitch", "features"} <= set(result.stage_ms)
     assert any(o.name == "station1_left_stages.png" for o in result.overlays)

@@ -40,7 +40,12 @@ def to_measurement(result: dict[str, Any]) -> Calibration:
     }
     # results stored before camera poses were read carry them already, in this form
     poses = {
-        role: CameraPose(p["reference"], np.array(p["R_cam_ref"]), np.array(p["t_cam_ref"]))
+        role: CameraPose(
+            p["reference"],
+            np.array(p["R_cam_ref"]),
+            np.array(p["t_cam_ref"]),
+            _matrix(p.get("covariance")),
+        )
         for role, p in result.get("extrinsics", {}).items()
     }
     return Calibration(cameras=cameras, reference_planes=planes, poses=poses)
@@ -64,6 +69,17 @@ def _camera_json(c: CameraIntrinsics) -> dict[str, Any]:
     return out
 
 
+def _pose_json(p: CameraPose) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "reference": p.reference,
+        "R_cam_ref": p.R_cam_ref.tolist(),
+        "t_cam_ref": p.t_cam_ref.tolist(),
+    }
+    if p.covariance is not None:
+        out["covariance"] = p.covariance.tolist()
+    return out
+
+
 def _plane_json(p: PlanePose) -> dict[str, Any]:
     out: dict[str, Any] = {
         "R_cam_plane": p.R_cam_plane.tolist(),
@@ -83,14 +99,7 @@ def from_measurement(calibration: Calibration) -> dict[str, Any]:
         },
     }
     if calibration.poses:
-        out["extrinsics"] = {
-            role: {
-                "reference": p.reference,
-                "R_cam_ref": p.R_cam_ref.tolist(),
-                "t_cam_ref": p.t_cam_ref.tolist(),
-            }
-            for role, p in calibration.poses.items()
-        }
+        out["extrinsics"] = {role: _pose_json(p) for role, p in calibration.poses.items()}
     return out
 
 

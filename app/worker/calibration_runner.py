@@ -65,7 +65,11 @@ def result_json(r: SessionResult) -> dict[str, Any]:
     cal = Calibration(
         {role: c.calibration.intrinsics for role, c in r.cameras.items()},
         r.reference_planes,
-        {b: CameraPose(a, s.R, s.t) for (a, b), s in r.stereo.items() if a == first},
+        {
+            b: CameraPose(a, s.R, s.t, s.pose_covariance)
+            for (a, b), s in r.stereo.items()
+            if a == first
+        },
     )
     out = from_measurement(cal)
     out["stereo"] = {

@@ -94,3 +94,66 @@ def plane_covariance(
     C = camera.covariance
     cross = G @ C
     return np.block([[C, cross.T], [cross, cross @ G.T + s2 * A]])
+
+
+def stereo_pose_covariance(
+    first: CameraIntrinsics,
+    second: CameraIntrinsics,
+    object_points: Sequence[np.ndarray],
+    image_points: tuple[Sequence[np.ndarray], Sequence[np.ndarray]],
+    R: np.ndarray,
+    t: np.ndarray,
+) -> np.ndarray:
+    """(6 + p1 + p2) joint covariance of a stereo pair's relative pose x2 = R x1 + t
+    (rotation-vector increment rad, translation mm) and the two cameras' estimated
+    parameters (their ``covariance_params``; zero where a camera has no covariance).
+
+    The pose was solved with the intrinsics fixed, from views of the board (object points
+    (N, 3) mm, image points (N, 2) px per camera): it carries its own noise (the inverse
+    normal matrix with the board poses marginalised, scaled by the residual variance) and
+    follows the intrinsics to first order, dpose = G dtheta with G = -(A^-1 J_u' J_theta)
+    over the pose and board-pose unknowns u.
+    """
+    p1, p2 = len(first.covariance_params), len(second.covariance_params)
+    rvec = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0]
+    tvec = np.asarray(t, dtype=np.float64).reshape(3, 1)
+    V = len(object_points)
+    n_u = 6 + 6 * V
+    rows_u, rows_theta, squares, n_obs = [], [], 0.0, 0
+    for v, (obj, x1, x2) in enumerate(zip(object_points, *image_points, strict=True)):
+        obj = np.asarray(obj, dtype=np.float64)
+        ok, rb, tb = cv2.solvePnP(
+            obj, np.asarray(x1, dtype=np.float64), first.camera_matrix, first.dist_coeffs
+        )
+        if not ok:
+            raise ValueError("a board pose could not be solved for the pose covariance")
+        Rb = cv2.Rodrigues(rb)[0]
+        Ji1, Jb1 = _jacobians(obj, Rb, tb, first, first.covariance_params)
+        r3, t3, *d = cv2.composeRT(rb, tb, rvec, tvec)
+        dr3dr1, dr3dt1, dr3dr2, dr3dt2, dt3dr1, dt3dt1, dt3dr2, dt3dt2 = d
+        Ji2, Jc2 = _jacobians(obj, cv2.Rodrigues(r3)[0], t3, second, second.covariance_params)
+        d_board = np.block([[dr3dr1, dr3dt1], [dt3dr1, dt3dt1]])
+        d_pose = np.block([[dr3dr2, dr3dt2], [dt3dr2, dt3dt2]])
+        n = len(obj)
+        u1, u2 = np.zeros((2 * n, n_u)), np.zeros((2 * n, n_u))
+        u1[:, 6 + 6 * v : 12 + 6 * v] = Jb1
+        u2[:, :6] = Jc2 @ d_pose
+        u2[:, 6 + 6 * v : 12 + 6 * v] = Jc2 @ d_board
+        th1, th2 = np.zeros((2 * n, p1 + p2)), np.zeros((2 * n, p1 + p2))
+        th1[:, :p1], th2[:, p1:] = Ji1, Ji2
+        rows_u += [u1, u2]
+        rows_theta += [th1, th2]
+        for cam, rv, tv, x in ((first, rb, tb, x1), (second, r3, t3, x2)):
+            proj = cv2.projectPoints(obj, rv, tv, cam.camera_matrix, cam.dist_coeffs)[0]
+            squares += float(np.sum((proj.reshape(-1, 2) - np.asarray(x)) ** 2))
+        n_obs += 4 * n
+    Ju, Jt = np.vstack(rows_u), np.vstack(rows_theta)
+    A_inv = np.linalg.inv(Ju.T @ Ju)
+    s2 = squares / max(n_obs - n_u, 1)
+    G = -(A_inv @ Ju.T @ Jt)[:6]
+    C = np.zeros((p1 + p2, p1 + p2))
+    for sl, cam in ((slice(0, p1), first), (slice(p1, p1 + p2), second)):
+        if cam.covariance is not None:
+            C[sl, sl] = cam.covariance
+    cross = G @ C
+    return np.block([[cross @ G.T + s2 * A_inv[:6, :6], cross], [cross.T, C]])

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from measurement.calibration.covariance import stereo_pose_covariance
 from measurement.calibration.mono import CRITERIA, MonoCalibration, RejectedView, View
 from measurement.camera import CameraIntrinsics, rectify_points, undistort_points
 from measurement.errors import DegenerateFit, InvalidInput
@@ -18,7 +19,9 @@ PAIR_OUTLIER_FLOOR_PX = 1.0
 class StereoCalibration:
     """R, t: the second camera's pose in the first one's frame as x2 = R @ x1 + t (mm), i.e.
     R_c2_c1, t_c2_c1. Rectification R1, R2, P1, P2, Q as OpenCV's stereoRectify gives them.
-    row_error_rms: RMS of y_left - y_right of the calibration points after rectification."""
+    row_error_rms: RMS of y_left - y_right of the calibration points after rectification.
+    pose_covariance: the joint covariance of (R, t) and both cameras' estimated parameters
+    (measurement.calibration.covariance.stereo_pose_covariance); None for fisheye lenses."""
 
     R: np.ndarray
     t: np.ndarray
@@ -32,6 +35,7 @@ class StereoCalibration:
     row_error_rms: float
     pair_rms: dict[str, float]
     rejected: tuple[RejectedView, ...]
+    pose_covariance: np.ndarray | None = None
 
 
 def _rectified_rows(
@@ -183,6 +187,16 @@ def calibrate_stereo(
         float(np.sqrt(np.mean(dy**2))),
         {f"{a.name}+{b.name}": float(e) for (a, b), e in zip(kept, errors, strict=True)},
         tuple(rejected),
+        None
+        if i1.model == "fisheye"
+        else stereo_pose_covariance(
+            i1,
+            i2,
+            [v.object_points for v in v1],
+            ([v.image_points for v in v1], [v.image_points for v in v2]),
+            R,
+            t,
+        ),
     )
 
 

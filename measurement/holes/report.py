@@ -28,11 +28,13 @@ def neighbour_pairs(layout: Layout) -> tuple[tuple[str, str], ...]:
 
 @dataclass(frozen=True)
 class ArrayFeatures:
-    """Feature values by name (mm), as functions of the stitched centres."""
+    """Feature values by name (mm), as functions of the stitched centres, with standard
+    uncertainties and the calibration's share of them (zero without a shared covariance)."""
 
     names: tuple[str, ...]
     values: np.ndarray
     uncertainties: np.ndarray
+    u_calibration: np.ndarray
 
 
 def _values(
@@ -62,6 +64,7 @@ def array_features(
     layout: Layout,
     datum: Datum,
     pitches: Sequence[tuple[str, str]],
+    shared_covariance: np.ndarray | None = None,
 ) -> ArrayFeatures:
     """Features of the measured holes ``ids`` from their stitched centres (K, 3) and
     covariances (K, 3, 3): per hole ``position`` (true position: twice the radial deviation
@@ -71,8 +74,10 @@ def array_features(
 
     Uncertainties: the features' Jacobian by central differences (the part frame refitted
     each time, so the datum's own uncertainty is in) applied to the block-diagonal covariance
-    of the centres. Near zero deviation a true position is not smooth: its uncertainty there
-    is the linear one of the deviation's direction, an underestimate.
+    of the centres, plus ``shared_covariance`` (3K, 3K), what moves all centres together (the
+    calibration's share, measurement.holes.sensitivity). Near zero deviation a true position
+    is not smooth: its uncertainty there is the linear one of the deviation's direction, an
+    underestimate.
     """
     where = {h: k for k, h in enumerate(ids)}
     nominal = layout.positions[layout.index(ids)]
@@ -96,8 +101,13 @@ def array_features(
     for k, cov in enumerate(covariances):
         block = J[:, 3 * k : 3 * k + 3]
         var += np.einsum("fi,ij,fj->f", block, cov, block)
+    shared = (
+        np.zeros(values.size)
+        if shared_covariance is None
+        else np.einsum("fi,ij,fj->f", J, shared_covariance, J)
+    )
     names = [f"hole_{h}.{what}" for h in ids for what in ("position", "x", "y", "z")]
     names += [f"pitch_{a}_{b}" for a, b in pairs]
     if flat:
         names.append("flatness")
-    return ArrayFeatures(tuple(names), values, np.sqrt(var))
+    return ArrayFeatures(tuple(names), values, np.sqrt(var + shared), np.sqrt(shared))

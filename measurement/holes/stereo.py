@@ -86,7 +86,7 @@ def epipolar_distances(pair: StereoPair, x1: np.ndarray, x2: np.ndarray) -> np.n
     return np.abs(lines @ h2.T) / np.hypot(lines[:, :1], lines[:, 1:2])
 
 
-def _midpoints(pair: StereoPair, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+def midpoints(pair: StereoPair, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     """Midpoints (N, 3) ref of the closest approach of the rays through x1[n], x2[n] (N, 2)."""
     origins, dirs = [], []
     for (cam, R, t), x in zip(pair.cameras, (x1, x2), strict=True):
@@ -144,7 +144,7 @@ def match_holes(
     i, j = np.nonzero(dist <= max_epipolar_px)
     cost = np.full(dist.shape, np.inf)
     if i.size:
-        points = _midpoints(pair, x1[i], x2[j])
+        points = midpoints(pair, x1[i], x2[j])
         depth = np.linalg.norm(points, axis=1)
         size = np.zeros(i.size)
         for (cam, R, t), views, k in zip(pair.cameras, (first, second), (i, j), strict=True):

@@ -36,6 +36,7 @@ from measurement.holes.extract import (
 )
 from measurement.holes.report import array_features, neighbour_pairs
 from measurement.holes.scene import StationCamera, hole_scene
+from measurement.holes.sensitivity import StationImages, frame_pixels, stitched_centre_covariance
 from measurement.holes.stereo import (
     StereoHoles,
     StereoPair,
@@ -189,6 +190,7 @@ class StationReport:
     missing: tuple[str, ...] = ()
     extractions: tuple[Extraction, ...] = ()
     stereo: StereoHoles | None = None
+    images: StationImages | None = None  # what the calibration's uncertainty is propagated on
     image: np.ndarray | None = None
     labels: dict[int, str] = field(default_factory=dict)  # first view's hole -> layout id
 
@@ -285,6 +287,20 @@ def measure_station(
             stereo.diameter_std[known],
         )
         report.missing = _missing(report, layout, cameras, pose.apply(layout.positions), limits)
+        rows = np.flatnonzero(known)
+        report.images = StationImages(
+            report.holes,
+            np.stack(
+                [
+                    frame_pixels(
+                        np.array([found[k].holes[i].ellipse.centre for i in stereo.pairs[rows, k]])
+                        - stereo.correction_px[rows, k],
+                        cameras[k][0],
+                    )
+                    for k in range(2)
+                ]
+            ),
+        )
     return report
 
 
@@ -363,7 +379,8 @@ def run(
     with clock.stage("stitch"):
         stitched = stitch(measured, params.icp_distance_mm) if measured else None
     with clock.stage("features"):
-        features = _features(params, layout, reports, stitched)
+        pose_covariance = calibration.poses[params.roles[1]].covariance
+        features = _features(params, layout, reports, stitched, cameras, pose_covariance)
     with clock.stage("overlay"):
         overlays = _overlays(reports, params)
     with clock.stage("scene"):
@@ -383,6 +400,8 @@ def _features(
     layout: Layout,
     reports: Sequence[StationReport],
     stitched: Stitched | None,
+    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    pose_covariance: np.ndarray | None,
 ) -> list[MeasuredFeature]:
     failed = {r.station: r.error for r in reports if r.error}
     fits = {f.station: f for f in stitched.stations} if stitched is not None else {}
@@ -426,6 +445,15 @@ def _features(
     ids = tuple(stitched.ids[k] for k in usable)
     datum = _datum(params, layout, ids)
     reason_by_hole = _why_unmeasured(layout, reports, failed, ids)
+    shared = None
+    if pose_covariance is not None:
+        shared = stitched_centre_covariance(
+            [r.images for r in reports if r.images is not None],
+            cameras,
+            pose_covariance,
+            ids,
+            params.icp_distance_mm,
+        )
     try:
         computed = array_features(
             ids,
@@ -434,6 +462,7 @@ def _features(
             layout,
             datum,
             params.pitch_pairs(),
+            shared,
         )
     except MeasurementError as exc:
         return out + [
@@ -441,11 +470,18 @@ def _features(
             for n, spec in features_of(params).items()
             if not n.startswith("station_")
         ]
-    values = dict(
-        zip(computed.names, zip(computed.values, computed.uncertainties, strict=True), strict=True)
-    )
+    values = {
+        n: (v, u, uc)
+        for n, v, u, uc in zip(
+            computed.names,
+            computed.values,
+            computed.uncertainties,
+            computed.u_calibration,
+            strict=True,
+        )
+    }
     for k, h in zip(usable, ids, strict=True):
-        values[f"hole_{h}.diameter"] = (stitched.diameters[k], stitched.diameter_std[k])
+        values[f"hole_{h}.diameter"] = (stitched.diameters[k], stitched.diameter_std[k], None)
     seen = {stitched.ids[k]: stitched.seen_in[k] for k in usable}
     for name, spec in features_of(params).items():
         if name.startswith("station_"):
@@ -457,8 +493,14 @@ def _features(
             ) or ("fewer than 4 holes measured" if name == "flatness" else "not measured")
             out.append(_not_measured(name, spec.unit, reason))
             continue
-        value, u = values[name]
+        value, u, u_cal = values[name]
         details: dict[str, float | str] = {"datum": params.datum}
+        if u_cal is not None:
+            details["u_calibration"] = (
+                float(u_cal)
+                if shared is not None
+                else "not known: the calibration has no pose covariance"
+            )
         hole = name.split(".")[0][5:] if name.startswith("hole_") else None
         if hole is not None:
             details["stations"] = " ".join(str(s) for s in seen[hole])

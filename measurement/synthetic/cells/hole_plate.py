@@ -268,7 +268,7 @@ def calibrate_rig(
     return Calibration(
         {r: c.calibration.intrinsics for r, c in result.cameras.items()},
         {},
-        {cams[1].role: CameraPose(cams[0].role, pair.R, pair.t)},
+        {cams[1].role: CameraPose(cams[0].role, pair.R, pair.t, pair.pose_covariance)},
     )
 
 
