@@ -263,7 +263,7 @@ def calibrate_rig(
         for c in cams
     }
     sizes = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
-    result = run_session(shots, CALIBRATION_BOARD, "pinhole", "stereo", sizes, lambda f, s: None)
+    result = run_session(shots, CALIBRATION_BOARD, "pinhole_k3", "stereo", sizes, lambda f, s: None)
     pair = result.stereo[(cams[0].role, cams[1].role)]
     return Calibration(
         {r: c.calibration.intrinsics for r, c in result.cameras.items()},
