@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 from pydantic import TypeAdapter
 
+from measurement.camera import Calibration
 from measurement.geometry import rigid_transform
 from measurement.holes.baselines import hough_holes, kmedoid_holes
 from measurement.holes.extract import EdgeEnhancement, RegionLimits, extract_holes
@@ -46,6 +47,30 @@ def _truth_ref(cams, station: int) -> np.ndarray:
     return cams[0].world_to_cam(world)
 
 
+def _calibration_against_truth(cal: Calibration, truth: Calibration) -> None:
+    """The computed calibration's errors in units of its own stated standard deviations."""
+    role = next(iter(cal.poses))
+    pose, true_pose = cal.poses[role], truth.poses[role]
+    rvec = [cv2.Rodrigues(p.R_cam_ref)[0].ravel() for p in (pose, true_pose)]
+    err = np.r_[rvec[0] - rvec[1], pose.t_cam_ref - true_pose.t_cam_ref]
+    z = err / np.sqrt(np.diag(pose.covariance)[:6])
+    print(
+        f"calibration vs truth: {role} camera's translation off by "
+        f"{', '.join(f'{1e3 * e:.1f}' for e in err[3:])} um (x, y, z) = "
+        f"{', '.join(f'{v:.1f}' for v in z[3:])} stated sigma; rotation "
+        f"{', '.join(f'{v:.1f}' for v in z[:3])} sigma"
+    )
+    for r, cam in cal.cameras.items():
+        names = cam.covariance_params
+        zc = (cam.parameters(names) - truth.camera(r).parameters(names)) / np.sqrt(
+            np.diag(cam.covariance)
+        )
+        worst = int(np.argmax(np.abs(zc)))
+        print(
+            f"  camera {r}: intrinsics within {np.abs(zc).max():.1f} sigma (worst {names[worst]})"
+        )
+
+
 def main(quick: bool) -> None:
     scale, views = (0.25, 8) if quick else (1.0, 15)
     cams = hole_plate.rig(scale)
@@ -54,6 +79,7 @@ def main(quick: bool) -> None:
     t0 = time.perf_counter()
     cal = hole_plate.calibrate_rig(cams, views, SENSOR, np.random.default_rng(11))
     print(f"(rendering and calibration {time.perf_counter() - t0:.0f} s)")
+    _calibration_against_truth(cal, hole_plate.true_calibration(cams))
     pair = StereoPair.of(*((cal.camera(c.role), *cal.pose(c.role)) for c in cams))
     f_px = cams[0].intrinsics.camera_matrix[0, 0]
     edge = EdgeEnhancement()
