@@ -88,6 +88,11 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     assert abs(K[0, 0] / K0[0, 0] - 1) < 2e-3
     stereo = cal["quality"]["stereo"]["left-right"]
     assert abs(stereo["baseline_mm"] - 120.0) < 0.2 and stereo["row_error_rms_px"] < 0.2
+    # the stored pose carries its covariance; the report states the baseline's sigma
+    assert 0 < stereo["baseline_std_mm"] < 0.2
+    pose_cov = np.array(cal["result"]["extrinsics"]["right"]["covariance"])
+    n_params = len(cal["result"]["cameras"]["left"]["covariance_params"])
+    assert pose_cov.shape == (6 + 2 * n_params, 6 + 2 * n_params)
     rejected = {(x["view"], x["reason"]) for x in cal["quality"]["cameras"]["left"]["rejected"]}
     assert ("left99.png", "not_found") in rejected
     residuals = cal["quality"]["cameras"]["left"]["residuals_px"]

@@ -113,6 +113,7 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
         f"{a}-{b}": {
             "rms_px": s.rms,
             "baseline_mm": s.baseline_mm,
+            "baseline_std_mm": s.baseline_std_mm,
             "row_error_rms_px": s.row_error_rms,
             "pair_rms_px": s.pair_rms,
             "rejected": [

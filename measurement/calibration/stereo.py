@@ -37,6 +37,14 @@ class StereoCalibration:
     rejected: tuple[RejectedView, ...]
     pose_covariance: np.ndarray | None = None
 
+    @property
+    def baseline_std_mm(self) -> float | None:
+        """Standard deviation of the baseline length (mm), from the pose covariance."""
+        if self.pose_covariance is None:
+            return None
+        u = self.t / np.linalg.norm(self.t)
+        return float(np.sqrt(u @ self.pose_covariance[3:6, 3:6] @ u))
+
 
 def _rectified_rows(
     views1: Sequence[View],
