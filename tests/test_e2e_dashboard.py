@@ -121,6 +121,14 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
     return {"views": views, "block": block, "empty": empty, "corrupt": corrupt, **plate}
 
 
+def submit_and_wait(page) -> int:  # type: ignore[no-untyped-def]
+    """Submit the new-job form; the job's id once its page shows the verdict."""
+    page.locator("#submit").click()
+    page.wait_for_url("**/#/jobs/*")
+    page.locator("#outcome.pass, #outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    return int(page.url.rsplit("/", 1)[1])
+
+
 def shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
@@ -165,10 +173,7 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     page.locator("#files-c1").set_input_files([str(p) for p in images["block"]])
     page.locator(".thumb img").wait_for()
     shot(page, "new-job")
-    page.locator("#submit").click()
-    page.wait_for_url("**/#/jobs/*")
-    job_id = int(page.url.rsplit("/", 1)[1])
-    page.locator("#outcome.pass, #outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    job_id = submit_and_wait(page)
     assert page.locator("#outcome").inner_text().startswith("PASS")
     rows = page.locator("#features tbody tr")
     assert rows.count() == len(FEATURES)
@@ -253,10 +258,7 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
     page.locator("#files-right").set_input_files([str(images["right"][2])])
     assert page.locator("#submit").is_enabled()
     shot(page, "new-plate-job")
-    page.locator("#submit").click()
-    page.wait_for_url("**/#/jobs/*")
-    job_id = int(page.url.rsplit("/", 1)[1])
-    page.locator("#outcome.pass, #outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    job_id = submit_and_wait(page)
     assert page.locator("#outcome").inner_text().startswith("PASS")
     stations = page.locator("#stations tbody tr")
     assert stations.count() == 3
