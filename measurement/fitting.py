@@ -189,24 +189,35 @@ class LineFit:
         return float(np.sqrt(np.mean(self.residuals**2)))
 
 
-def fit_line(points: np.ndarray) -> LineFit:
-    """Orthogonal-distance line through points (N, 2); DegenerateFit if they coincide."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(p) < 3:
-        raise DegenerateFit(f"a line fit needs at least 3 points, got {len(p)}")
+def _orthogonal_fit(
+    points: np.ndarray, dim: int, what: str, degenerate: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Total least squares of a hyperplane (a line in 2-D, a plane in 3-D) through points
+    (N, dim): centroid, in-plane axes (dim - 1, dim), unit normal, signed residuals (N,), and
+    the covariance (dim, dim) of (tilts about the in-plane axes in rad, offset along the
+    normal) from the residual scatter. DegenerateFit(degenerate) where the points span fewer
+    than dim - 1 directions."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, dim)
+    if len(p) < dim + 1:
+        raise DegenerateFit(f"{what} fit needs at least {dim + 1} points, got {len(p)}")
     c = p.mean(axis=0)
     q = p - c
     _, sv, vt = np.linalg.svd(q, full_matrices=False)
-    if sv[0] == 0:
-        raise DegenerateFit("all points coincide")
-    direction, normal = vt[0], vt[1]
+    if sv[dim - 2] <= 1e-9 * max(sv[0], 1e-300):
+        raise DegenerateFit(degenerate)
+    normal = vt[dim - 1]
     res = q @ normal
-    along = q @ direction
-    s2 = res @ res / max(len(p) - 2, 1)
-    # d(res)/d(angle) = -along, d(res)/d(offset) = -1 (the centroid makes them orthogonal)
-    J = np.column_stack([along, np.ones(len(p))])
-    cov = s2 * np.linalg.inv(J.T @ J)
-    return LineFit(c, direction, cov, res)
+    # d(res)/d(tilt about axis k) = -(q . axis_k), d(res)/d(offset) = -1 (the centroid makes
+    # them orthogonal)
+    J = np.column_stack([q @ vt[k] for k in range(dim - 1)] + [np.ones(len(p))])
+    cov = (res @ res / max(len(p) - dim, 1)) * np.linalg.inv(J.T @ J)
+    return c, vt[: dim - 1], normal, res, cov
+
+
+def fit_line(points: np.ndarray) -> LineFit:
+    """Orthogonal-distance line through points (N, 2); DegenerateFit if they coincide."""
+    c, axes, _, res, cov = _orthogonal_fit(points, 2, "a line", "all points coincide")
+    return LineFit(c, axes[0], cov, res)
 
 
 @dataclass(frozen=True)
@@ -228,19 +239,9 @@ class PlaneFit:
 
 def fit_plane(points: np.ndarray) -> PlaneFit:
     """Least-squares plane through points (N, 3); DegenerateFit for collinear points."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(p) < 4:
-        raise DegenerateFit(f"a plane fit needs at least 4 points, got {len(p)}")
-    c = p.mean(axis=0)
-    q = p - c
-    _, sv, vt = np.linalg.svd(q, full_matrices=False)
-    if sv[1] < 1e-9 * max(sv[0], 1e-300):
-        raise DegenerateFit("points are collinear: no plane through them")
-    n = vt[2]
-    res = q @ n
-    u, v = q @ vt[0], q @ vt[1]
-    J = np.column_stack([u, v, np.ones(len(p))])
-    cov = (res @ res / max(len(p) - 3, 1)) * np.linalg.inv(J.T @ J)
+    c, _, n, res, cov = _orthogonal_fit(
+        points, 3, "a plane", "points are collinear: no plane through them"
+    )
     return PlaneFit(n, float(-n @ c), c, cov, res)
 
 
