@@ -107,7 +107,7 @@ function report(cal, rig) {
         figure("Coverage: target points per image cell", coverageMap(c.coverage_grid))),
       c.rejected.length ? table(["Rejected view", "Reason", "Detail"], c.rejected.map((r) => h("tr", {},
         h("td", {}, r.view), h("td", {}, r.reason), h("td", {}, r.detail ?? "")))) : null)),
-    Object.keys(q.stereo ?? {}).length ? table(["Pair", "RMS px", "Baseline mm", "Row error px"],
+    Object.keys(q.stereo ?? {}).length ? table(["Pair", "RMS px", "Baseline mm (± σ)", "Row error px"],
       Object.entries(q.stereo).map(([pair, s]) => h("tr", {}, h("td", {}, pair), h("td", {}, fmt(s.rms_px, 3)),
         h("td", {}, s.baseline_std_mm == null ? fmt(s.baseline_mm, 2) : `${fmt(s.baseline_mm, 4)} ± ${fmt(s.baseline_std_mm, 4)}`),
         h("td", {}, fmt(s.row_error_rms_px, 3))))) : null);
