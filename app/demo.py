@@ -85,15 +85,13 @@ def _seed_holes(ctx: Context) -> list[int]:
                 }
             ],
         )
-        cal = calibrations.import_calibration(
+        cal = calibrations.import_exact(
             s,
             rig_id=rig.id,
             name="demo: renderer truth",
             mode="reference_plane",
             camera_model="pinhole",
-            target={"kind": "unknown", "thickness_mm": 0.0},
-            result=calibrations.from_measurement(Calibration({"c1": cam}, {"c1": scene.plane})),
-            activate=True,
+            calibration=Calibration({"c1": cam}, {"c1": scene.plane}),
         )
         recipe = recipes.create_recipe(
             s,
@@ -151,15 +149,13 @@ def _seed_gauge_cell(ctx: Context) -> list[int]:
         rig = rigs.create_rig(
             s, name=body["name"], description=body["description"], cameras=body["cameras"]
         )
-        truth = calibrations.import_calibration(
+        truth = calibrations.import_exact(
             s,
             rig_id=rig.id,
             name="gauge cell: renderer truth",
             mode="reference_plane",
             camera_model="pinhole",
-            target={"kind": "unknown", "thickness_mm": 0.0},
-            result=calibrations.from_measurement(cell.calibration()),
-            activate=True,
+            calibration=cell.calibration(),
         )
         spec = cell.calibration_session_body(rig.id, "weekly board check")
         session = calibrations.create_session(
@@ -247,15 +243,13 @@ def _seed_weld_plate(ctx: Context) -> list[int]:
                 for c in cams
             ],
         )
-        truth = calibrations.import_calibration(
+        truth = calibrations.import_exact(
             s,
             rig_id=rig.id,
             name="weld plate: renderer truth",
             mode="stereo",
             camera_model="pinhole_k3",
-            target={"kind": "unknown", "thickness_mm": 0.0},
-            result=calibrations.from_measurement(hole_plate.true_calibration(cams)),
-            activate=True,
+            calibration=hole_plate.true_calibration(cams),
         )
         recipe = recipes.create_recipe(
             s,

@@ -74,15 +74,13 @@ def hole_job(ctx: Context) -> JobRequest:
             description="",
             cameras=[{"role": "c1", "width": cam.width, "height": cam.height}],
         )
-        cal = calibrations.import_calibration(
+        cal = calibrations.import_exact(
             s,
             rig_id=rig.id,
             name="renderer truth",
             mode="reference_plane",
             camera_model="pinhole",
-            target={"kind": "unknown", "thickness_mm": 0.0},
-            result=calibrations.from_measurement(Calibration({"c1": cam}, {"c1": scene.plane})),
-            activate=True,
+            calibration=Calibration({"c1": cam}, {"c1": scene.plane}),
         )
         recipe = recipes.create_recipe(
             s,

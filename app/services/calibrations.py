@@ -155,6 +155,29 @@ def import_calibration(
     return cal
 
 
+def import_exact(
+    session: Session,
+    *,
+    rig_id: int,
+    name: str,
+    mode: str,
+    camera_model: str,
+    calibration: Calibration,
+) -> CalibrationSession:
+    """A calibration known exactly (a renderer's cameras, for demos and benchmarks),
+    imported without a target and made the rig's active one."""
+    return import_calibration(
+        session,
+        rig_id=rig_id,
+        name=name,
+        mode=mode,
+        camera_model=camera_model,
+        target={"kind": "unknown", "thickness_mm": 0.0},
+        result=from_measurement(calibration),
+        activate=True,
+    )
+
+
 def get_calibration(session: Session, calibration_id: int) -> CalibrationSession:
     cal = session.get(CalibrationSession, calibration_id)
     if cal is None:
