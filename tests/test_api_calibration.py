@@ -22,7 +22,7 @@ def rendered() -> tuple[list, list]:
         TargetSpec(),
         cams,
         9,
-        SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0),
+        SensorModel(noise_sigma_dn=2.0),
         np.random.default_rng(21),
         tilt_max_deg=45,
         fill=(0.45, 0.7),

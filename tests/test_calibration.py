@@ -18,7 +18,7 @@ from measurement.synthetic.cells import gauging
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
 
-NOISE = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+NOISE = SensorModel(noise_sigma_dn=2.0)
 TARGET = TargetSpec()
 # the project's shared material lies beside the repository (../shared), in CI as well
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv-stereo-chessboard"
@@ -180,7 +180,7 @@ def test_real_stereo_pair_rectifies() -> None:
 def test_reference_plane_with_target_thickness() -> None:
     """The gauging cell's target (2 mm thick) lies on the backlight: the found measuring plane
     is the backlight's surface, Z = 0, not the target's top."""
-    cam = gauging.camera(scale=0.5)
+    cam = gauging.camera(scale=0.5, psf_sigma_px=0.8)
     ref = gauging.reference_plane_capture(cam, NOISE, np.random.default_rng(1), thickness_mm=2)
     from measurement.calibration.reference import reference_plane
 

@@ -10,9 +10,9 @@ from measurement.synthetic.sensor import SensorModel
 
 
 def test_edge_lines_beat_cornersubpix_on_a_rendered_board() -> None:
-    cam = gauging.camera(0.5)
+    cam = gauging.camera(0.5, psf_sigma_px=0.8)
     scene, truth = gauging.reference_plane_setup(cam)
-    sensor = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+    sensor = SensorModel(noise_sigma_dn=2.0)
     img = shoot(scene, [cam], sensor, np.random.default_rng(0))[0]["c1"]
     target = gauging.CALIBRATION_TARGET
     R, t = np.array(truth["R_world_board"]), np.array(truth["t_world_board"])

@@ -1,10 +1,13 @@
 """The renderer agrees with its own truth, independently of any pipeline."""
 
+import dataclasses
 import json
 
 import cv2
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
+from scipy.special import erf
 
 from app.synth import write_scene
 from measurement.calibration.target import TargetSpec
@@ -18,7 +21,7 @@ from measurement.synthetic.sensor import SensorModel, expose
 from measurement.synthetic.surfaces import Plane
 from measurement.synthetic.targets import calibration_views
 
-NOISE = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+NOISE = SensorModel(noise_sigma_dn=2.0)
 
 
 def test_ray_grid_matches_the_exact_inverse_lens_model() -> None:
@@ -55,10 +58,11 @@ def test_calibrate_camera_recovers_the_rendered_camera() -> None:
         img.append(corners)
     assert np.sqrt(np.mean(np.concatenate(err) ** 2)) < 0.1  # corners where the truth says
     size = (cam.intrinsics.width, cam.intrinsics.height)
-    _, K, _, _, _ = cv2.calibrateCamera(obj, img, size, None, None)
+    _, K, _, _, _, std, _, _ = cv2.calibrateCameraExtended(obj, img, size, None, None)
     K0 = cam.intrinsics.camera_matrix
     assert abs(K[0, 0] / K0[0, 0] - 1) < 1e-3 and abs(K[1, 1] / K0[1, 1] - 1) < 1e-3
-    assert np.hypot(K[0, 2] - K0[0, 2], K[1, 2] - K0[1, 2]) < 0.5
+    # the principal point within 3 of OpenCV's own standard deviations
+    assert abs(K[0, 2] - K0[0, 2]) < 3 * std[2, 0] and abs(K[1, 2] - K0[1, 2]) < 3 * std[3, 0]
 
 
 def test_stereo_and_three_camera_views_match_their_truth() -> None:
@@ -70,6 +74,48 @@ def test_stereo_and_three_camera_views_match_their_truth() -> None:
             assert ok, cam.role
             truth = np.array(view.truth["image_points"][cam.role])
             assert np.abs(corners.reshape(-1, 2) - truth).max() < 0.5
+
+
+def _edge_profile_error(sigma: float, blur_after: bool) -> float:
+    """Largest error (px) over the pixel grid's phase of the position of a straight edge
+    rendered through a Gaussian PSF, fitted with the exact model: the blurred step integrated
+    over each pixel. blur_after: the old way, blurring the integrated pixels instead."""
+    K = np.array([[1000.0, 0, 99.5], [0, 1000.0, 49.5], [0, 0, 1]])
+    intr = CameraIntrinsics(K, np.zeros(5), 200, 100)
+    x = np.arange(88, 113, dtype=np.float64)
+
+    def model(edge: float, s: float) -> np.ndarray:
+        def antiderivative(u: np.ndarray) -> np.ndarray:  # of Phi(u / s)
+            z = u / s
+            return u * 0.5 * (1 + erf(z / np.sqrt(2))) + s * np.exp(-z * z / 2) / np.sqrt(2 * np.pi)
+
+        return antiderivative(x - edge + 0.5) - antiderivative(x - edge - 0.5)
+
+    errors = []
+    for phase in np.linspace(0.0, 1.0, 8, endpoint=False):
+        edge = 100.0 + phase
+        cut = (edge - 99.5) / 1000 * 500  # mm on the plane 500 mm ahead
+        step = Plane(lambda xy, c=cut: np.where(xy[:, 0] > c, 1.0, 0.0)[:, None])
+        cam = RigCamera(
+            "c1", intr, np.eye(3), np.array([0.0, 0.0, -500.0]), 0 if blur_after else sigma
+        )
+        img = render_radiance(Scene([step]), cam, supersample=16).image[:, :, 0]
+        if blur_after:
+            img = cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+        row = img[50, 88:113]
+        fit = least_squares(lambda p, row=row: model(*p) - row, [100.5, sigma])
+        errors.append(abs(fit.x[0] - edge))
+    return max(errors)
+
+
+@pytest.mark.parametrize("sigma", [0.8, 1.3])
+def test_the_psf_acts_before_pixel_integration(sigma: float) -> None:
+    """An edge's image does not lock to the pixel grid: at every phase the rendered profile
+    puts the edge where it is (what is left is the area samples' resolution of an edge
+    exactly along the grid: 1/300 px at supersample 16). Blurring after integration errs by
+    about 0.01 px."""
+    assert _edge_profile_error(sigma, blur_after=False) < 0.003
+    assert _edge_profile_error(sigma, blur_after=True) > 0.004
 
 
 def _disk_view(tilt_deg: float) -> tuple[RigCamera, np.ndarray]:
@@ -114,7 +160,7 @@ def test_disk_centroid_and_the_perspective_offset(tilt_deg: float) -> None:
 def test_gauge_block_edge_lies_where_the_truth_says() -> None:
     """Noise and blur off: the area-integrated radiance puts the step edge at the silhouette
     of the block (the outermost of its top and bottom edges) within 0.01 px."""
-    cam = gauging.camera(scale=0.25)
+    cam = gauging.camera(scale=0.25, psf_sigma_px=0.0)
     block = gauging.GaugeBlock(50.0, x_mm=30.0, y_mm=0.0, angle=0.0, slide_mm=2.9)
     scene = Scene([gauging._backlight(), block.surface()], background=(0.02,))
     img = render_radiance(scene, cam, supersample=16).image[:, :, 0]
@@ -200,3 +246,41 @@ def test_synth_command_writes_frames_and_truth(tmp_path) -> None:  # type: ignor
             frame = cv2.imread(str(tmp_path / name), cv2.IMREAD_UNCHANGED)
             assert frame.shape == (240, 320)
             assert len(cap["truth"]["image_points"][role]) == 54
+
+
+def test_a_plates_bore_shows_where_its_rims_project() -> None:
+    """The perforated plate against the top-rim model's geometry (two codes, one truth): on
+    the side of a hole away from the camera, the top face ends at the top rim's image and
+    the bore's wall at the bottom rim's (noise and blur off; to 0.2 px, what reading the
+    pixels' half-level crossings between their centres allows)."""
+    from measurement.holes.stereo import ideal_camera
+    from measurement.holes.top_rim import HoleIn3D, HoleSection, predict_profiles
+    from measurement.synthetic.cells import hole_plate
+
+    cam = dataclasses.replace(hole_plate.rig(0.25)[0], psf_sigma_px=0.0)
+    R, t = hole_plate.station_pose(1)
+    plate = hole_plate.plate_surface(R, t, hole_plate.PlateFlaws.none())
+    image = render_radiance(Scene([plate], background=(0.0,)), cam, supersample=16).image[:, :, 0]
+    hole = 3
+    centre = cam.world_to_cam((np.r_[hole_plate.hole_centres()[hole], 0.0] @ R.T + t)[None])[0]
+    normal = cam.R_world_cam.T @ (R @ np.array([0.0, 0.0, 1.0]))
+    posed = (ideal_camera(cam.intrinsics), np.eye(3), np.zeros(3))
+    p = predict_profiles(
+        posed, cam.intrinsics, HoleIn3D(centre, 5.0, normal), HoleSection(2.0, 0.0), 360
+    )
+    far = np.flatnonzero(p.bottom < -2.5)
+    assert far.size > 10
+    s = np.arange(-8.0, 3.0, 0.05)
+    for k in far[:: max(1, far.size // 8)]:
+        xy = p.starts[k] + s[:, None] * p.directions[k]
+        profile = cv2.remap(
+            image.astype(np.float32),
+            xy[:, 0].astype(np.float32)[None],
+            xy[:, 1].astype(np.float32)[None],
+            cv2.INTER_LINEAR,
+        )[0]
+        top, wall = profile[-1], profile[np.argmin(np.abs(s - p.bottom[k] / 2))]
+        # the top face ends at 0, the wall at the bottom rim (half-level crossings)
+        rim = s[np.flatnonzero(profile > (top + wall) / 2)[0]]
+        opening = s[np.flatnonzero(profile > wall / 2)[0]]
+        assert abs(rim) < 0.2 and abs(opening - p.bottom[k]) < 0.2, (k, rim, opening, p.bottom[k])

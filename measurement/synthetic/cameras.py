@@ -50,10 +50,15 @@ def make_intrinsics(
 
 @dataclass(frozen=True)
 class RigCamera:
+    """A posed camera of a synthetic rig; psf_sigma_px: its lens's point spread function, a
+    Gaussian of that sigma in pixels (diffraction and residual defocus), which the renderer
+    applies to the scene before each pixel integrates it."""
+
     role: str
     intrinsics: CameraIntrinsics
     R_world_cam: np.ndarray
     t_world_cam: np.ndarray
+    psf_sigma_px: float = 0.0
 
     def world_to_cam(self, points_world: np.ndarray) -> np.ndarray:
         """(N, 3) world points -> (N, 3) camera-frame points."""
@@ -82,6 +87,7 @@ def stereo_pair(
     target: np.ndarray,
     distance_mm: float,
     convergence_deg: float = 0.0,
+    psf_sigma_px: float = 0.0,
 ) -> tuple[RigCamera, RigCamera]:
     """Left and right cameras ``baseline_mm`` apart along world X, ``distance_mm`` above
     ``target`` along world +Z, looking down -Z with world +X to the image right (so the left
@@ -94,5 +100,5 @@ def stereo_pair(
         aim_offset = np.tan(np.deg2rad(convergence_deg / 2)) * distance_mm
         aim = target + np.array([sign * (baseline_mm / 2 - aim_offset), 0.0, 0.0])
         R, t = look_at(eye, aim, up)
-        cams.append(RigCamera(role, intrinsics, R, t))
+        cams.append(RigCamera(role, intrinsics, R, t, psf_sigma_px))
     return cams[0], cams[1]

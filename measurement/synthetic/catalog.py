@@ -29,15 +29,15 @@ class SynthOptions:
     jpeg_quality: int | None = None
 
     def sensor(self) -> SensorModel:
-        return SensorModel(
-            blur_sigma_px=self.blur_sigma,
-            noise_sigma_dn=self.noise_sigma,
-            jpeg_quality=self.jpeg_quality,
-        )
+        return SensorModel(noise_sigma_dn=self.noise_sigma, jpeg_quality=self.jpeg_quality)
 
 
 def calibration_rig(
-    n_cameras: int, scale: float = 1.0, baseline_mm: float = 120.0, fisheye: bool = False
+    n_cameras: int,
+    scale: float = 1.0,
+    baseline_mm: float = 120.0,
+    fisheye: bool = False,
+    psf_sigma_px: float = 0.8,
 ) -> list[RigCamera]:
     """1, 2 or 3+ cameras of 1280 x 960 with 8 mm lenses (2.7 mm Kannala-Brandt lenses, about
     110 degrees across, with ``fisheye``); world frame = camera c1 (or left).
@@ -63,14 +63,14 @@ def calibration_rig(
             scale=scale,
         )
     roles = ["left", "right"] if n_cameras == 2 else [f"c{k + 1}" for k in range(n_cameras)]
-    cams = [RigCamera(roles[0], intr, np.eye(3), np.zeros(3))]
+    cams = [RigCamera(roles[0], intr, np.eye(3), np.zeros(3), psf_sigma_px)]
     for k in range(1, n_cameras):
         angle = 2 * np.pi * (k - 1) / max(n_cameras - 1, 1)
         offset = baseline_mm * np.array([np.cos(angle), np.sin(angle), 0.0])
         # turn towards the axis: a rotation about the axis perpendicular to the offset
         axis = np.cross([0.0, 0.0, 1.0], offset / baseline_mm)
         R = Rotation.from_rotvec(-np.deg2rad(6.0) * axis).as_matrix()
-        cams.append(RigCamera(roles[k], intr, R, offset))
+        cams.append(RigCamera(roles[k], intr, R, offset, psf_sigma_px))
     return cams
 
 
@@ -79,13 +79,13 @@ def calibration(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[
     target = TargetSpec(
         opts.target, cols=9 if opts.target == "chessboard" else 7, rows=6, pitch_mm=pitch
     )
-    cams = calibration_rig(opts.cameras, opts.scale)
+    cams = calibration_rig(opts.cameras, opts.scale, psf_sigma_px=opts.blur_sigma)
     for k, view in enumerate(calibration_views(target, cams, opts.views, opts.sensor(), rng)):
         yield f"view{k:02d}", view
 
 
 def gauge_blocks(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[str, Capture]]:
-    cam = gauging.camera(opts.scale)
+    cam = gauging.camera(opts.scale, psf_sigma_px=opts.blur_sigma)
     yield "reference", gauging.reference_plane_capture(cam, opts.sensor(), rng)
     for length in (40.0, 50.0, 60.0, 70.0, 80.0):
         for k in range(opts.poses):
@@ -103,7 +103,7 @@ def gauge_blocks(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple
 
 
 def cylinder(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[str, Capture]]:
-    cam = gauging.camera(opts.scale)
+    cam = gauging.camera(opts.scale, psf_sigma_px=opts.blur_sigma)
     yield "reference", gauging.reference_plane_capture(cam, opts.sensor(), rng)
     for k in range(opts.poses):
         centre = (rng.uniform(-20, 20), rng.uniform(-20, 20))
@@ -116,7 +116,7 @@ def cylinder(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[str
 def hole_plate_stations(
     opts: SynthOptions, rng: np.random.Generator
 ) -> Iterator[tuple[str, Capture]]:
-    cams = hole_plate.rig(opts.scale)
+    cams = hole_plate.rig(opts.scale, psf_sigma_px=opts.blur_sigma)
     flaws = hole_plate.PlateFlaws.random(rng)
     yield "circle_grid", hole_plate.circle_grid_capture(cams, opts.sensor(), rng)
     for k in range(3):
@@ -129,7 +129,7 @@ def hole_plate_stations(
 
 
 def flange_poses(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[str, Capture]]:
-    cams = flange.rig(scale=opts.scale)
+    cams = flange.rig(scale=opts.scale, psf_sigma_px=opts.blur_sigma)
     for k in range(opts.poses):
         distance = rng.uniform(500, 3000)
         tilt = rng.uniform(-30, 30, 2)
@@ -140,7 +140,7 @@ def flange_poses(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple
 
 
 def sphere_artefact(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[str, Capture]]:
-    cams = spheres.rig(opts.scale)
+    cams = spheres.rig(opts.scale, psf_sigma_px=opts.blur_sigma)
     art = spheres.coded_artefact(rng)
     centre = np.array([spheres.BASELINES[0] / 2, -150.0, 3000.0])
     for k, (R, t) in enumerate(spheres.trajectory(opts.poses, rng, centre)):
@@ -148,7 +148,12 @@ def sphere_artefact(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tu
 
 
 def fisheye_room(opts: SynthOptions, rng: np.random.Generator) -> Iterator[tuple[str, Capture]]:
-    yield "room", room.room_capture(room.rig(scale=0.32 * opts.scale), opts.sensor(), rng)
+    yield (
+        "room",
+        room.room_capture(
+            room.rig(scale=0.32 * opts.scale, psf_sigma_px=opts.blur_sigma), opts.sensor(), rng
+        ),
+    )
 
 
 SCENES: dict[str, Callable[[SynthOptions, np.random.Generator], Iterator[tuple[str, Capture]]]]

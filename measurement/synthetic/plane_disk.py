@@ -43,11 +43,12 @@ def render_plane_disk(scene: PlaneDiskScene, rng: np.random.Generator) -> np.nda
     )
     # the plane frame is the world frame here
     R_world_cam = scene.plane.R_cam_plane.T
-    cam = RigCamera("c1", scene.camera, R_world_cam, -R_world_cam @ scene.plane.t_cam_plane)
+    cam = RigCamera(
+        "c1", scene.camera, R_world_cam, -R_world_cam @ scene.plane.t_cam_plane, scene.blur_sigma_px
+    )
     sensor = SensorModel(
         bit_depth=scene.bit_depth,
         white_level=white,
-        blur_sigma_px=scene.blur_sigma_px,
         noise_sigma_dn=scene.noise_sigma,
     )
     frames, _ = shoot(Scene([Plane(disk)]), [cam], sensor, rng, supersample=scene.supersample)

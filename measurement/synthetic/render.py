@@ -5,6 +5,14 @@ runs through it) are integrated by ``supersample`` x ``supersample`` samples spr
 over the pixel's area [x - 0.5, x + 0.5] x [y - 0.5, y + 0.5] (see :func:`area_samples`).
 Pixel (x, y) has its centre at (x, y): the convention of the whole library.
 
+The lens's point spread function (a Gaussian, ``RigCamera.psf_sigma_px``) acts on the scene
+before the pixels integrate it. Near edges that order matters: blurring the integrated
+pixels instead (a Gaussian sampled once per pixel on a ramp) locks an edge's image to the
+phase of the pixel grid by about 0.015 px. So around every edge the scene is rendered on a
+grid several times finer than the pixels (each fine pixel area-integrated where an edge
+crosses it), blurred there, where the PSF is well resolved, and averaged down to pixels;
+smooth areas are blurred at pixel resolution, which is exact for them.
+
 Viewing rays come from the exact inverse of the lens model, evaluated on a coarse grid and
 interpolated with bicubic splines to pixel centres, then linearly (the local Jacobian)
 within a pixel for the area samples (together below 1e-4 px for smooth distortion, tested):
@@ -15,6 +23,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+import cv2
 import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
@@ -22,6 +31,9 @@ from measurement.camera import CameraIntrinsics, undistort_points
 from measurement.synthetic.cameras import RigCamera
 
 GRID_STEP = 16
+PSF_REACH_SIGMAS = 4.0  # a Gaussian's weight beyond 4 sigma is below 1e-4 of its peak
+PSF_BLOCK_PX = 128  # the fine grid is rendered block by block about the edges
+PSF_FINE_PX_PER_SIGMA = 2.4  # fine cells per PSF sigma, at least: 4e-4 px of phase lock
 # Radiance step between neighbouring pixel centres that marks an edge; smooth shading changes
 # far less per pixel and is sampled at pixel centres.
 EDGE_STEP = 0.01
@@ -95,14 +107,27 @@ def _edge_pixels(value: np.ndarray, hit: np.ndarray) -> np.ndarray:
 
     An edge (with a curvature radius well above a pixel) that crosses a pixel's area leaves
     at least one of the 8 neighbouring centres on its other side, so these are all the pixels
-    that need area sampling.
+    that need area sampling. A step is a difference between neighbours that the differences
+    beside it do not explain: smooth shading (highlights, texture) steps by its gradient
+    between any two neighbours and is sampled at pixel centres.
     """
-    diff = np.zeros(hit.shape, dtype=bool)
-    v = value.reshape(*hit.shape, -1)
+    h, w = hit.shape
+    v = np.pad(value.reshape(h, w, -1), ((2, 2), (2, 2), (0, 0)), mode="edge")
+    diff = np.zeros((h, w), dtype=bool)
+
+    def at(dy: int, dx: int) -> np.ndarray:
+        """v shifted by (dy, dx) pixels over the frame (h, w, C)."""
+        return v[2 + dy : 2 + dy + h, 2 + dx : 2 + dx + w]
+
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = (slice(0, hit.shape[0] - dy), slice(max(dx, 0), hit.shape[1] + min(dx, 0)))
-        b = (slice(dy, None), slice(max(-dx, 0), hit.shape[1] + min(-dx, 0)))
-        change = (np.abs(v[a] - v[b]).max(axis=-1) > EDGE_STEP) | (hit[a] != hit[b])
+        step = at(dy, dx) - at(0, 0)  # from each pixel to its neighbour along (dy, dx)
+        around = 0.5 * ((at(0, 0) - at(-dy, -dx)) + (at(2 * dy, 2 * dx) - at(dy, dx)))
+        excess = np.abs(step - around).max(axis=-1)
+        # the step itself, not a neighbour of it (whose "around" holds half of the step)
+        jump = (excess > EDGE_STEP) & (np.abs(step).max(axis=-1) >= np.abs(around).max(axis=-1))
+        a = (slice(0, h - dy), slice(max(dx, 0), w + min(dx, 0)))
+        b = (slice(dy, None), slice(max(-dx, 0), w + min(-dx, 0)))
+        change = jump[a] | (hit[a] != hit[b])
         diff[a] |= change
         diff[b] |= change
     return diff
@@ -117,47 +142,180 @@ class Radiance:
     depth: np.ndarray
 
 
+def _area_integrate(
+    scene: Scene,
+    camera: RigCamera,
+    grid: np.ndarray,
+    value: np.ndarray,
+    pixels: np.ndarray,
+    n: int,
+) -> None:
+    """Replace ``value`` (M, C) at ``pixels`` (flat indices into the inner part of ``grid``)
+    by the mean of n x n area samples; grid: (h + 2, w + 2, 2) normalised coordinates of the
+    pixel centres with a one-pixel frame, for the local Jacobian."""
+    if n <= 1 or not pixels.size:
+        return
+    w = grid.shape[1] - 2
+    r, c = pixels // w + 1, pixels % w + 1
+    jx = (grid[r, c + 1] - grid[r, c - 1]) / 2  # (M, 2) per pixel step in x
+    jy = (grid[r + 1, c] - grid[r - 1, c]) / 2
+    offsets = area_samples(n)
+    xy = (
+        grid[r, c][:, None, :]
+        + offsets[None, :, 0, None] * jx[:, None, :]
+        + offsets[None, :, 1, None] * jy[:, None, :]
+    )
+    d = _directions(xy.reshape(-1, 2)) @ camera.R_world_cam.T
+    _, v = scene.trace(camera.t_world_cam, d)
+    value[pixels] = v.reshape(pixels.size, n * n, -1).mean(axis=1)
+
+
+def _render_grid(
+    scene: Scene,
+    camera: RigCamera,
+    rays: RayGrid,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    supersample: int,
+    adaptive: bool,
+    known: np.ndarray | None = None,
+    traced: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Radiance (len(ys), len(xs), C) integrated over the cells of a regular grid of
+    positions (pixel units, equally spaced), the depth at their centres (NaN where not
+    traced), and which cells an edge crosses (area-integrated by supersample x supersample
+    samples; all cells if not adaptive).
+
+    known, traced: the grid's values where it is not traced (len(ys), len(xs), C), and which
+    cells are (len(ys), len(xs)); by default every cell is traced.
+    """
+    step = xs[1] - xs[0] if len(xs) > 1 else 1.0
+    xs_pad = np.r_[xs[0] - step, xs, xs[-1] + step]
+    ys_pad = np.r_[ys[0] - step, ys, ys[-1] + step]
+    grid = rays.normalised_grid(xs_pad, ys_pad)
+    shape = (len(ys), len(xs))
+    cells = np.arange(shape[0] * shape[1]) if traced is None else np.flatnonzero(traced)
+    d_cam = _directions(grid[1:-1, 1:-1].reshape(-1, 2)[cells])
+    t, v = scene.trace(camera.t_world_cam, d_cam @ camera.R_world_cam.T)
+    if known is None:
+        value = v
+    else:
+        value = known.reshape(-1, known.shape[-1]).copy()
+        value[cells] = v
+    hit = np.ones(value.shape[0], dtype=bool)
+    hit[cells] = np.isfinite(t)
+    if adaptive:
+        edges = _edge_pixels(value, hit.reshape(shape))
+        if traced is not None:
+            edges &= traced
+    else:
+        edges = np.ones(shape, dtype=bool)
+    _area_integrate(scene, camera, grid, value, np.flatnonzero(edges), supersample)
+    depth = np.full(value.shape[0], np.nan)
+    depth[cells] = t * d_cam[:, 2]
+    return value.reshape(*shape, -1), depth.reshape(shape), edges
+
+
 def render_radiance(
     scene: Scene, camera: RigCamera, supersample: int = 8, adaptive: bool = True
 ) -> Radiance:
-    """Integrate the scene's radiance over each pixel of ``camera``.
+    """Integrate the scene's radiance, seen through the camera's PSF, over each pixel.
 
     adaptive: supersample only pixels an edge passes through (exact for piecewise-constant
     scenes); otherwise supersample every pixel (textured scenes).
     """
     intr = camera.intrinsics
     rays = RayGrid(intr)
-    origin = camera.t_world_cam
+    blurred = camera.psf_sigma_px > 0
     out = np.empty((intr.height, intr.width, scene.channels))
     depth = np.empty((intr.height, intr.width))
-    n = supersample
-    offsets = area_samples(n)
-    xs_pad = np.arange(-1, intr.width + 1, dtype=np.float64)
+    edges = np.empty((intr.height, intr.width), dtype=bool)
+    xs = np.arange(intr.width, dtype=np.float64)
     for y0 in range(0, intr.height, ROWS_PER_TILE):
         ys = np.arange(y0, min(y0 + ROWS_PER_TILE, intr.height), dtype=np.float64)
-        # normalised coordinates at pixel centres, with a one-pixel frame for interpolation
-        grid = rays.normalised_grid(xs_pad, np.arange(ys[0] - 1, ys[-1] + 2))
-        d_cam = _directions(grid[1:-1, 1:-1]).reshape(-1, 3)
-        d_world = d_cam @ camera.R_world_cam.T
-        t, value = scene.trace(origin, d_world)
-        depth[y0 : y0 + len(ys)] = (t * d_cam[:, 2]).reshape(len(ys), -1)
-        hit_shape = (len(ys), intr.width)
-        if adaptive:
-            hit = np.where(np.isfinite(t), 1, 0).reshape(hit_shape)
-            refine = np.flatnonzero(_edge_pixels(value, hit))
-        else:
-            refine = np.arange(t.size)
-        if n > 1 and refine.size:
-            r, c = refine // intr.width + 1, refine % intr.width + 1
-            jx = (grid[r, c + 1] - grid[r, c - 1]) / 2  # (M, 2) per pixel step in x
-            jy = (grid[r + 1, c] - grid[r - 1, c]) / 2
-            xy = (
-                grid[r, c][:, None, :]
-                + offsets[None, :, 0, None] * jx[:, None, :]
-                + offsets[None, :, 1, None] * jy[:, None, :]
-            )
-            d = _directions(xy.reshape(-1, 2)) @ camera.R_world_cam.T
-            _, v = scene.trace(origin, d)
-            value[refine] = v.reshape(refine.size, n * n, -1).mean(axis=1)
-        out[y0 : y0 + len(ys)] = value.reshape(len(ys), intr.width, -1)
+        # with a PSF the pixels about edges are rendered again on the fine grid: centre
+        # samples (and where an edge is) are all this pass needs there
+        rows = slice(y0, y0 + len(ys))
+        out[rows], depth[rows], edges[rows] = _render_grid(
+            scene, camera, rays, xs, ys, 1 if blurred else supersample, adaptive
+        )
+    if blurred:
+        out = _through_psf(scene, camera, rays, out, edges, supersample, adaptive)
     return Radiance(out, depth)
+
+
+def _gaussian(image: np.ndarray, sigma: float) -> np.ndarray:
+    """Each channel of ``image`` (H, W, C) blurred by a Gaussian of ``sigma`` px."""
+    out = np.empty_like(image)
+    for c in range(image.shape[2]):
+        out[:, :, c] = cv2.GaussianBlur(
+            image[:, :, c], (0, 0), sigma, borderType=cv2.BORDER_REPLICATE
+        )
+    return out
+
+
+def _through_psf(
+    scene: Scene,
+    camera: RigCamera,
+    rays: RayGrid,
+    centres: np.ndarray,
+    edges: np.ndarray,
+    supersample: int,
+    adaptive: bool,
+) -> np.ndarray:
+    """The pixels' integral of the scene blurred by the camera's PSF, from the pixel-centre
+    samples ``centres`` (H, W, C) and the pixels an edge crosses ``edges`` (H, W).
+
+    Pixels farther than the PSF's reach from any edge see a smooth scene: the centre samples
+    blurred at pixel resolution. The others come from a fine grid (``s`` x ``s`` cells per
+    pixel) blurred at its resolution and averaged over each pixel's cells. Its cells are
+    traced in and next to edge pixels (area-integrated where an edge crosses them); elsewhere
+    the scene is smooth and they interpolate the centre samples.
+    """
+    sigma = camera.psf_sigma_px
+    reach = int(np.ceil(PSF_REACH_SIGMAS * sigma)) + 1
+    s = max(2, int(np.ceil(PSF_FINE_PX_PER_SIGMA / sigma - 1e-9)))
+    out = _gaussian(centres, sigma)
+    near = cv2.dilate(
+        edges.astype(np.uint8),
+        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1)),
+    ).astype(bool)
+    traced = edges
+    if adaptive:
+        traced = cv2.dilate(edges.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    # beyond the frame the scene goes on as at its border
+    centres_pad = np.pad(centres, ((reach, reach), (reach, reach), (0, 0)), mode="edge")
+    traced_pad = np.pad(traced, reach)
+    # fine cells that an edge crosses get enough area samples for a pixel's resolution of a
+    # straight edge without a PSF (supersample^2 distinct positions across it); without
+    # adaptivity every cell is sampled, as many times per pixel as without a PSF
+    n_fine = int(np.ceil(supersample / (np.sqrt(s) if adaptive else s)))
+    h, w = edges.shape
+    B = PSF_BLOCK_PX
+    for by in range(0, h, B):
+        for bx in range(0, w, B):
+            block = near[by : by + B, bx : bx + B]
+            if not block.any():
+                continue
+            bh, bw = block.shape
+            # the block and a frame of `reach` pixels, as pixels and as fine cells
+            coarse = centres_pad[by : by + bh + 2 * reach, bx : bx + bw + 2 * reach]
+            trace_px = traced_pad[by : by + bh + 2 * reach, bx : bx + bw + 2 * reach]
+            known = np.stack(
+                [
+                    cv2.resize(coarse[:, :, c], None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
+                    for c in range(coarse.shape[2])
+                ],
+                axis=-1,
+            )
+            xs = bx - reach - 0.5 + (np.arange((bw + 2 * reach) * s) + 0.5) / s
+            ys = by - reach - 0.5 + (np.arange((bh + 2 * reach) * s) + 0.5) / s
+            trace_fine = np.repeat(np.repeat(trace_px, s, axis=0), s, axis=1)
+            fine, _, _ = _render_grid(
+                scene, camera, rays, xs, ys, n_fine, adaptive, known, trace_fine
+            )
+            fine = _gaussian(fine, sigma * s)
+            px = fine.reshape(bh + 2 * reach, s, bw + 2 * reach, s, -1).mean(axis=(1, 3))
+            inner = px[reach : reach + bh, reach : reach + bw]
+            out[by : by + bh, bx : bx + bw][block] = inner[block]
+    return out

@@ -1,4 +1,8 @@
-"""From radiance to a recorded frame: PSF blur, vignetting, noise, quantisation, JPEG.
+"""From radiance to a recorded frame: vignetting, noise, quantisation, JPEG.
+
+The lens's blur is not here: it acts on the scene before the pixels integrate it, so the
+renderer applies it (``RigCamera.psf_sigma_px``); blurring the integrated pixels instead
+would lock edges to the pixel grid's phase.
 
 Radiance 0..1 maps linearly onto the grey range [black_level, white_level] in digital
 numbers (DN). Two noise models: Gaussian (a fixed sigma in DN, the usual test setting) or a
@@ -16,7 +20,6 @@ class SensorModel:
     bit_depth: int = 8
     black_level: float = 0.0
     white_level: float = 255.0
-    blur_sigma_px: float = 0.0
     vignetting: float = 0.0
     noise_sigma_dn: float = 0.0
     gain_e_per_dn: float | None = None
@@ -53,8 +56,6 @@ def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) 
     img = np.asarray(radiance, dtype=np.float64)
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
-    if sensor.blur_sigma_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), sensor.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
     if sensor.vignetting > 0:
         gain = vignetting_gain(img.shape[1], img.shape[0], sensor.vignetting)
         img = img * (gain if img.ndim == 2 else gain[:, :, None])

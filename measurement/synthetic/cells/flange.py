@@ -22,7 +22,9 @@ RING = (105.0, 125.0)  # the coloured interface ring, inner and outer radius, mm
 RING_RGB = (0.85, 0.25, 0.1)
 
 
-def rig(baseline_mm: float = 120.0, scale: float = 1.0) -> tuple[RigCamera, RigCamera]:
+def rig(
+    baseline_mm: float = 120.0, scale: float = 1.0, psf_sigma_px: float = 0.8
+) -> tuple[RigCamera, RigCamera]:
     intr = make_intrinsics(
         SENSOR,
         6.0,
@@ -30,8 +32,8 @@ def rig(baseline_mm: float = 120.0, scale: float = 1.0) -> tuple[RigCamera, RigC
         principal_offset_px=(4.0, -3.0),
         scale=scale,
     )
-    left = RigCamera("left", intr, np.eye(3), np.zeros(3))
-    right = RigCamera("right", intr, np.eye(3), np.array([baseline_mm, 0.0, 0.0]))
+    left = RigCamera("left", intr, np.eye(3), np.zeros(3), psf_sigma_px)
+    right = RigCamera("right", intr, np.eye(3), np.array([baseline_mm, 0.0, 0.0]), psf_sigma_px)
     return left, right
 
 

@@ -20,7 +20,8 @@ from measurement.synthetic.targets import target_surface
 
 # 2.4 um pixels behind a 16 mm lens stopped down: diffraction and residual defocus give a
 # Gaussian blur of about 1.3 px; 8-bit frames with 2 DN of noise.
-SENSOR = SensorModel(blur_sigma_px=1.3, noise_sigma_dn=2.0)
+LENS_PSF_PX = 1.3
+SENSOR = SensorModel(noise_sigma_dn=2.0)
 BACKLIGHT = 0.92
 PART = 0.04
 GAUGE_BLOCK_SECTION = (35.0, 9.0)  # width, thickness of a rectangular gauge block, mm
@@ -28,7 +29,9 @@ GAUGE_BLOCK_SECTION = (35.0, 9.0)  # width, thickness of a rectangular gauge blo
 CALIBRATION_TARGET = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=15.0, thickness_mm=2.0)
 
 
-def camera(scale: float = 1.0, distance_mm: float = 800.0) -> RigCamera:
+def camera(
+    scale: float = 1.0, distance_mm: float = 800.0, psf_sigma_px: float = LENS_PSF_PX
+) -> RigCamera:
     """The paper's camera, looking straight down at the backlight centre, slightly tilted."""
     intr = make_intrinsics(
         IMX178,
@@ -38,7 +41,7 @@ def camera(scale: float = 1.0, distance_mm: float = 800.0) -> RigCamera:
         scale=scale,
     )
     R, t = look_at(np.array([4.0, -3.0, distance_mm]), np.zeros(3), np.array([0.0, 1.0, 0.0]))
-    return RigCamera("c1", intr, R, t)
+    return RigCamera("c1", intr, R, t, psf_sigma_px)
 
 
 def _rot_z(angle: float) -> np.ndarray:

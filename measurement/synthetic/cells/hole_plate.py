@@ -1,31 +1,58 @@
 """Paper 000: a reflective 400 x 135 mm plate with 12 holes under a 12 MP 6 mm stereo pair at
 215 mm, measured from several stations (the plate moves; neighbouring stations share holes).
 
+The plate has thickness: each hole shows its bore on the side away from each camera, a
+chamfer at its top rim and burrs at its bottom rim, under a ring of lights (see
+measurement.synthetic.plate); ``PlateBuild(thickness_mm=0, chamfer_mm=0)`` is a plate whose
+holes are flat openings.
+
 Part frame: plate corner at the origin, X along its length, Z up out of the top face. World
-frame: Z = 0 is the table, the rig looks down from Z = 215 mm. A station is the part's pose
-on the table (a shift along X plus a small turn).
+frame: Z = 0 is the plate's top face on its fixture (seen through the holes: a dark floor),
+the rig looks down from Z = 215 mm. A station is the part's pose on the fixture (a shift
+along X plus a small turn).
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from measurement.calibration.mono import DistortionModel
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, CameraPose
 from measurement.synthetic.cameras import IMX226, RigCamera, make_intrinsics, stereo_pair
 from measurement.synthetic.capture import Capture, camera_truth, image_points, shoot
-from measurement.synthetic.patterns import Dots, blobs
+from measurement.synthetic.plate import Bump, PerforatedPlate
 from measurement.synthetic.render import Radiance, Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel
-from measurement.synthetic.surfaces import Plane
+from measurement.synthetic.shading import Lighting, Metal, PointLight
 from measurement.synthetic.targets import calibration_views, target_surface
 
 PLATE_SIZE = (400.0, 135.0)
-HOLE_DIAMETER = 10.0
-PLATE_LEVEL = 0.55
-HOLE_LEVEL = 0.06
+HOLE_DIAMETER = 10.0  # of the top rim, where the hole meets the top face
 CIRCLE_GRID = TargetSpec("circles", cols=11, rows=8, pitch_mm=10.0, dot_radius_mm=2.5)
+# A ring of lights around the rig, above it, and the hall's light as a sky: the plate's top
+# face shows broad specular highlights, each hole's bore is lit unevenly around it.
+LIGHTING = Lighting(
+    tuple(
+        PointLight((160.0 * np.cos(a), 160.0 * np.sin(a), 330.0), 4.0)
+        for a in np.deg2rad(np.arange(22.5, 360.0, 45.0))
+    ),
+    sky=0.15,
+)
+TOP_FACE = Metal(diffuse=0.3, f0=0.55, roughness=0.35)  # rolled aluminium, fine-ground
+BORE = Metal(diffuse=0.35, f0=0.5, roughness=0.55)  # drilled or punched: rougher
+
+
+@dataclass(frozen=True)
+class PlateBuild:
+    """How the plate is made: its thickness and the 45 degree chamfer at each top rim (the
+    bore is narrower than the top rim by twice the chamfer). thickness_mm 0 is a sheet whose
+    holes show no bore."""
+
+    thickness_mm: float = 2.0
+    chamfer_mm: float = 0.0
 
 
 def hole_centres() -> np.ndarray:
@@ -37,7 +64,10 @@ def hole_centres() -> np.ndarray:
 
 
 def rig(
-    scale: float = 1.0, baseline_mm: float = 100.0, convergence_deg: float = 20.0
+    scale: float = 1.0,
+    baseline_mm: float = 100.0,
+    convergence_deg: float = 20.0,
+    psf_sigma_px: float = 0.8,
 ) -> tuple[RigCamera, RigCamera]:
     intr = make_intrinsics(
         IMX226,
@@ -46,54 +76,84 @@ def rig(
         principal_offset_px=(9.0, -6.0),
         scale=scale,
     )
-    return stereo_pair(intr, baseline_mm, np.zeros(3), 215.0, convergence_deg)
+    return stereo_pair(intr, baseline_mm, np.zeros(3), 215.0, convergence_deg, psf_sigma_px)
 
 
 @dataclass(frozen=True)
 class PlateFlaws:
-    """Burrs at hole rims, dark defects beside them and specular highlights on the plate."""
+    """Nicks in the top rims, exit burrs hanging into the holes at the bottom rims, and dark
+    stains on the top face beside the holes. Bumps are (hole, angle rad, angular width rad,
+    height mm); stains are centres (K, 2) mm in the part frame."""
 
-    burrs: tuple[tuple[int, float, float, float], ...]
-    defect_centres: np.ndarray
-    highlight_centres: np.ndarray
+    nicks: tuple[Bump, ...]
+    burrs: tuple[Bump, ...]
+    stains: np.ndarray
 
     @classmethod
     def random(
-        cls, rng: np.random.Generator, n_burrs: int = 8, n_defects: int = 6, n_highlights: int = 4
+        cls, rng: np.random.Generator, n_nicks: int = 8, n_burrs: int = 12, n_stains: int = 6
     ) -> "PlateFlaws":
-        burrs = tuple(
-            (
-                int(rng.integers(12)),
-                float(rng.uniform(0, 2 * np.pi)),
-                float(rng.uniform(0.15, 0.5)),
-                float(rng.uniform(0.1, 0.3)),
+        def bumps(n: int, height: tuple[float, float]) -> tuple[Bump, ...]:
+            return tuple(
+                (
+                    int(rng.integers(12)),
+                    float(rng.uniform(0, 2 * np.pi)),
+                    float(rng.uniform(0.15, 0.5)),
+                    float(rng.uniform(*height)),
+                )
+                for _ in range(n)
             )
-            for _ in range(n_burrs)
-        )
-        holes = hole_centres()[rng.integers(12, size=n_defects)]
-        angle = rng.uniform(0, 2 * np.pi, n_defects)
-        ring = HOLE_DIAMETER / 2 + rng.uniform(1.0, 3.0, n_defects)
-        defects = holes + ring[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
-        highlights = rng.uniform(
-            [20, 20], [PLATE_SIZE[0] - 20, PLATE_SIZE[1] - 20], (n_highlights, 2)
-        )
-        return cls(burrs, defects, highlights)
+
+        nicks, burrs = bumps(n_nicks, (0.1, 0.3)), bumps(n_burrs, (0.1, 0.4))
+        holes = hole_centres()[rng.integers(12, size=n_stains)]
+        angle = rng.uniform(0, 2 * np.pi, n_stains)
+        ring = HOLE_DIAMETER / 2 + rng.uniform(1.0, 3.0, n_stains)
+        stains = holes + ring[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
+        return cls(nicks, burrs, stains)
+
+    @classmethod
+    def none(cls) -> "PlateFlaws":
+        return cls((), (), np.zeros((0, 2)))
 
 
-def plate_surface(R_world_part: np.ndarray, t_world_part: np.ndarray, flaws: PlateFlaws) -> Plane:
+def _top_albedo(flaws: PlateFlaws) -> Callable[[np.ndarray], np.ndarray]:
+    """The top face's albedo factor: stains (dark, 0.4 mm) on a faint rolling texture."""
+    waves = np.array([[0.9, 0.4, 5.0], [-0.3, 0.95, 7.0], [0.6, -0.8, 11.0]])  # dir, period mm
+
+    def f(xy: np.ndarray) -> np.ndarray:
+        k = waves[:, :2] * (2 * np.pi / waves[:, 2:3])
+        v = 1.0 + 0.02 * np.sin(xy @ k.T).sum(axis=1)
+        for c in flaws.stains:
+            near = np.flatnonzero(np.abs(xy - c).max(axis=1) < 2.0)
+            v[near] -= 0.35 * np.exp(-((xy[near] - c) ** 2).sum(axis=1) / (2 * 0.4**2))
+        return v[:, None]
+
+    return f
+
+
+def plate_surface(
+    R_world_part: np.ndarray,
+    t_world_part: np.ndarray,
+    flaws: PlateFlaws,
+    build: PlateBuild = PlateBuild(),
+) -> PerforatedPlate:
     centres = hole_centres()
-    holes = Dots(
-        centres, np.full(len(centres), HOLE_DIAMETER / 2), HOLE_LEVEL, PLATE_LEVEL, flaws.burrs
+    bore = np.full(len(centres), HOLE_DIAMETER / 2 - build.chamfer_mm)
+    return PerforatedPlate(
+        centres,
+        bore,
+        build.thickness_mm,
+        (0, PLATE_SIZE[0], 0, PLATE_SIZE[1]),
+        LIGHTING,
+        TOP_FACE,
+        BORE,
+        chamfer_mm=build.chamfer_mm,
+        nicks=flaws.nicks,
+        burrs=flaws.burrs,
+        albedo=_top_albedo(flaws),
+        R_world_obj=R_world_part,
+        t_world_obj=t_world_part,
     )
-    spots = np.vstack([flaws.defect_centres, flaws.highlight_centres])
-    sigmas = np.r_[
-        np.full(len(flaws.defect_centres), 0.4), np.full(len(flaws.highlight_centres), 12.0)
-    ]
-    amps = np.r_[
-        np.full(len(flaws.defect_centres), -0.35), np.full(len(flaws.highlight_centres), 0.4)
-    ]
-    pattern = blobs(spots, sigmas, amps, holes) if len(spots) else holes
-    return Plane(pattern, R_world_part, t_world_part, extent=(0, PLATE_SIZE[0], 0, PLATE_SIZE[1]))
 
 
 def station_pose(
@@ -125,10 +185,11 @@ def station_capture(
     rng: np.random.Generator,
     flaws: PlateFlaws,
     turn_deg: float = 0.0,
+    build: PlateBuild = PlateBuild(),
 ) -> Capture:
     R, t = station_pose(index, turn_deg=turn_deg)
     frames, _ = shoot(
-        Scene([plate_surface(R, t, flaws)], background=(0.02,)), list(cams), sensor, rng
+        Scene([plate_surface(R, t, flaws, build)], background=(0.02,)), list(cams), sensor, rng
     )
     centres = np.column_stack([hole_centres(), np.zeros(12)])
     world = centres @ R.T + t
@@ -145,10 +206,13 @@ def station_capture(
             "R_world_part": R.tolist(),
             "t_world_part": t.tolist(),
             "hole_diameter_mm": HOLE_DIAMETER,
+            "thickness_mm": build.thickness_mm,
+            "chamfer_mm": build.chamfer_mm,
             "holes_part_mm": centres.tolist(),
             "holes_world_mm": world.tolist(),
             "holes_px": {c.role: image_points(c, world) for c in cams},
             "holes_seen_by_both": np.flatnonzero(seen).tolist(),
+            "nicks": [list(b) for b in flaws.nicks],
             "burrs": [list(b) for b in flaws.burrs],
         },
     )
@@ -200,9 +264,11 @@ def station_prior(cam: RigCamera, index: int, turn_deg: float = 0.0) -> dict[str
     return {"station": index, "origin_mm": (float(d @ x), float(d @ y)), "turn_deg": float(turn)}
 
 
-def recipe_params(cam: RigCamera, stations: int = 3) -> dict[str, object]:
-    """hole_array parameters for the plate: its 12 holes (ids 01-12, row by row) and the
-    stations' priors."""
+def recipe_params(
+    cam: RigCamera, stations: int = 3, build: PlateBuild = PlateBuild()
+) -> dict[str, object]:
+    """hole_array parameters for the plate: its 12 holes (ids 01-12, row by row), its
+    section as the drawing gives it, and the stations' priors."""
     holes = [
         {"id": f"{k + 1:02d}", "x": float(x), "y": float(y), "diameter": HOLE_DIAMETER}
         for k, (x, y) in enumerate(hole_centres())
@@ -211,6 +277,8 @@ def recipe_params(cam: RigCamera, stations: int = 3) -> dict[str, object]:
         "holes": holes,
         "stations": [station_prior(cam, k) for k in range(stations)],
         "distance_mm": (150.0, 400.0),
+        "thickness_mm": build.thickness_mm,
+        "chamfer_mm": build.chamfer_mm,
     }
 
 
@@ -220,11 +288,12 @@ def station_radiances(
     flaws: PlateFlaws,
     turn_deg: float = 0.0,
     supersample: int = 8,
+    build: PlateBuild = PlateBuild(),
 ) -> dict[str, Radiance]:
     """The rendered radiance of station ``index`` per camera role: expose it again and again
     (capture.exposure) for repeated captures of the still part."""
     R, t = station_pose(index, turn_deg=turn_deg)
-    scene = Scene([plate_surface(R, t, flaws)], background=(0.02,))
+    scene = Scene([plate_surface(R, t, flaws, build)], background=(0.02,))
     return {c.role: render_radiance(scene, c, supersample) for c in cams}
 
 
@@ -256,14 +325,20 @@ def calibrate_rig(
     """The rig's calibration as a user computes it: rendered views of the paper's chessboard
     through a stereo calibration session (never the truth), with the right camera's pose."""
     captures = calibration_views(CALIBRATION_BOARD, list(cams), views, sensor, rng)
+    return calibrate_from_views(cams, [v.frames for v in captures], "pinhole_k3")
+
+
+def calibrate_from_views(
+    cams: tuple[RigCamera, RigCamera], frames: list[dict[str, np.ndarray]], model: DistortionModel
+) -> Calibration:
+    """A stereo calibration session over views of CALIBRATION_BOARD (frames by role per
+    view), as the rig's Calibration with the second camera's pose and its covariance."""
     shots = {
-        c.role: [
-            Shot(f"v{k:02d}", f"{c.role}{k:02d}", v.frames[c.role]) for k, v in enumerate(captures)
-        ]
+        c.role: [Shot(f"v{k:02d}", f"{c.role}{k:02d}", v[c.role]) for k, v in enumerate(frames)]
         for c in cams
     }
     sizes = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
-    result = run_session(shots, CALIBRATION_BOARD, "pinhole_k3", "stereo", sizes, lambda f, s: None)
+    result = run_session(shots, CALIBRATION_BOARD, model, "stereo", sizes, lambda f, s: None)
     pair = result.stereo[(cams[0].role, cams[1].role)]
     return Calibration(
         {r: c.calibration.intrinsics for r, c in result.cameras.items()},

@@ -24,14 +24,17 @@ FISHEYE_K = (0.03, -0.01, 0.004, -0.001)
 
 
 def rig(
-    scale: float = 0.32, baseline_mm: float = 200.0, height_mm: float = 300.0
+    scale: float = 0.32,
+    baseline_mm: float = 200.0,
+    height_mm: float = 300.0,
+    psf_sigma_px: float = 0.8,
 ) -> tuple[RigCamera, RigCamera]:
     intr = make_intrinsics(GOPRO_HERO4, 2.72, dist_coeffs=FISHEYE_K, model="fisheye", scale=scale)
     cams = []
     for role, sign in (("left", -1.0), ("right", 1.0)):
         eye = np.array([sign * baseline_mm / 2, -1800.0, height_mm])
         R, t = look_at(eye, eye + np.array([0.0, 1000.0, 0.0]), np.array([0.0, 0.0, 1.0]))
-        cams.append(RigCamera(role, intr, R, t))
+        cams.append(RigCamera(role, intr, R, t, psf_sigma_px))
     return cams[0], cams[1]
 
 

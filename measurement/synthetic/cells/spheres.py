@@ -61,7 +61,9 @@ def coded_artefact(rng: np.random.Generator, n: int = 11) -> Artefact:
     raise RuntimeError("could not draw a uniquely coded artefact")
 
 
-def rig(scale: float = 1.0, target_distance_mm: float = 3000.0) -> list[RigCamera]:
+def rig(
+    scale: float = 1.0, target_distance_mm: float = 3000.0, psf_sigma_px: float = 0.8
+) -> list[RigCamera]:
     """Three cameras with the paper's baselines, in a plane, all aimed at one point."""
     a, b, c = BASELINES
     x3 = (a * a + b * b - c * c) / (2 * a)
@@ -77,7 +79,7 @@ def rig(scale: float = 1.0, target_distance_mm: float = 3000.0) -> list[RigCamer
     cams = []
     for k, pos in enumerate(positions):
         R, t = look_at(pos, aim, np.array([0.0, -1.0, 0.0]))
-        cams.append(RigCamera(f"c{k + 1}", intr, R, t))
+        cams.append(RigCamera(f"c{k + 1}", intr, R, t, psf_sigma_px))
     return cams
 
 
