@@ -3,6 +3,8 @@
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from measurement.errors import InvalidInput
 
 Decision = Literal["conforms", "does_not_conform", "not_proven"]
@@ -10,11 +12,17 @@ Decision = Literal["conforms", "does_not_conform", "not_proven"]
 
 @dataclass(frozen=True)
 class Tolerance:
-    """Nominal value with lower and upper deviation limits (lower <= 0 <= upper), same unit."""
+    """Nominal value with lower and upper deviation limits (lower <= 0 <= upper), same unit.
+
+    natural_lower: the characteristic cannot go below nominal + lower (a form or position
+    error, zero at best): that bound is no specification limit, and decisions look at the
+    upper limit alone (a one-sided specification, ISO 14253-1).
+    """
 
     nominal: float
     lower: float
     upper: float
+    natural_lower: bool = False
 
     def __post_init__(self) -> None:
         if not self.lower <= self.upper:
@@ -36,9 +44,10 @@ def judge(measured: float, uncertainty: float | None, tol: Tolerance, k: float =
     dev = measured - tol.nominal
     passed = tol.lower <= dev <= tol.upper
     U = 0.0 if uncertainty is None else k * uncertainty
-    if tol.lower <= dev - U and dev + U <= tol.upper:
+    lower = -np.inf if tol.natural_lower else tol.lower
+    if lower <= dev - U and dev + U <= tol.upper:
         decision: Decision = "conforms"
-    elif dev + U < tol.lower or dev - U > tol.upper:
+    elif dev + U < lower or dev - U > tol.upper:
         decision = "does_not_conform"
     else:
         decision = "not_proven"

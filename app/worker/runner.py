@@ -261,7 +261,9 @@ def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult
         name=f.name, unit=f.unit, measured=float(f.value), uncertainty=u, details=details
     )
     if spec is not None:
-        j = judge(float(f.value), u, Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol))
+        natural = f.natural_zero and spec.nominal + spec.lower_tol <= 0
+        tolerance = Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol, natural)
+        j = judge(float(f.value), u, tolerance)
         row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
         row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
     return row

@@ -47,13 +47,15 @@ class FeatureSpec:
 class MeasuredFeature:
     """A measured value with its standard uncertainty (k = 1), same unit. A feature the
     pipeline could not measure (and says why) has value NaN and the reason in
-    details["not_measured"]: the job stores it without a value, failed."""
+    details["not_measured"]: the job stores it without a value, failed. natural_zero: a form
+    or position error, zero at best (a tolerance's lower limit of 0 is then no limit)."""
 
     name: str
     value: float
     unit: str
     uncertainty: float | None
     details: Mapping[str, float | str] = field(default_factory=dict)
+    natural_zero: bool = False
 
 
 @dataclass(frozen=True)
