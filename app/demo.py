@@ -48,7 +48,7 @@ PLATE_RIG = "demo-weld-plate-cell"
 PLATE_SCALE = 0.25  # 1000 x 750 px: three stations render in under 2 s
 PLATE_TURNS = (1.2, -0.8, 0.5)  # the plate's small turn at each station, degrees
 COVERED = (2, 5)  # the second plate's hole 06 is covered at station 2
-PLATE_SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+PLATE_SENSOR = SensorModel(noise_sigma_dn=2.0)
 GAUGE_PARTS = 8  # measured blocks in the history, every 90 minutes up to now
 CALIBRATION_VIEWS = 6
 # (file name, true diameter in mm): the last hole is out of tolerance.
@@ -197,7 +197,7 @@ def _plate_features() -> list[dict[str, object]]:
         + [
             tol("pitch_01_02", 65.0, -0.05, 0.05),
             tol("pitch_01_07", 55.0, -0.05, 0.05),
-            tol("flatness", 0.0, 0.0, 0.05),
+            tol("flatness", 0.0, 0.0, 0.1),
         ]
     )
 

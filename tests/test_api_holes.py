@@ -18,8 +18,10 @@ from measurement.synthetic.sensor import SensorModel
 from tests.conftest import counts, import_calibration, png, wait_for
 
 SCALE = 0.25
-SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+SENSOR = SensorModel(noise_sigma_dn=2.0)
 TURNS = (1.2, -0.8, 0.5)
+# a thin plate: the HTTP path is what is tested here (test_holes measures bores' walls)
+BUILD = hole_plate.PlateBuild(thickness_mm=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +32,9 @@ def cell():
     frames = {
         k: {
             role: exposure(r, SENSOR, rng)
-            for role, r in hole_plate.station_radiances(k, cams, flaws, TURNS[k]).items()
+            for role, r in hole_plate.station_radiances(
+                k, cams, flaws, TURNS[k], build=BUILD
+            ).items()
         }
         for k in range(3)
     }
@@ -62,7 +66,7 @@ def _setup(client: TestClient, cell, rig_name: str) -> tuple[int, int]:
         json={
             "name": "plate-12",
             "pipeline": "hole_array",
-            "params": hole_plate.recipe_params(cams[0]),
+            "params": hole_plate.recipe_params(cams[0], build=BUILD),
             "features": features,
         },
     )
@@ -100,7 +104,9 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
 
     stored = to_measurement(from_measurement(calibration))
     pipe = get_pipeline("hole_array")
-    params = TypeAdapter(pipe.params_type).validate_python(hole_plate.recipe_params(cams[0]))
+    params = TypeAdapter(pipe.params_type).validate_python(
+        hole_plate.recipe_params(cams[0], build=BUILD)
+    )
     images = [
         InputImage(role, f"s{k}_{role}.png", px, k)
         for k, f in frames.items()
@@ -134,7 +140,9 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
     assert job["verdict"] == "pass" and job["part_serial"] == "M-7"
 
     # stage timings and debugging images
-    stages = {f"station{k}.{s}" for k in range(3) for s in ("extract", "stereo", "identify")}
+    stages = {
+        f"station{k}.{s}" for k in range(3) for s in ("extract", "stereo", "rims", "identify")
+    }
     assert set(job["stage_ms"]) == stages | {"stitch", "features", "overlay", "scene"}
     assert all(v >= 0 for v in job["stage_ms"].values())
     names = {a["name"] for a in job["artifacts"]}

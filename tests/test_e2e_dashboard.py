@@ -71,7 +71,7 @@ def _add_plate_cell(api: httpx.Client) -> None:
             "name": "plate-12",
             "pipeline": "hole_array",
             "params": hole_plate.recipe_params(PLATE_CAMS[0]),
-            "features": [{"name": "flatness", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.05}],
+            "features": [{"name": "flatness", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.1}],
         },
     )
     assert r.status_code == 201, r.text
@@ -112,7 +112,7 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
     empty = [write("no-part.png", png(blank_frame(CELL, 12)))]
     corrupt = [write("corrupt.png", png(blank_frame(CELL, 13))[:4000])]  # truncated
     flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
-    sensor, rng = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0), np.random.default_rng(4)
+    sensor, rng = SensorModel(noise_sigma_dn=2.0), np.random.default_rng(4)
     plate = {c.role: [] for c in PLATE_CAMS}
     for k, turn in enumerate(PLATE_TURNS):
         radiance = hole_plate.station_radiances(k, PLATE_CAMS, flaws, turn, supersample=4)

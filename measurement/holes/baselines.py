@@ -1,9 +1,10 @@
-"""The two detectors paper 000 compares its edge-enhancement algorithm with, giving hole
-centres the stereo stage takes as it takes the main detector's (ideal pixels):
+"""Plain detectors to compare the edge-enhancement algorithm with, giving hole centres the
+stereo stage takes as it takes the main detector's (ideal pixels):
 
-- circular Hough transform (OpenCV's HOUGH_GRADIENT_ALT) on the search window;
+- circular Hough transform (OpenCV's HOUGH_GRADIENT_ALT) on the search window (paper 000);
 - k-medoids of the foreground pixels of the regions that pass the same region-property
-  filter (stages 0-4), one cluster per region.
+  filter (stages 0-4), one cluster per region (paper 000);
+- the plain OpenCV way: Otsu's threshold, each dark region's outer contour, fitEllipse.
 
 Neither gives rim points (no diameter on the plane) nor a covariance from data: the centre
 is given the standard deviation that detector typically reaches (docs: accuracy.md).
@@ -30,6 +31,7 @@ from measurement.holes.extract import (
 
 HOUGH_SIGMA_PX = 0.3
 KMEDOIDS_SIGMA_PX = 0.5
+THRESHOLD_SIGMA_PX = 0.04
 KMEDOIDS_SAMPLE = 2000
 
 
@@ -139,3 +141,27 @@ def _nearest_regions(medoids: np.ndarray, regions: list, offset: tuple[int, int]
         ]
     )
     return [regions[int(np.argmin(np.linalg.norm(centres - m, axis=1)))] for m in medoids]
+
+
+def threshold_holes(
+    pixels: np.ndarray, camera: CameraIntrinsics, limits: RegionLimits, settings: EdgeEnhancement
+) -> list[BaselineHole]:
+    """An ellipse (cv2.fitEllipse) through the outer contour of each dark region of Otsu's
+    threshold whose size lies within the limits."""
+    _, g8 = grey_frames(pixels)
+    x0, y0, w, h = roi_window(g8.shape, settings)
+    _, dark = cv2.threshold(
+        g8[y0 : y0 + h, x0 : x0 + w], 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU
+    )
+    contours, _ = cv2.findContours(dark, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    lo, hi = limits.major_axis_px
+    out = []
+    for contour in contours:
+        if len(contour) < 5:
+            continue
+        (cx, cy), (d1, d2), _ = cv2.fitEllipse(contour)
+        if lo <= max(d1, d2) <= hi:
+            out.append(
+                _hole(np.array([cx + x0, cy + y0]), (d1 + d2) / 4, camera, THRESHOLD_SIGMA_PX)
+            )
+    return out

@@ -28,7 +28,7 @@ it is used, at a fraction of the cost. Stages 5-10 likewise run per region.
 """
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Annotated
 
 import cv2
@@ -36,6 +36,7 @@ import numpy as np
 from annotated_types import Ge, Interval
 
 from measurement.camera import CameraIntrinsics, undistort_points
+from measurement.consistency import correlation_factor
 from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, refine_edge_points
 from measurement.errors import DegenerateFit, InvalidInput
 from measurement.fitting import (
@@ -431,15 +432,17 @@ def coarse_rim(
 
 
 def fit_rim(rim_ideal: np.ndarray) -> tuple[EllipseFit, np.ndarray]:
-    """Robust ellipse through rim points (N, 2): outliers (burrs, stains) are rejected
-    against direct (algebraic) fits, whose Sampson distances cost no iterations, then the
-    geometric fit is made on the inliers once. Returns it and the inlier mask (N,)."""
+    """Robust ellipse through rim points (N, 2) in order around the rim: outliers (burrs,
+    stains) are rejected against direct (algebraic) fits, whose Sampson distances cost no
+    iterations, then the geometric fit is made on the inliers once, its covariance scaled
+    for residuals correlated around the rim. Returns it and the inlier mask (N,)."""
     _, inliers = fit_rejecting_outliers(
         rim_ideal, fit_ellipse_direct, lambda c, p: c.distances(p), sigmas=OUTLIER_SIGMAS
     )
     if inliers.sum() < MIN_RIM_POINTS:
         raise DegenerateFit(f"only {int(inliers.sum())} rim points agree on one ellipse")
-    return _ellipse_or_circle(rim_ideal[inliers]), inliers
+    fit = _ellipse_or_circle(rim_ideal[inliers])
+    return replace(fit, covariance=fit.covariance * correlation_factor(fit.residuals)), inliers
 
 
 def ideal_pixels(points_px: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from measurement.camera import CameraIntrinsics
+from measurement.consistency import correlation_factor
 from measurement.errors import DegenerateFit, InvalidInput
 from measurement.fitting import EllipseFit, fit_circle, fit_plane, fit_plane_ransac
 from measurement.geometry import PosedCamera, triangulate
@@ -176,16 +177,17 @@ def match_holes(
     )
 
 
-def circle_centre_offset(
-    camera: PosedCamera, centre: np.ndarray, normal: np.ndarray, radius: float
-) -> np.ndarray:
-    """(N, 2) px: centre of the image (an ellipse) of each circle minus the image of its
-    centre, for circles centre (N, 3) ref, unit normal (3,), radius (N,) mm, in an ideal
-    camera (intrinsics, R_cam_ref, t_cam_ref).
+def circle_images(
+    camera: PosedCamera, centre: np.ndarray, normal: np.ndarray, radius: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The images of circles centre (N, 3) ref, unit normal (3,), radius (N,) mm in an ideal
+    camera (intrinsics, R_cam_ref, t_cam_ref): their conics (N, 3, 3) (x^T C x = 0 for ideal
+    pixels x, homogeneous; negative inside, for either sign of x) and the homographies
+    H (N, 3, 3) from
+    circle-plane coordinates (u, v axes, origin at the centre) to the image.
 
-    The homography H = K [R u, R v, R c + t] maps circle-plane coordinates (u, v axes, origin
-    at the centre) to the image, so the circle's conic diag(1, 1, -r^2) becomes
-    H^-T diag(1, 1, -r^2) H^-1 there, whose centre is exact.
+    H = K [R u, R v, R c + t] maps the circle's conic diag(1, 1, -r^2) to
+    H^-T diag(1, 1, -r^2) H^-1 in the image, exactly.
     """
     cam, R, t = camera
     K = cam.camera_matrix
@@ -202,7 +204,16 @@ def circle_centre_offset(
     C0 = np.zeros((len(c), 3, 3))
     C0[:, 0, 0] = C0[:, 1, 1] = 1.0
     C0[:, 2, 2] = -(r**2)
-    C = np.einsum("nji,njk,nkl->nil", Hinv, C0, Hinv)  # H^-T C0 H^-1
+    return np.einsum("nji,njk,nkl->nil", Hinv, C0, Hinv), H  # H^-T C0 H^-1
+
+
+def circle_centre_offset(
+    camera: PosedCamera, centre: np.ndarray, normal: np.ndarray, radius: np.ndarray | float
+) -> np.ndarray:
+    """(N, 2) px: centre of the image (an ellipse) of each circle minus the image of its
+    centre, for circles centre (N, 3) ref, unit normal (3,), radius (N,) mm, in an ideal
+    camera (intrinsics, R_cam_ref, t_cam_ref)."""
+    C, H = circle_images(camera, centre, normal, radius)
     ellipse_centre = -np.linalg.solve(C[:, :2, :2], C[:, :2, 2:3])[..., 0]
     image_of_centre = H[:, :2, 2] / H[:, 2:3, 2]
     return ellipse_centre - image_of_centre
@@ -217,7 +228,11 @@ class StereoHoles:
     normal: (3,) unit normal of the holes' plane, towards the cameras; residual_px: (N,)
     RMS reprojection error of the corrected centres; correction_px: (N, 2, 2) the
     perspective offset subtracted from each view's ellipse centre; pairs: (N, 2) indices
-    into the two views' holes.
+    into the two views' holes. Checks of the stated uncertainty, per hole (N,):
+    reprojection_chi2, the reprojection residuals against the ellipse centres' covariances
+    (1 degree of freedom: 4 coordinates, 3 unknowns); radius_chi2, the two views' radii on
+    the plane against their standard deviations (1 degree of freedom; NaN where a view gave
+    none).
     """
 
     centres: np.ndarray
@@ -228,6 +243,8 @@ class StereoHoles:
     residual_px: np.ndarray
     correction_px: np.ndarray
     pairs: np.ndarray
+    reprojection_chi2: np.ndarray
+    radius_chi2: np.ndarray
 
 
 def holes_plane_normal(pair: StereoPair, centres: np.ndarray) -> np.ndarray:
@@ -258,12 +275,14 @@ def _radii_on_plane(
     pairs: np.ndarray,
     centres: np.ndarray,
     normal: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per hole (N,): the radius (mm) of the circles fitted to each view's rim points
-    back-projected onto the hole's plane, averaged over the views, and its standard
-    deviation from the fits; NaN where no view has a rim."""
+    back-projected onto the hole's plane, averaged over the views, its standard deviation
+    from the fits (NaN where no view has a rim), and the chi-square (1 degree of freedom)
+    of the two views' radii against their standard deviations (NaN unless both have one)."""
     radius = np.full(len(centres), np.nan)
     std = np.full(len(centres), np.nan)
+    chi2 = np.full(len(centres), np.nan)
     for n, (c, idx) in enumerate(zip(centres, pairs, strict=True)):
         r, var = [], []
         for (cam, R, t), hole in zip(
@@ -284,11 +303,13 @@ def _radii_on_plane(
                 np.column_stack([on_plane @ u, on_plane @ np.cross(normal, u)]), tol=1e-9
             )
             r.append(fit.radius)
-            var.append(fit.covariance[2, 2])
+            var.append(fit.covariance[2, 2] * correlation_factor(fit.residuals))
         if r:
             radius[n] = np.mean(r)
             std[n] = np.sqrt(np.sum(var)) / len(r)
-    return radius, std
+        if len(r) == 2:
+            chi2[n] = (r[0] - r[1]) ** 2 / (var[0] + var[1])
+    return radius, std, chi2
 
 
 def triangulate_holes(
@@ -330,8 +351,12 @@ def triangulate_holes(
             radius = radius * np.linalg.norm(
                 tri.points - (-pair.first[1].T @ pair.first[2]), axis=1
             )
-        measured, radius_std = _radii_on_plane(pair, views, matches.pairs, tri.points, normal)
-        radius = np.where(np.isfinite(measured), measured, radius)
+        last = round_ == (CORRECTION_ROUNDS if correct_perspective else 0)
+        if round_ == 0 or last:  # the corrections' radii need no update in between
+            measured, radius_std, radius_chi2 = _radii_on_plane(
+                pair, views, matches.pairs, tri.points, normal
+            )
+            radius = np.where(np.isfinite(measured), measured, radius)
         if round_ < CORRECTION_ROUNDS and correct_perspective:
             correction = np.stack(
                 [circle_centre_offset(cam, tri.points, normal, radius) for cam in pair.cameras]
@@ -341,6 +366,7 @@ def triangulate_holes(
     along = (tri.points - cam_centre) / distance[:, None]
     depth_var = np.einsum("ni,nij,nj->n", along, tri.covariances, along)
     diameter_std = 2 * np.sqrt(radius_std**2 + radius**2 * depth_var / distance**2)
+    whitened = np.linalg.solve(cov, tri.residuals[..., None])[..., 0]
     return StereoHoles(
         centres=tri.points,
         covariances=tri.covariances,
@@ -350,4 +376,6 @@ def triangulate_holes(
         residual_px=np.sqrt(np.mean(tri.residuals**2, axis=(0, 2))),
         correction_px=correction.transpose(1, 0, 2),
         pairs=matches.pairs,
+        reprojection_chi2=np.sum(tri.residuals * whitened, axis=(0, 2)),
+        radius_chi2=radius_chi2,
     )

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from measurement.consistency import mahalanobis_chi2
 from measurement.errors import DegenerateFit, InvalidInput, MeasurementError
 from measurement.geometry import RigidTransform, icp, rigid_transform
 
@@ -136,7 +137,8 @@ class StationFit:
     """How a station joined the others: its transform into the stitched frame (None if it
     could not), the hole ids it was fitted on, the RMS of their 3-D residuals (mm), and the
     reason it failed. The base station (base) defines the stitched frame: the identity, no
-    shared holes, RMS 0."""
+    shared holes, RMS 0. chi2 on dof: the residuals against the covariances of the pairs
+    they join (3 per shared hole less the 6 of the transform)."""
 
     station: int
     transform: RigidTransform | None
@@ -144,6 +146,8 @@ class StationFit:
     residual_rms_mm: float
     error: str | None = None
     base: bool = False
+    chi2: float = 0.0
+    dof: int = 0
 
 
 @dataclass(frozen=True)
@@ -165,10 +169,10 @@ def _fit_station(
     station: StationHoles,
     known: dict[str, list[tuple[np.ndarray, np.ndarray]]],
     icp_distance_mm: float | None,
-) -> tuple[RigidTransform, np.ndarray, tuple[str, ...]]:
+) -> tuple[RigidTransform, np.ndarray, tuple[str, ...], float]:
     """Kabsch of a station's shared holes onto their stitched positions (optionally refined
     by ICP on all its holes against all stitched ones): transform, its pose covariance,
-    shared ids."""
+    shared ids, and the chi-square of the residuals against their pairs' covariances."""
     shared = tuple(h for h in station.ids if h in known)
     if len(shared) < MIN_SHARED:
         raise DegenerateFit(
@@ -194,7 +198,7 @@ def _fit_station(
     fit = RigidTransform(
         R, fit.t_target_source, 1.0, residual, np.ones(len(shared), bool), fit.covariance
     )
-    return fit, pose_covariance(fit, source, pair_cov), shared
+    return fit, pose_covariance(fit, source, pair_cov), shared, mahalanobis_chi2(residual, pair_cov)
 
 
 def _fused(observations: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
@@ -236,12 +240,14 @@ def stitch(stations: Sequence[StationHoles], icp_distance_mm: float | None = Non
         waiting.sort(key=lambda s: (-sum(h in known for h in s.ids), s.station))
         station = waiting.pop(0)
         try:
-            fit, pose_cov, shared = _fit_station(station, known, icp_distance_mm)
+            fit, pose_cov, shared, chi2 = _fit_station(station, known, icp_distance_mm)
         except MeasurementError as exc:
             fits[station.station] = StationFit(station.station, None, (), np.nan, str(exc))
             continue
         add(station, *map_with_covariance(fit, station.centres, station.covariances, pose_cov))
-        fits[station.station] = StationFit(station.station, fit, shared, fit.residual_rms)
+        fits[station.station] = StationFit(
+            station.station, fit, shared, fit.residual_rms, chi2=chi2, dof=3 * len(shared) - 6
+        )
     ids = tuple(known)
     fused = [_fused(known[h]) for h in ids]
     diam = [_weighted_mean(diameters[h]) for h in ids]

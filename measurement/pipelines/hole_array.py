@@ -4,9 +4,14 @@ calibrated stereo pair from one or more stations (paper 000).
 Per station (one frame of each of the two cameras): the edge-enhancement feature algorithm
 finds each hole's subpixel ellipse in both frames -> holes are matched under the epipolar,
 depth and size constraints -> triangulated with the perspective offset of circle centres
-corrected -> identified against the nominal layout from the station's rough prior. Then the
-stations are stitched by the SVD rigid transform of the holes they share (ICP optional), the
-part frame is set from the recipe's datum, and the features follow with uncertainties.
+corrected -> each view's rims refitted where each hole meets the top surface, the bores'
+walls and chamfers below modelled from the plate's thickness (measurement.holes.top_rim),
+and triangulated again until they settle -> identified against the nominal layout from the
+station's rough prior. Then the stations are stitched by the SVD rigid transform of the
+holes they share (ICP optional), the part frame is set from the recipe's datum, and the
+features follow with uncertainties, which the job's own redundancy checks (Checks: the
+cameras' reprojection residuals and radii, the stitch residuals) and inflates where it
+rejects them.
 
 Failure of one station (too few holes, no overlap with the others, a frame missing) does not
 fail the job: its ``station_<k>.holes`` feature reports 0 holes with the reason, the holes
@@ -18,7 +23,7 @@ places in view of both cameras was not found is kept, with the missing holes nam
 import re
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated, Literal
 
 import cv2
@@ -26,18 +31,21 @@ import numpy as np
 from annotated_types import Ge, Gt, Interval, Len
 
 from measurement.camera import Calibration, CameraIntrinsics, project_points
+from measurement.consistency import Consistency
 from measurement.errors import InvalidInput, MeasurementError, PatternNotFound
 from measurement.holes.extract import (
     EdgeEnhancement,
     Extraction,
     RegionLimits,
     extract_holes,
+    grey_frames,
     stage_montage,
 )
 from measurement.holes.report import array_features, neighbour_pairs
 from measurement.holes.scene import StationCamera, hole_scene
 from measurement.holes.sensitivity import StationImages, frame_pixels, stitched_centre_covariance
 from measurement.holes.stereo import (
+    Matches,
     StereoHoles,
     StereoPair,
     holes_plane_normal,
@@ -55,6 +63,7 @@ from measurement.holes.stitch import (
     prior_pose,
     stitch,
 )
+from measurement.holes.top_rim import HoleIn3D, HoleSection, refine_top_rims
 from measurement.images import to_display_bgr
 from measurement.pipelines.base import (
     FeatureSpec,
@@ -115,6 +124,10 @@ class HoleArrayParams:
     region_limits: stage 4's limits, None to derive them from the diameters and distances.
     icp_distance_mm: refine each station's stitching by ICP within this pairing distance;
     None: no ICP. stage_images: return each station's stage windows as overlays.
+    thickness_mm, chamfer_mm: the plate's thickness and the 45 degree chamfer at each hole's
+    top rim (that wide and deep): inside each hole the cameras see the chamfer and, on the
+    far side, the bore's wall; with these the edges are fitted at the top rim, where the hole
+    meets the top surface (measurement.holes.top_rim). Both 0: a thin sheet.
     """
 
     holes: Annotated[tuple[NominalHole, ...], Len(1, 500)]
@@ -129,6 +142,8 @@ class HoleArrayParams:
     region_limits: RegionLimits | None = None
     icp_distance_mm: Annotated[float, Gt(0)] | None = None
     stage_images: bool = True
+    thickness_mm: Annotated[float, Interval(ge=0, le=100)] = 0.0
+    chamfer_mm: Annotated[float, Interval(ge=0, le=10)] = 0.0
 
     def __post_init__(self) -> None:
         ids = [h.id for h in self.holes]
@@ -148,6 +163,14 @@ class HoleArrayParams:
             raise InvalidInput("distance_mm: the nearest must be below the farthest")
         if self.roles[0] == self.roles[1]:
             raise InvalidInput("roles must name two different cameras")
+        if self.chamfer_mm >= min(h.diameter for h in self.holes) / 2:
+            raise InvalidInput("chamfer_mm must be below the smallest hole's radius")
+        if self.chamfer_mm > self.thickness_mm:
+            raise InvalidInput("chamfer_mm cannot exceed thickness_mm (a chamfer is cut into it)")
+
+    @property
+    def section(self) -> HoleSection:
+        return HoleSection(self.thickness_mm, self.chamfer_mm)
 
     def layout(self) -> Layout:
         return Layout(
@@ -193,6 +216,8 @@ class StationReport:
     images: StationImages | None = None  # what the calibration's uncertainty is propagated on
     image: np.ndarray | None = None
     labels: dict[int, str] = field(default_factory=dict)  # first view's hole -> layout id
+    rays: Consistency | None = None  # the two views' rays against the centres' u
+    radii: Consistency | None = None  # the two views' radii against the diameters' u
 
 
 def _cameras(
@@ -239,7 +264,6 @@ def measure_station(
                 range(2),
             )
         )
-    report.extractions = found
     report.image = frames[params.roles[0]]
     with clock.stage(f"station{station}.stereo"):
         pair = StereoPair.of(*cameras)
@@ -260,7 +284,10 @@ def measure_station(
                 "and distance_mm right?"
             )
         stereo = triangulate_holes(pair, found[0].holes, found[1].holes, matches)
-        report.stereo = stereo
+    with clock.stage(f"station{station}.rims"):
+        found, matches, stereo = _top_rims(frames, found, matches, stereo, pair, cameras, params)
+    report.extractions = found
+    report.stereo = stereo
     with clock.stage(f"station{station}.identify"):
         R_prior, t_prior = prior_pose(
             stereo.centres,
@@ -278,6 +305,14 @@ def measure_station(
         report.labels = {
             int(stereo.pairs[n, 0]): layout.ids[i] for n, i in enumerate(index) if i >= 0
         }
+        # the station's redundancy, to check the stated u (measurement.consistency)
+        radius_chi2 = stereo.radius_chi2[known]
+        report.rays = Consistency(
+            RAYS, float(np.sum(stereo.reprojection_chi2[known])), int(known.sum())
+        )
+        report.radii = Consistency(
+            RADII, float(np.nansum(radius_chi2)), int(np.isfinite(radius_chi2).sum())
+        )
         report.holes = StationHoles(
             station,
             tuple(layout.ids[i] for i in index[known]),
@@ -302,6 +337,96 @@ def measure_station(
             ),
         )
     return report
+
+
+# each round predicts the walls from the round before; the first starts from the openings'
+# holes, which the walls bias by up to a few pixels, and rounds stop once the holes move less
+# than a tenth of a pixel
+RIM_ROUNDS = 3
+RIM_SETTLED_PX = 0.1
+
+
+def _top_rims(
+    frames: Mapping[str, np.ndarray],
+    found: tuple[Extraction, ...],
+    matches: Matches,
+    stereo: StereoHoles,
+    pair: StereoPair,
+    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    params: HoleArrayParams,
+) -> tuple[tuple[Extraction, ...], Matches, StereoHoles]:
+    """The matched holes refitted at their top rims (measurement.holes.top_rim) from the
+    3-D estimate of the round before; a hole whose top rim a view does not show leaves the
+    matches, with the reason."""
+    greys = [grey_frames(frames[role])[0] for role in params.roles]
+    focal = pair.first[0].camera_matrix[0, 0]
+    for round_ in range(RIM_ROUNDS):
+        before = stereo.centres
+        # a hole without a rim in either view (no diameter) starts from its ellipses' size
+        radius = np.where(
+            np.isfinite(stereo.diameters),
+            stereo.diameters / 2,
+            [
+                _ellipse_radius_mm(pair, found, ij, c)
+                for ij, c in zip(matches.pairs, stereo.centres, strict=True)
+            ],
+        )
+        holes = [
+            HoleIn3D(c, float(r), stereo.normal)
+            for c, r in zip(stereo.centres, radius, strict=True)
+        ]
+        views = [list(f.holes) for f in found]
+        dropped = [list(f.dropped) for f in found]
+        failed: dict[int, str] = {}
+        for k in range(2):
+            images = [found[k].holes[i] for i in matches.pairs[:, k]]
+            half = max(
+                3,
+                min(
+                    params.edge.profile_half_length_px, int(0.4 * min(i.ellipse.b for i in images))
+                ),
+            )
+            refined = refine_top_rims(
+                greys[k],
+                pair.cameras[k],
+                cameras[k][0],
+                holes,
+                params.section,
+                images,
+                half,
+                params.edge.max_rim_points,
+                search=round_ == 0,
+            )
+            for n, (i, r) in enumerate(zip(matches.pairs[:, k], refined, strict=True)):
+                if isinstance(r, str):
+                    failed.setdefault(n, f"{params.roles[k]}: {r}")
+                else:
+                    views[k][i] = r
+        for n, why in failed.items():
+            x, y = found[0].holes[matches.pairs[n, 0]].ellipse.centre
+            dropped[0].append(f"hole at ({x:.0f}, {y:.0f}) px: top rim not found ({why})")
+        keep = [n for n in range(len(matches.pairs)) if n not in failed]
+        found = tuple(Extraction(tuple(v), tuple(d)) for v, d in zip(views, dropped, strict=True))
+        pairs = matches.pairs[keep]
+        if len(pairs) == 0:
+            raise PatternNotFound("no hole showed its top rim in both cameras")
+        unmatched = tuple(np.setdiff1d(np.arange(len(found[k].holes)), pairs[:, k]) for k in (0, 1))
+        matches = Matches(pairs, matches.epipolar_px[keep], (unmatched[0], unmatched[1]))
+        stereo = triangulate_holes(pair, found[0].holes, found[1].holes, matches)
+        moved = np.linalg.norm(stereo.centres - before[keep], axis=1) * focal / stereo.centres[:, 2]
+        if moved.max() < RIM_SETTLED_PX:
+            break
+    return found, matches, stereo
+
+
+def _ellipse_radius_mm(
+    pair: StereoPair, found: tuple[Extraction, ...], ij: np.ndarray, centre: np.ndarray
+) -> float:
+    """A hole's radius (mm) from its first view's ellipse at the centre's distance."""
+    ellipse = found[0].holes[ij[0]].ellipse
+    cam, R, t = pair.first
+    depth = float((R @ centre + t)[2])
+    return float(np.sqrt(ellipse.a * ellipse.b) * depth / cam.camera_matrix[0, 0])
 
 
 def _missing(
@@ -364,7 +489,9 @@ def run(
         layout.diameters, float(cameras[0][0].camera_matrix[0, 0]), params.distance_mm
     )
     names = [
-        f"station{s}.{what}" for s in sorted(grouped) for what in ("extract", "stereo", "identify")
+        f"station{s}.{what}"
+        for s in sorted(grouped)
+        for what in ("extract", "stereo", "rims", "identify")
     ]
     clock = StageClock(progress, [*names, "stitch", "features", "overlay", "scene"])
     reports = []
@@ -375,12 +502,17 @@ def run(
             )
         except MeasurementError as exc:
             reports.append(StationReport(station, error=str(exc)))
-    measured = [r.holes for r in reports if r.holes is not None]
+    checks = Checks.pooled(reports)
+    measured = [checks.inflated(r.holes) for r in reports if r.holes is not None]
     with clock.stage("stitch"):
         stitched = stitch(measured, params.icp_distance_mm) if measured else None
+        if stitched is not None:
+            checks = replace(checks, joins=_stitch_check(stitched))
+            factor = checks.joins.factor if checks.joins is not None else 1.0
+            stitched = replace(stitched, covariances=stitched.covariances * factor**2)
     with clock.stage("features"):
         pose_covariance = calibration.poses[params.roles[1]].covariance
-        features = _features(params, layout, reports, stitched, cameras, pose_covariance)
+        features = _features(params, layout, reports, stitched, checks, cameras, pose_covariance)
     with clock.stage("overlay"):
         overlays = _overlays(reports, params)
     with clock.stage("scene"):
@@ -389,6 +521,67 @@ def run(
     return PipelineResult(
         features=tuple(features), overlays=overlays, stage_ms=clock.ms, scene=scene
     )
+
+
+RAYS = "the two cameras' rays to the holes (their reprojection residuals)"
+RADII = "the two cameras' hole radii (their differences)"
+JOINS = "the stitch residuals (the holes stations share)"
+
+
+@dataclass(frozen=True)
+class Checks:
+    """The job's own redundancy against its stated u, pooled over the stations (one
+    method, one rig): rays and radii from each station's two views, joins from the stitch;
+    each multiplies the u it checks where it rejects it (measurement.consistency)."""
+
+    rays: Consistency
+    radii: Consistency
+    joins: Consistency | None = None
+
+    @classmethod
+    def pooled(cls, reports: Sequence[StationReport]) -> "Checks":
+        def pool(what: str, checks: Sequence[Consistency | None]) -> Consistency:
+            found = [c for c in checks if c is not None]
+            return Consistency(what, sum(c.chi2 for c in found), sum(c.dof for c in found))
+
+        return cls(pool(RAYS, [r.rays for r in reports]), pool(RADII, [r.radii for r in reports]))
+
+    @property
+    def rims(self) -> Consistency:
+        """The check of the rims behind the centres: where the views' radii disagree beyond
+        their u, their rims are not what the fit modelled (a wall taken for the rim, say),
+        and the centres fitted to the same rims are no surer; else the rays' check."""
+        return max(self.rays, self.radii, key=lambda c: c.factor)
+
+    def inflated(self, holes: StationHoles) -> StationHoles:
+        """A station's holes with the u the checks support."""
+        return replace(
+            holes,
+            covariances=holes.covariances * self.rims.factor**2,
+            diameter_std=holes.diameter_std * self.radii.factor,
+        )
+
+    def of(self, feature: str) -> dict[str, float | str]:
+        """The u_inflation of a feature (the factor the measurement's part of its u was
+        multiplied by; the calibration's share is added as it is) and the warning that says
+        why; empty where no check inflated it. The residuals the checks read carry the
+        calibration's own error too, so where it dominates they inflate on the safe side."""
+        found = [self.radii] if feature.endswith(".diameter") else [self.rims, self.joins]
+        checks = [c for c in found if c is not None]
+        warnings = [w for c in checks if (w := c.warning())]
+        if not warnings:
+            return {}
+        factor = float(np.prod([c.factor for c in checks]))
+        return {"u_inflation": factor, "warning": "; ".join(warnings)}
+
+
+def _stitch_check(stitched: Stitched) -> Consistency | None:
+    """The stations' joins against the covariances of the holes they share; None where no
+    station was joined to another."""
+    joined = [f for f in stitched.stations if f.transform is not None and not f.base]
+    if not joined:
+        return None
+    return Consistency(JOINS, sum(f.chi2 for f in joined), sum(f.dof for f in joined))
 
 
 def _not_measured(name: str, unit: str, reason: str) -> MeasuredFeature:
@@ -400,6 +593,7 @@ def _features(
     layout: Layout,
     reports: Sequence[StationReport],
     stitched: Stitched | None,
+    checks: Checks,
     cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
     pose_covariance: np.ndarray | None,
 ) -> list[MeasuredFeature]:
@@ -421,6 +615,8 @@ def _features(
             else:
                 details["stitch_rms_mm"] = fit.residual_rms_mm
                 details["shared_holes"] = " ".join(sorted(fit.shared))
+                if fit.dof > 0:
+                    details["stitch_birge_ratio"] = float(np.sqrt(fit.chi2 / fit.dof))
         if r.missing and r.station not in failed:
             details["status"] = "incomplete"
             details["error"] = (
@@ -429,6 +625,9 @@ def _features(
             )
         if r.stereo is not None:
             details["reprojection_rms_px"] = float(np.sqrt(np.mean(r.stereo.residual_px**2)))
+        for key, check in (("reprojection", r.rays), ("radius", r.radii)):
+            if check is not None and check.dof > 0:
+                details[f"{key}_birge_ratio"] = check.birge_ratio
         out.append(
             MeasuredFeature(f"station_{r.station}.holes", float(count), "count", None, details)
         )
@@ -504,7 +703,9 @@ def _features(
         hole = name.split(".")[0][5:] if name.startswith("hole_") else None
         if hole is not None:
             details["stations"] = " ".join(str(s) for s in seen[hole])
-        out.append(MeasuredFeature(name, float(value), spec.unit, float(u), details))
+        details.update(checks.of(name))
+        natural = name.endswith(".position") or name == "flatness"
+        out.append(MeasuredFeature(name, float(value), spec.unit, float(u), details, natural))
     return out
 
 
