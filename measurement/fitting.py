@@ -391,7 +391,7 @@ def fit_ellipse_direct(points: np.ndarray) -> Conic:
     return Conic(conic * np.sign(conic[0] + conic[2]), mean, scale)
 
 
-def _ellipse_from_conic(conic: np.ndarray) -> np.ndarray:
+def ellipse_from_conic(conic: np.ndarray) -> np.ndarray:
     """Conic (6,) with 4AC - B^2 > 0 -> (cx, cy, a, b, angle) with a >= b; DegenerateFit for an
     imaginary or point ellipse."""
     A, B, C, D, E, F = conic * np.sign(conic[0] + conic[2])  # positive definite Q
@@ -501,7 +501,7 @@ def fit_ellipse(points: np.ndarray, max_iter: int = 100, tol: float = 1e-10) -> 
     sv = np.linalg.svd(q, compute_uv=False)
     if sv[1] < 1e-9 * sv[0]:
         raise DegenerateFit("points are collinear: no ellipse through them")
-    start = _ellipse_from_conic(_direct_ellipse_conic(q))
+    start = ellipse_from_conic(_direct_ellipse_conic(q))
     params, res, J = _levenberg_marquardt(
         lambda x: _ellipse_residuals_and_jacobian(q, x), start, max_iter, tol, "ellipse"
     )

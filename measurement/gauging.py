@@ -11,7 +11,9 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
+from scipy.signal import lfilter
 
+from measurement.consistency import correlation_factor
 from measurement.errors import InvalidInput
 from measurement.fitting import fit_circle, fit_line, fit_rejecting_outliers
 
@@ -19,6 +21,7 @@ DimensionKind = Literal[
     "distance", "angle", "diameter", "radius", "centre_x", "centre_y", "roundness", "straightness"
 ]
 ROUND_KINDS = ("diameter", "radius", "centre_x", "centre_y", "roundness")
+FORM_KINDS = ("roundness", "straightness")
 OUTLIER_SIGMAS = 4.0
 
 
@@ -76,22 +79,15 @@ def fit_edge(points_mm: np.ndarray, shape: Literal["line", "circle"]) -> tuple[E
 
 
 def _with_correlated_residuals(edge: Edge, points: np.ndarray) -> Edge:
-    """The edge with its covariance scaled by (1 + rho) / (1 - rho), rho the lag-1
-    autocorrelation of the residuals in order along the edge.
-
-    The fit's covariance assumes independent points; neighbouring edge points share pixels,
-    blur and the pixel grid's phase, so their errors are correlated along the edge and the
-    effective number of points is smaller (AR(1) approximation; never scaled below 1).
-    """
+    """The edge with its covariance scaled for residuals correlated along it
+    (measurement.consistency.correlation_factor, in order along the edge)."""
     if isinstance(edge, Line):
         order = np.argsort((points - edge.point) @ edge.direction)
     else:
         d = points - edge.centre
         order = np.argsort(np.arctan2(d[:, 1], d[:, 0]))
-    r = _distances(edge, points)[order]
-    r = r - r.mean()
-    rho = float(np.clip((r[1:] @ r[:-1]) / max(float(r @ r), 1e-300), 0.0, 0.9))
-    return replace(edge, covariance=edge.covariance * (1 + rho) / (1 - rho))
+    factor = correlation_factor(_distances(edge, points)[order])
+    return replace(edge, covariance=edge.covariance * factor)
 
 
 def _distances(edge: Edge, points: np.ndarray) -> np.ndarray:
@@ -204,3 +200,102 @@ def check_dimension(kind: DimensionKind, shapes: Sequence[str]) -> None:
         raise InvalidInput(
             f"a {kind} needs regions with edges {options}, got {'+'.join(shapes) or 'none'}"
         )
+
+
+# ISO 16610-21's Gaussian profile filter: weights exp(-pi (x / (alpha lc))^2), alpha =
+# sqrt(ln 2 / pi), a Gaussian of sigma = alpha lc / sqrt(2 pi) for a cut-off wavelength lc
+GAUSSIAN_SIGMA_PER_CUTOFF = float(np.sqrt(np.log(2) / np.pi) / np.sqrt(2 * np.pi))
+NOISE_DRAWS = 200
+FORM_POINTS = 1500  # longer edges are averaged down to this many points for their form
+
+
+@dataclass(frozen=True)
+class FormError:
+    """A form error (roundness, straightness) of an edge, mm.
+
+    value: the peak-to-valley of the filtered profile with the noise's share taken off in
+    quadrature (sqrt(PV^2 - noise_pv^2), 0 where the noise explains it all); uncertainty:
+    how far that estimate spreads for a part whose form hides in the noise, and the spread
+    of the noise's PV; filtered_pv: the filtered profile's PV as measured; noise_pv: the mean
+    PV the edge's noise alone gives through the same filter.
+    """
+
+    value: float
+    uncertainty: float
+    filtered_pv: float
+    noise_pv: float
+
+
+def edge_noise(residuals: np.ndarray) -> tuple[float, float]:
+    """(sigma, rho) of AR(1) noise along an edge from its residuals (N,) in order, from the
+    first and second differences, which a smooth form hardly touches: var(r[i+1] - r[i]) =
+    2 sigma^2 (1 - rho), var(r[i+2] - r[i]) = 2 sigma^2 (1 - rho^2)."""
+    d1 = np.var(np.diff(residuals))
+    d2 = np.var(residuals[2:] - residuals[:-2])
+    rho = float(np.clip(d2 / max(d1, 1e-300) - 1.0, 0.0, 0.95))
+    return float(np.sqrt(d1 / (2 * (1 - rho)))), rho
+
+
+def _gaussian_smoother(where: np.ndarray, sigma: float, period: float | None) -> np.ndarray:
+    """A banded Gaussian smoother over points at sorted positions ``where`` (N,): for each
+    point, the indices (N, W) of its neighbours within 4 sigma (periodic positions wrap)
+    and their normalised weights (N, W); -1 pads short rows (weight 0). O(N W) memory."""
+    n = len(where)
+    if period is not None:  # a copy of the positions a period either side
+        ext = np.concatenate([where - period, where, where + period])
+        idx = np.tile(np.arange(n), 3)
+    else:
+        ext, idx = where, np.arange(n)
+    lo = np.searchsorted(ext, where - 4 * sigma)
+    hi = np.searchsorted(ext, where + 4 * sigma, side="right")
+    width = int(np.max(hi - lo))
+    cols = lo[:, None] + np.arange(width)[None, :]
+    ok = cols < hi[:, None]
+    cols = np.minimum(cols, len(ext) - 1)
+    weights = np.where(ok, np.exp(-0.5 * ((ext[cols] - where[:, None]) / sigma) ** 2), 0.0)
+    weights /= weights.sum(axis=1, keepdims=True)
+    return np.where(ok, idx[cols], -1), weights
+
+
+def form_error(edge: Edge, points: np.ndarray, cutoff: float) -> FormError:
+    """The form error of ``edge`` from the inlier points (N, 2) mm it was fitted to.
+
+    The residuals about the least-squares fit, in order along the edge, are low-passed by
+    the Gaussian profile filter (ISO 12181-2 for roundness, ``cutoff`` in undulations per
+    revolution; ISO 12780-2 for straightness, ``cutoff`` the wavelength in mm), which leaves
+    the form and the noise's long waves. A min-max of noise is positive however perfect the
+    part: the edge's noise (edge_noise) is drawn NOISE_DRAWS times (seeded), filtered alike,
+    and its mean PV taken off in quadrature; the draws also give the uncertainty.
+    """
+    if isinstance(edge, Line):
+        where = (points - edge.point) @ edge.direction
+        sigma, period = GAUSSIAN_SIGMA_PER_CUTOFF * cutoff, None
+    else:
+        d = points - edge.centre
+        where = np.arctan2(d[:, 1], d[:, 0])
+        sigma, period = GAUSSIAN_SIGMA_PER_CUTOFF * 2 * np.pi / cutoff, 2 * np.pi  # rad
+    order = np.argsort(where)
+    where = where[order]
+    residuals = _distances(edge, points)[order]
+    if len(where) > FORM_POINTS:  # neighbours averaged: the filter is far wider than them
+        chunks = np.array_split(np.arange(len(where)), FORM_POINTS)
+        where = np.array([where[c].mean() for c in chunks])
+        residuals = np.array([residuals[c].mean() for c in chunks])
+    cols, weights = _gaussian_smoother(where, sigma, period)
+
+    def smooth(r: np.ndarray) -> np.ndarray:  # (..., N) -> (..., N)
+        return np.sum(np.take(r, np.maximum(cols, 0), axis=-1) * weights, axis=-1)
+
+    filtered_pv = float(np.ptp(smooth(residuals)))
+    level, rho = edge_noise(residuals)
+    rng = np.random.default_rng(len(points))
+    white = rng.normal(0.0, level * np.sqrt(1 - rho**2), (NOISE_DRAWS, len(where)))
+    white[:, 0] /= np.sqrt(1 - rho**2)  # the series starts stationary
+    noise = lfilter([1.0], [1.0, -rho], white, axis=1)  # AR(1): n[i] = rho n[i-1] + e[i]
+    pv = np.array([np.ptp(smooth(draw)) for draw in noise])
+    noise_pv = float(pv.mean())
+    value = float(np.sqrt(max(filtered_pv**2 - noise_pv**2, 0.0)))
+    # what the estimate reads for a perfect part, about zero
+    perfect = np.sqrt(np.maximum(pv**2 - noise_pv**2, 0.0))
+    u = float(np.hypot(np.sqrt(np.mean(perfect**2)), pv.std()))
+    return FormError(value, u, filtered_pv, noise_pv)

@@ -104,7 +104,7 @@ def test_planar_job_over_http_matches_the_library(client: TestClient, cell) -> N
     assert length["details"]["u_calibration"] > 0
     assert length["decision"] in ("conforms", "not_proven") and length["passed"] is True
     assert job["verdict"] == "pass"
-    assert set(job["stage_ms"]) == {"stack", "edges", "fit", "uncertainty", "overlay"}
+    assert set(job["stage_ms"]) == {"stack", "edges", "fit", "repeat", "uncertainty", "overlay"}
     names = [a["name"] for a in job["artifacts"]]
     assert names == ["planar_overlay.png", "scene.json", "scene.html"]
 

@@ -59,7 +59,9 @@ def test_circle_dimensions_and_roundness() -> None:
     assert dimension("diameter", [circle]) == pytest.approx(36.0, abs=1e-4)
     assert dimension("centre_x", [circle]) == pytest.approx(2.0, abs=1e-4)
     assert dimension("roundness", [circle]) == pytest.approx(0.006, abs=2e-4)
-    assert fit_uncertainty("diameter", [circle]) < 1e-3
+    # the lobes' residuals count as errors correlated along the edge (a fit cannot tell a
+    # form from a bias that light or texture lays along the edge): u is on the safe side
+    assert 1e-4 < fit_uncertainty("diameter", [circle]) < 2e-3
 
 
 def test_outliers_are_rejected() -> None:

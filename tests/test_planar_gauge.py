@@ -1,5 +1,6 @@
 """planar_gauge on the rendered paper-001 cell: gauge blocks and a cylinder against truth."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,8 +14,10 @@ from measurement.pipelines.planar_gauge import (
     PlanarGaugeParams,
     Region,
 )
-from measurement.synthetic.capture import shoot
+from measurement.synthetic.capture import exposure, shoot
 from measurement.synthetic.cells import gauging
+from measurement.synthetic.render import render_radiance
+from measurement.tolerance import Tolerance, judge
 
 SENSOR = gauging.SENSOR
 PIPE = get_pipeline("planar_gauge")
@@ -49,15 +52,17 @@ def test_gauge_block_length_with_the_exact_calibration(cell) -> None:
         stated.append(f["length"].uncertainty)
         square = f["squareness"]
         assert abs(square.value - 90.0) < min(4 * square.uncertainty, 0.05)
-        # a perfect edge: the peak-to-valley of ~80 points is noise, about 5 x their 0.005 mm
-        assert 0 < f["flatness_left"].value < 8 * f["flatness_left"].uncertainty
+        # a perfect edge: the filtered peak-to-valley is noise, whose share comes off
+        form = f["flatness_left"]
+        assert form.details["form_filtered_pv"] > form.details["form_noise_pv"] / 3 > 0
+        assert form.value < 2 * form.uncertainty
         assert f["length"].details["edge_points"] > 100
         assert f["length"].details["uncertainty_scope"].startswith("edge fits and part height")
     # 0.24 mm pixels: the paper's 0.008 mm is 1/30 px here; the pipeline does much better
     assert np.abs(errors).max() < 0.003, errors
     assert np.all(np.abs(errors) < 4 * np.array(stated)), (errors, stated)
     assert res.overlays[0].image.ndim == 3
-    assert set(res.stage_ms) == {"stack", "edges", "fit", "uncertainty", "overlay"}
+    assert set(res.stage_ms) == {"stack", "edges", "fit", "repeat", "uncertainty", "overlay"}
 
 
 def test_stacking_frames_lowers_the_spread(cell) -> None:
@@ -76,6 +81,34 @@ def test_stacking_frames_lowers_the_spread(cell) -> None:
     assert abs(four.value - 60.0) < abs(one.value - 60.0) + 0.001
 
 
+def test_frames_that_disagree_inflate_the_stated_u(cell) -> None:
+    """The stack's two halves (even, odd frames) check the fits' u: still frames agree with
+    it; frames that breathe (a scale jitter of 2e-4 from frame to frame, as a lens warming
+    up) disagree far beyond it, and the length's u grows to what they show, with a warning."""
+    cam, ref_truth, cal = cell
+    block = gauging.GaugeBlock(60.0, 1.0, 2.0, 0.3)
+    params = gauging.block_recipe(block, ref_truth)
+    radiance = render_radiance(gauging.gauge_block_scene(block), cam)
+    rng = np.random.default_rng(12)
+    still = [exposure(radiance, SENSOR, rng) for _ in range(6)]
+    h, w = still[0].shape
+    breathing = []
+    for k, frame in enumerate(still):
+        scale = 1 + 2e-4 * (-1) ** k
+        M = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), 0.0, scale)
+        breathing.append(cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR))
+    results = []
+    for frames in (still, breathing):
+        images = [InputImage("c1", f"f{k}", f) for k, f in enumerate(frames)]
+        res = PIPE.run(images, cal, params, lambda f, s: None)
+        results.append({f.name: f for f in res.features}["length"])
+    calm, shaken = results
+    assert calm.details["repeat_birge_ratio"] < 2.5 and "u_inflation" not in calm.details
+    assert shaken.details["u_inflation"] > 3
+    assert "two halves" in shaken.details["warning"]
+    assert shaken.uncertainty > 2 * calm.uncertainty
+
+
 def test_cylinder_diameter(cell) -> None:
     cam, ref_truth, cal = cell
     rng = np.random.default_rng(8)
@@ -92,7 +125,28 @@ def test_cylinder_diameter(cell) -> None:
     res = PIPE.run([InputImage("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
     f = {x.name: x for x in res.features}
     assert f["diameter"].value == pytest.approx(36.0, abs=0.004)
-    assert f["roundness"].value < 8 * f["roundness"].uncertainty  # noise peak-to-valley
+    # a perfect cylinder's roundness conforms to 0.02 mm (1/12 px here; one-sided: zero is
+    # the best it can be, no limit): the noise's share of the peak-to-valley comes off
+    roundness = f["roundness"]
+    tolerance = Tolerance(0.0, 0.0, 0.02, natural_lower=True)
+    assert judge(roundness.value, roundness.uncertainty, tolerance).decision == "conforms"
+    assert roundness.value < roundness.details["form_filtered_pv"]
+    assert roundness.value < 2 * roundness.uncertainty
+
+
+def test_a_cylinder_off_the_axis_warns_of_its_side_wall(cell) -> None:
+    cam, ref_truth, cal = cell
+    frames, _ = shoot(
+        gauging.cylinder_scene(centre_mm=(30.0, 0.0)), [cam], SENSOR, np.random.default_rng(3)
+    )
+    centre = gauging.plane_frame_mm(ref_truth, np.array([[30.0, 0.0, 14.41]]))[0]
+    params = PlanarGaugeParams(
+        regions=(Region("rim", "annulus", tuple(centre), radius_mm=18.0, band_mm=2.0),),
+        measurements=(Measurement("diameter", "diameter", ("rim",)),),
+        part_height_mm=14.41,
+    )
+    res = PIPE.run([InputImage("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
+    assert "cylinder's side wall is seen" in res.features[0].details["warning"]
 
 
 def test_calibrated_from_rendered_boards() -> None:
@@ -143,9 +197,6 @@ def test_stated_uncertainty_covers_the_error() -> None:
     """Issue 5's coverage check, small: 3 calibrations from new rendered boards x 6 blocks on
     slides of uncertain thickness, at a quarter of the resolution (bench planar runs 200)."""
     z = coverage_runs(0.25, 6, 3, 6, np.random.default_rng(21))
-    # One of these blocks lies within a degree of the pixel axes, where the renderer's blur
-    # (applied after pixel integration) locks edges to the pixel phase by ~0.015 px, which
-    # the uncertainty does not model: it sits near 4 u. The others must be covered.
     assert 0.5 < np.sqrt(np.mean(z**2)) < 2.5, z
     assert np.mean(np.abs(z) <= 2) >= 0.75, z
     assert np.sort(np.abs(z))[-4] < 3, z

@@ -22,7 +22,7 @@ from measurement.camera import (
 )
 from measurement.edges import CoarseEllipse, locate_rim
 from measurement.errors import InvalidInput, PatternNotFound
-from measurement.gauging import Circle, dimension, fit_edge, fit_uncertainty
+from measurement.gauging import Circle, dimension, fit_edge, fit_uncertainty, form_error
 from measurement.images import to_display_bgr, to_grey
 from measurement.pipelines.base import (
     FeatureSpec,
@@ -37,6 +37,8 @@ from measurement.pipelines.base import (
     register,
 )
 from measurement.uncertainty import calibration_uncertainty
+
+ROUNDNESS_CUTOFF_UPR = 50  # ISO 12181-2's Gaussian filter for the roundness
 
 
 @dataclass(frozen=True)
@@ -157,17 +159,26 @@ def run(
         if with_cov
         else "edge fit only (the calibration carries no covariance)",
     }
-    features = tuple(
-        MeasuredFeature(
-            k,
-            dimension(k, [fit]),
-            "mm",
-            float(np.hypot(fit_uncertainty(k, [fit]), uc)),
-            {**details, "u_fit": fit_uncertainty(k, [fit]), "u_calibration": float(uc)},
+    points = image_to_plane(rim_px[valid][inliers], camera, plane)
+    form = form_error(fit, points, ROUNDNESS_CUTOFF_UPR)
+    features = []
+    for k, uc in zip(kinds, u_cal, strict=True):
+        value, u_fit = dimension(k, [fit]), fit_uncertainty(k, [fit])
+        extra: dict[str, float | str] = {}
+        if k == "roundness":  # through ISO 12181-2's filter, the noise's share off
+            value, u_fit = form.value, form.uncertainty
+            extra = {"form_filtered_pv": form.filtered_pv, "form_noise_pv": form.noise_pv}
+        features.append(
+            MeasuredFeature(
+                k,
+                value,
+                "mm",
+                float(np.hypot(u_fit, uc)),
+                {**details, **extra, "u_fit": u_fit, "u_calibration": float(uc)},
+                natural_zero=k == "roundness",
+            )
         )
-        for k, uc in zip(kinds, u_cal, strict=True)
-    )
-    return PipelineResult(features=features, overlays=(overlay,), stage_ms=clock.ms)
+    return PipelineResult(features=tuple(features), overlays=(overlay,), stage_ms=clock.ms)
 
 
 def draw_overlay(

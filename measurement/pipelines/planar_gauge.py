@@ -18,10 +18,12 @@ import numpy as np
 from annotated_types import Ge, Gt, Interval, Len
 
 from measurement.camera import CameraIntrinsics, PlanePose, image_to_plane, plane_to_image
+from measurement.consistency import Consistency
 from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, refine_edge_points
 from measurement.errors import InvalidInput, PatternNotFound
 from measurement.fitting import fit_circle
 from measurement.gauging import (
+    FORM_KINDS,
     ROUND_KINDS,
     Circle,
     DimensionKind,
@@ -31,6 +33,7 @@ from measurement.gauging import (
     dimension,
     fit_edge,
     fit_uncertainty,
+    form_error,
     oriented,
     with_position_floor,
 )
@@ -54,6 +57,7 @@ from measurement.uncertainty import calibration_uncertainty
 # Type B: a straight edge's position still errs by this much once noise is gone (the pixel
 # grid's phase against the edge model; `python -m bench planar` measures it on rendered edges).
 EDGE_SYSTEMATIC_PX = 0.004
+REPEAT_CHECK = "the stack's two halves (even and odd frames: their dimensions' differences)"
 MIN_EDGE_POINTS = 10
 MIN_CONTOUR_PX = 20  # shorter contours are specks of dust or noise
 
@@ -148,7 +152,9 @@ class PlanarGaugeParams:
     dz - dh once the target thickness is in the calibration), with its standard uncertainty.
     prefilter_sigma_px: Gaussian pre-filter for the pixel contours and their normals; the
     subpixel fit uses the stacked, unfiltered frames (the logistic fit is already at the
-    noise bound, and filtering would shift curved edges).
+    noise bound, and filtering would shift curved edges). roundness_cutoff_upr,
+    straightness_cutoff_mm: the Gaussian profile filters form is evaluated through
+    (ISO 12181-2: undulations per revolution; ISO 12780-2: cut-off wavelength).
     """
 
     regions: Annotated[tuple[Region, ...], Len(1, 64)]
@@ -157,6 +163,8 @@ class PlanarGaugeParams:
     part_height_uncertainty_mm: Annotated[float, Ge(0)] = 0.0
     prefilter_sigma_px: Annotated[float, Interval(ge=0, le=5)] = 1.0
     profile_half_length_px: Annotated[int, Interval(ge=4, le=30)] = 8
+    roundness_cutoff_upr: Annotated[int, Interval(ge=5, le=1500)] = 50
+    straightness_cutoff_mm: Annotated[float, Interval(gt=0, le=100)] = 2.5
 
     def __post_init__(self) -> None:
         by_name = {r.name: r for r in self.regions}
@@ -180,11 +188,13 @@ def features_of(params: PlanarGaugeParams) -> Mapping[str, FeatureSpec]:
 
 @dataclass(frozen=True)
 class RegionEdge:
-    """A region's subpixel edge points (N, 2) px, the inliers of its fit (N,), and the fit."""
+    """A region's subpixel edge points (N, 2) px, the inliers of its fit (N,), and the fit:
+    its covariance with the stated Type B per edge (edge), and without it (random)."""
 
     points_px: np.ndarray
     inliers: np.ndarray
     edge: Edge
+    random: Edge
 
 
 def stack_frames(images: Sequence[InputImage], camera: CameraIntrinsics) -> np.ndarray:
@@ -216,19 +226,30 @@ def contour_pixels(filtered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack(pts).astype(np.float64), np.vstack(normals)
 
 
-def locate_edges(
-    stacked: np.ndarray,
-    params: PlanarGaugeParams,
-    camera: CameraIntrinsics,
-    plane: PlanePose,
-) -> dict[str, RegionEdge]:
-    """Each region's subpixel edge and fit; PatternNotFound names a region without an edge."""
+def edge_contours(stacked: np.ndarray, params: PlanarGaugeParams) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel contours (N, 2) px of the pre-filtered stack and their normals (N, 2)."""
     filtered = (
         cv2.GaussianBlur(stacked, (0, 0), params.prefilter_sigma_px)
         if params.prefilter_sigma_px > 0
         else stacked
     )
-    px, normals = contour_pixels(filtered)
+    return contour_pixels(filtered)
+
+
+def locate_edges(
+    stacked: np.ndarray,
+    params: PlanarGaugeParams,
+    camera: CameraIntrinsics,
+    plane: PlanePose,
+    contours: tuple[np.ndarray, np.ndarray] | None = None,
+    systematic: bool = True,
+) -> dict[str, RegionEdge]:
+    """Each region's subpixel edge and fit; PatternNotFound names a region without an edge.
+
+    contours: the stack's pixel contours and normals where already found (edge_contours);
+    systematic: add the stated Type B per edge (EDGE_SYSTEMATIC_PX) to the fit's covariance.
+    """
+    px, normals = contours if contours is not None else edge_contours(stacked, params)
     at_height = plane.raised(params.part_height_mm)
     on_plane = image_to_plane(px, camera, at_height)
     out = {}
@@ -253,9 +274,44 @@ def locate_edges(
         edge, inliers = fit_edge(image_to_plane(pts, camera, at_height), region.edge_shape)
         if isinstance(edge, Line):
             edge = oriented(edge, region.axis)
-        edge = with_position_floor(edge, EDGE_SYSTEMATIC_PX * _mm_per_px(camera, at_height))
-        out[region.name] = RegionEdge(pts, inliers, edge)
+        floored = with_position_floor(edge, EDGE_SYSTEMATIC_PX * _mm_per_px(camera, at_height))
+        out[region.name] = RegionEdge(pts, inliers, floored if systematic else edge, edge)
     return out
+
+
+def split_half_check(
+    images: Sequence[InputImage],
+    params: PlanarGaugeParams,
+    camera: CameraIntrinsics,
+    plane: PlanePose,
+    contours: tuple[np.ndarray, np.ndarray],
+) -> Consistency | None:
+    """The stack's own repeatability against the fits' u: the dimensions measured on the even
+    and on the odd frames alone differ, for each measurement but form, by noise whose
+    variance the two halves' fits state (the Type B per edge, the same in both, cancels).
+    None for fewer than 2 frames."""
+    if len(images) < 2:
+        return None
+    chi2, dof = 0.0, 0
+    halves = []
+    for half in (images[0::2], images[1::2]):
+        edges = locate_edges(stack_frames(half, camera), params, camera, plane, contours, False)
+        fitted = {name: f.edge for name, f in edges.items()}
+        halves.append(
+            [
+                (
+                    dimension(m.kind, [fitted[r] for r in m.regions]),
+                    fit_uncertainty(m.kind, [fitted[r] for r in m.regions]),
+                )
+                for m in params.measurements
+            ]
+        )
+    for m, (a, ua), (b, ub) in zip(params.measurements, *halves, strict=True):
+        if m.kind in FORM_KINDS or not ua > 0 or not ub > 0:
+            continue
+        chi2 += (a - b) ** 2 / (ua**2 + ub**2)
+        dof += 1
+    return Consistency(REPEAT_CHECK, chi2, dof) if dof else None
 
 
 def _mm_per_px(camera: CameraIntrinsics, plane: PlanePose) -> float:
@@ -292,17 +348,30 @@ def run(
         raise InvalidInput(f"planar_gauge takes frames of one camera, got roles {sorted(roles)}")
     role = images[0].role
     camera, plane = calibration.camera(role), calibration.reference_plane(role)
-    clock = StageClock(progress, ["stack", "edges", "fit", "uncertainty", "overlay"])
+    clock = StageClock(progress, ["stack", "edges", "fit", "repeat", "uncertainty", "overlay"])
     with clock.stage("stack"):
         stacked = stack_frames(images, camera)
     with clock.stage("edges"):
-        found = locate_edges(stacked, params, camera, plane)
+        contours = edge_contours(stacked, params)
+        found = locate_edges(stacked, params, camera, plane, contours)
     with clock.stage("fit"):
         edges = {name: f.edge for name, f in found.items()}
         values = dimensions(params, edges)
         u_fit = np.array(
             [fit_uncertainty(m.kind, [edges[r] for r in m.regions]) for m in params.measurements]
         )
+    with clock.stage("repeat"):
+        repeat = split_half_check(images, params, camera, plane, contours)
+        if repeat is not None:  # its factor scales the random part, not the Type B
+            random = {name: f.random for name, f in found.items()}
+            u_random = np.array(
+                [
+                    fit_uncertainty(m.kind, [random[r] for r in m.regions])
+                    for m in params.measurements
+                ]
+            )
+            u_b2 = np.maximum(u_fit**2 - u_random**2, 0.0)
+            u_fit = np.sqrt((repeat.factor * u_random) ** 2 + u_b2)
 
     def evaluate(cam: CameraIntrinsics, measuring: PlanePose) -> np.ndarray:
         refit = {}
@@ -328,9 +397,23 @@ def run(
         if with_cov
         else "edge fits and part height (the calibration carries no covariance)"
     )
-    warnings = _straddle_warnings(params, edges, camera, plane)
+    bores = _bores(stacked, params, edges, camera, plane.raised(params.part_height_mm))
+    warnings = _straddle_warnings(params, edges, camera, plane, bores)
+    at_height = plane.raised(params.part_height_mm)
     features = []
     for m, v, uf, uc in zip(params.measurements, values, u_fit, u_cal, strict=True):
+        form = None
+        if m.kind in FORM_KINDS:
+            f = found[m.regions[0]]
+            cutoff = (
+                params.roundness_cutoff_upr
+                if m.kind == "roundness"
+                else params.straightness_cutoff_mm
+            )
+            form = form_error(
+                f.edge, image_to_plane(f.points_px[f.inliers], camera, at_height), cutoff
+            )
+            v, uf = form.value, form.uncertainty
         details: dict[str, float | str] = {
             "edge_points": float(sum(found[r].inliers.sum() for r in m.regions)),
             "rejected_points": float(sum((~found[r].inliers).sum() for r in m.regions)),
@@ -339,10 +422,30 @@ def run(
             "frames": float(len(images)),
             "uncertainty_scope": scope,
         }
+        if form is not None:
+            details["form_filtered_pv"] = form.filtered_pv
+            details["form_noise_pv"] = form.noise_pv
+            details["form_filter"] = (
+                f"Gaussian, {params.roundness_cutoff_upr} UPR (ISO 12181-2)"
+                if m.kind == "roundness"
+                else f"Gaussian, cut-off {params.straightness_cutoff_mm} mm (ISO 12780-2)"
+            )
+        if repeat is not None and m.kind not in FORM_KINDS:
+            details["repeat_birge_ratio"] = repeat.birge_ratio
+            if (why := repeat.warning()) is not None:
+                details["u_inflation"] = repeat.factor
+                warnings[m.feature] = "; ".join(w for w in (warnings.get(m.feature), why) if w)
         if m.feature in warnings:
             details["warning"] = warnings[m.feature]
         features.append(
-            MeasuredFeature(m.feature, float(v), m.unit, float(np.hypot(uf, uc)), details)
+            MeasuredFeature(
+                m.feature,
+                float(v),
+                m.unit,
+                float(np.hypot(uf, uc)),
+                details,
+                natural_zero=m.kind in FORM_KINDS,
+            )
         )
     scene = build_scene(params, found, camera, plane, role)
     return PipelineResult(
@@ -400,15 +503,63 @@ def _at(points_mm: np.ndarray, z: float) -> np.ndarray:
     return np.column_stack([points_mm, np.full(len(points_mm), z)])
 
 
+def _bores(
+    stacked: np.ndarray,
+    params: PlanarGaugeParams,
+    edges: Mapping[str, Edge],
+    camera: CameraIntrinsics,
+    measuring: PlanePose,
+) -> set[str]:
+    """The annulus regions whose circle is a bore (the backlight shows inside it), not a
+    boss (a cylinder, dark inside)."""
+    level = 0.5 * (np.percentile(stacked, 5) + np.percentile(stacked, 95))
+    out = set()
+    for region in params.regions:
+        edge = edges[region.name]
+        if isinstance(edge, Circle):
+            x, y = np.round(plane_to_image(edge.centre[None], camera, measuring)[0]).astype(int)
+            inside = 0 <= y < stacked.shape[0] and 0 <= x < stacked.shape[1]
+            if inside and stacked[y, x] > level:
+                out.add(region.name)
+    return out
+
+
 def _straddle_warnings(
-    params: PlanarGaugeParams, edges: Mapping[str, Edge], camera: CameraIntrinsics, plane: PlanePose
+    params: PlanarGaugeParams,
+    edges: Mapping[str, Edge],
+    camera: CameraIntrinsics,
+    plane: PlanePose,
+    bores: set[str],
 ) -> dict[str, str]:
     """Paper 001's limit: a non-telecentric lens sees a part's side wall unless the camera
     axis lies between the measured edges; a distance between lines that does not straddle the
-    point below the camera is then biased by the wall."""
-    foot = (-plane.R_cam_plane.T @ plane.t_cam_plane)[:2]
+    point below the camera is then biased by the wall, and so is a boss's circle that does
+    not hold that point. A bore shows its far wall from anywhere but its own axis: the edge
+    there follows the wall's bottom rim, inside the top rim by about h d / Z (h the part's
+    height, d the bore's distance from the point below the camera, Z the camera's height)."""
+    camera_centre = -plane.R_cam_plane.T @ plane.t_cam_plane
+    foot, height = camera_centre[:2], abs(camera_centre[2])
     out = {}
     for m in params.measurements:
+        for name in m.regions:
+            c = edges[name]
+            if not isinstance(c, Circle):
+                continue
+            offset = float(np.linalg.norm(foot - c.centre))
+            if name in bores and params.part_height_mm * offset / height > 1e-3:
+                out[m.feature] = (
+                    f"a bore seen {offset:.0f} mm off its axis: its far wall shows, and the edge "
+                    f"there lies about {params.part_height_mm * offset / height:.3f} mm inside "
+                    "its top rim; measure bores on the camera's axis or with a telecentric lens"
+                )
+            elif name not in bores and offset > c.radius:
+                out[m.feature] = (
+                    "the point below the camera lies outside the circle: the cylinder's side "
+                    "wall is seen there and the edge follows its bottom rim; move the part "
+                    "under the camera"
+                )
+        if m.feature in out:
+            continue
         if m.kind != "distance":
             continue
         lines = [edges[r] for r in m.regions if isinstance(edges[r], Line)]
