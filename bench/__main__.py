@@ -16,6 +16,7 @@ def main() -> None:
         "planar": planar.main,
         "planar-blocks": lambda quick: planar.main(quick, "blocks"),
         "planar-others": lambda quick: planar.main(quick, "others"),
+        "planar-renderers": lambda quick: planar.main(quick, "renderers"),
         "dispatch": dispatch.main,
     }
     parser.add_argument("which", choices=sorted(benches))

@@ -16,7 +16,7 @@ from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv-stereo-chessboard"
-SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+SENSOR = SensorModel(noise_sigma_dn=2.0)
 TARGET = TargetSpec()
 
 

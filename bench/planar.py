@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench import planar_renderers
 from measurement.calibration.session import Shot, run_session
 from measurement.camera import Calibration
 from measurement.pipelines import get_pipeline
@@ -279,7 +280,7 @@ def edge_offsets_px(scale: float, poses: int, rng: np.random.Generator) -> np.nd
     cam = gauging.camera(scale)
     _, truth = gauging.reference_plane_setup(cam)
     cal = gauging.true_calibration(cam, truth)
-    quiet = SensorModel(blur_sigma_px=SENSOR.blur_sigma_px)
+    quiet = SensorModel()
     mm_per_px = cam.t_world_cam[2] / cam.intrinsics.camera_matrix[0, 0]
     offsets = []
     for _ in range(poses):
@@ -309,9 +310,14 @@ def edge_systematic_table(scale: float, poses: int, rng: np.random.Generator) ->
 
 def main(quick: bool, part: str = "all") -> None:
     """part: "blocks" (calibration, edge offsets, gauge blocks), "others" (cylinder,
-    stacking, coverage) or "all"; the two parts run side by side on a second core."""
-    rng = np.random.default_rng(2026)
+    stacking, coverage), "renderers" (the cell on both renderers, side by side) or "all";
+    the parts run side by side on other cores."""
     scale, views = (0.5, 8) if quick else (1.0, 15)
+    if part in ("all", "renderers"):
+        planar_renderers.table(scale, views, 3 if quick else 10)
+        if part == "renderers":
+            return
+    rng = np.random.default_rng(2026)
     t0 = time.perf_counter()
     cell = build_cell(scale, views, rng)
     cal, result = cell.calibrate(rng)

@@ -15,7 +15,7 @@ from measurement.synthetic.render import Scene
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views, target_surface
 
-SENSOR = SensorModel(blur_sigma_px=0.8, noise_sigma_dn=2.0)
+SENSOR = SensorModel(noise_sigma_dn=2.0)
 
 
 def chessboard_12mp(rng: np.random.Generator) -> object:
@@ -24,7 +24,7 @@ def chessboard_12mp(rng: np.random.Generator) -> object:
         np.array([30.0, 20.0, 215.0]), np.array([60.0, 45.0, 0.0]), np.array([0.0, 1.0, 0.0])
     )
     target = TargetSpec("chessboard", cols=11, rows=8, pitch_mm=15.0)
-    cam = RigCamera("c1", intr, R, t)
+    cam = RigCamera("c1", intr, R, t, 0.8)
     return shoot(
         Scene([target_surface(target, np.eye(3), np.zeros(3))], background=(0.3,)),
         [cam],
