@@ -15,7 +15,7 @@ from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv-stereo-chessboard"
+REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "opencv-stereo-chessboard"
 SENSOR = SensorModel(noise_sigma_dn=2.0)
 TARGET = TargetSpec()
 

@@ -20,8 +20,8 @@ from measurement.synthetic.targets import calibration_views
 
 NOISE = SensorModel(noise_sigma_dn=2.0)
 TARGET = TargetSpec()
-# the project's shared material lies beside the repository (../shared), in CI as well
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv-stereo-chessboard"
+# OpenCV's sample images ship with the suite (tests/data/, with their source and licence)
+REAL = Path(__file__).resolve().parent / "data" / "opencv-stereo-chessboard"
 
 
 @pytest.fixture(autouse=True)
