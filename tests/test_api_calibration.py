@@ -119,6 +119,15 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     assert np.allclose(r.json()["result"]["cameras"]["left"]["camera_matrix"], K)
     as_json = client.get(f"/api/v1/calibrations/{cal_id}/export", params={"format": "json"})
     assert as_json.json()["cameras"]["right"] == cal["result"]["cameras"]["right"]
+    # imported back over REST, the stereo pose keeps its covariance (the stitched positions'
+    # calibration share needs it)
+    r = client.post(
+        "/api/v1/calibrations/import",
+        json={"rig_id": stereo_rig, "name": "json round trip", "mode": "stereo"}
+        | {"result": as_json.json()},
+    )
+    assert r.status_code == 201, r.text
+    assert np.array_equal(r.json()["result"]["extrinsics"]["right"]["covariance"], pose_cov)
 
 
 def test_wrong_pattern_size_fails_with_the_files_named(

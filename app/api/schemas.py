@@ -78,6 +78,12 @@ class CameraPoseCalibration(BaseModel):
     t_cam_ref: list[float] = Field(
         min_length=3, max_length=3, description="mm; x_cam = R_cam_ref @ x_ref + t_cam_ref"
     )
+    covariance: list[list[float]] | None = Field(
+        None,
+        description="joint covariance of the pose (rotation vector, rad; translation, mm), "
+        "then the reference camera's and this camera's parameters in their covariance_params "
+        "order",
+    )
 
 
 class CalibrationResult(BaseModel):
