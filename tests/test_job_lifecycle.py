@@ -3,6 +3,7 @@
 import json
 import threading
 import time
+from datetime import timedelta
 from http.server import BaseHTTPRequestHandler, HTTPServer
 
 import numpy as np
@@ -209,3 +210,46 @@ def test_webhook_is_retried_until_the_mes_answers(client: TestClient, rig: int) 
         assert len(hook.received) == 3  # two 500s, then delivered; never again after that
         time.sleep(1.0)
         assert len(hook.received) == 3
+
+
+def test_liveness_where_the_host_hides_its_processes(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A running job is released only when its runner is gone: its process (psutil, on every
+    platform), or, where the host cannot say (access denied), a heartbeat older than the lease."""
+    import psutil
+    from sqlalchemy import update
+
+    from app.db.models import Job, utcnow
+    from app.worker import lifecycle
+
+    with TestClient(create_app(make_settings(tmp_path, workers=0))) as c:
+        rig_id = create_rig(c, "hidden", calibrated=False)
+        job_id = upload_job(c, sleepy(c, "h", seconds=0.1), rig_id, GREY).json()["id"]
+        db = c.app.state.ctx.db  # type: ignore[attr-defined]
+        claim = lifecycle.claim(db, job_id)  # this test's process is the job's runner
+        assert claim is not None
+
+        def release() -> list[int]:
+            return lifecycle.release_orphans(db, lease_seconds=60, max_attempts=3)
+
+        def set_job(**values: object) -> None:
+            with db.transaction() as s:
+                s.execute(update(Job).where(Job.id == job_id).values(**values))
+
+        assert release() == []  # its process runs
+        with db.session() as s:
+            host, pid, started = str(s.get(Job, job_id).worker).split(":")  # type: ignore[union-attr]
+        assert started != "?"
+
+        def hidden(pid: int) -> psutil.Process:
+            raise psutil.AccessDenied(pid)
+
+        monkeypatch.setattr(lifecycle.psutil, "Process", hidden)
+        assert release() == []  # the heartbeat is fresh
+        set_job(heartbeat_at=utcnow() - timedelta(seconds=120))
+        assert release() == [job_id]  # no word from it for longer than the lease
+        monkeypatch.undo()
+
+        # a pid now held by another process: the start time tells them apart
+        assert lifecycle.claim(db, job_id) is not None
+        set_job(worker=f"{host}:{pid}:{float(started) - 3600:.2f}", heartbeat_at=utcnow())
+        assert release() == [job_id]

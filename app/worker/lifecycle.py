@@ -13,9 +13,9 @@ import uuid
 from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import timedelta
-from pathlib import Path
 from typing import Any
 
+import psutil
 from sqlalchemy import ColumnElement, case, select, true, update
 from sqlalchemy.orm import Session
 
@@ -24,17 +24,23 @@ from app.db.models import CalibrationSession, Job, utcnow
 
 
 def _start_time(pid: int) -> str | None:
-    """The process's start time in clock ticks (Linux), to tell a reused pid apart."""
+    """The process's start time (seconds since the epoch, from psutil on every platform), to
+    tell a reused pid apart; None when no process has that pid. Raises psutil.Error when this
+    host cannot tell (access denied)."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
+        return f"{psutil.Process(pid).create_time():.2f}"
+    except psutil.NoSuchProcess:
         return None
 
 
 def worker_name(pid: int | None = None) -> str:
     """host:pid:start-time of the runner process."""
     pid = pid or os.getpid()
-    return f"{socket.gethostname()}:{pid}:{_start_time(pid) or '?'}"
+    try:
+        started = _start_time(pid) or "?"
+    except psutil.Error:
+        started = "?"
+    return f"{socket.gethostname()}:{pid}:{started}"
 
 
 def ended(status: str, **values: Any) -> dict[str, Any]:
@@ -134,8 +140,12 @@ def end_claimed(db: Database, c: Claim, status: str, error: str, code: str) -> b
 def _runner_is_gone(worker: str | None, heartbeat_at: Any, lease: timedelta) -> bool:
     host, pid, started = [*(worker or "").split(":"), "", "", ""][:3]
     if host == socket.gethostname() and pid.isdigit():
-        alive = _start_time(int(pid))
-        return alive is None or (started != "?" and alive != started)
+        try:
+            alive = _start_time(int(pid))
+        except psutil.Error:  # this host hides its processes: the heartbeat decides
+            pass
+        else:
+            return alive is None or (started != "?" and alive != started)
     return heartbeat_at is None or utcnow() - heartbeat_at > lease
 
 
