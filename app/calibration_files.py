@@ -43,8 +43,8 @@ def to_yaml(result: dict[str, Any]) -> str:
 def from_yaml(text: str, roles: list[str]) -> dict[str, Any]:
     """Cameras (and reference planes) from a FileStorage YAML; ``roles``: the rig's cameras,
     for files without role prefixes (one camera) or with them. Raises ValueError."""
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "calibration.yml"
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "calibration.yml"
         path.write_text(text)
         try:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)

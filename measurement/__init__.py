@@ -1,6 +1,6 @@
 """CellGauge measurement library: pure computation, numpy in, frozen dataclasses out.
 
-Conventions, followed by every module here:
+Conventions, followed by every module here (in full: docs/conventions.md):
 
 - Pixel coordinates are (x, y) with (0, 0) at the centre of the top-left pixel (OpenCV's
   convention); arrays are indexed ``[row, col]``, so pixel (x, y) is ``image[y, x]``.

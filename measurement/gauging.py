@@ -8,7 +8,7 @@ point sets are independent).
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, overload
 
 import numpy as np
 from scipy.signal import lfilter
@@ -68,6 +68,14 @@ class Circle:
 Edge = Line | Circle
 
 
+@overload
+def fit_edge(points_mm: np.ndarray, shape: Literal["line"]) -> tuple[Line, np.ndarray]: ...
+@overload
+def fit_edge(points_mm: np.ndarray, shape: Literal["circle"]) -> tuple[Circle, np.ndarray]: ...
+@overload
+def fit_edge(
+    points_mm: np.ndarray, shape: Literal["line", "circle"]
+) -> tuple[Edge, np.ndarray]: ...
 def fit_edge(points_mm: np.ndarray, shape: Literal["line", "circle"]) -> tuple[Edge, np.ndarray]:
     """Fit ``shape`` to points (N, 2) mm, rejecting points beyond 4 robust sigmas of the fit;
     every round judges all points against the current fit, so good points dropped by an early,
@@ -138,19 +146,24 @@ def dimension(kind: DimensionKind, edges: Sequence[Edge]) -> float:
         a, b = edges
         if isinstance(a, Line) and isinstance(b, Line):
             return 0.5 * (_point_line(a.point, b) + _point_line(b.point, a))
-        if isinstance(a, Line) or isinstance(b, Line):
-            line, circle = (a, b) if isinstance(a, Line) else (b, a)
-            return _point_line(circle.centre, line)  # type: ignore[union-attr, arg-type]
-        return float(np.linalg.norm(a.centre - b.centre))  # type: ignore[union-attr]
+        if isinstance(a, Line) and isinstance(b, Circle):
+            return _point_line(b.centre, a)
+        if isinstance(a, Circle) and isinstance(b, Line):
+            return _point_line(a.centre, b)
+        if isinstance(a, Circle) and isinstance(b, Circle):
+            return float(np.linalg.norm(a.centre - b.centre))
     if kind == "angle":
         a, b = edges
-        cross = a.direction[0] * b.direction[1] - a.direction[1] * b.direction[0]  # type: ignore[union-attr]
-        deg = float(np.degrees(np.arctan2(cross, a.direction @ b.direction)))  # type: ignore[union-attr]
+        if not (isinstance(a, Line) and isinstance(b, Line)):
+            raise InvalidInput("an angle is measured between two lines")
+        cross = a.direction[0] * b.direction[1] - a.direction[1] * b.direction[0]
+        deg = float(np.degrees(np.arctan2(cross, a.direction @ b.direction)))
         return deg % 180.0
-    (e,) = edges
+    (c,) = edges
     if kind in ("roundness", "straightness"):
-        return float(e.residuals.max() - e.residuals.min())
-    c: Circle = e  # type: ignore[assignment]
+        return float(c.residuals.max() - c.residuals.min())
+    if not isinstance(c, Circle):
+        raise InvalidInput(f"{kind} is measured on a circle")
     return {
         "diameter": 2 * c.radius,
         "radius": c.radius,
@@ -170,7 +183,11 @@ def fit_uncertainty(kind: DimensionKind, edges: Sequence[Edge]) -> float:
         return float(np.sqrt(2.0 * np.mean(e.residuals**2)))
     var = 0.0
     for i, e in enumerate(edges):
-        g = _gradient(lambda moved, i=i: dimension(kind, [*edges[:i], moved, *edges[i + 1 :]]), e)
+
+        def moved_value(moved: Edge, i: int = i) -> float:
+            return dimension(kind, [*edges[:i], moved, *edges[i + 1 :]])
+
+        g = _gradient(moved_value, e)
         var += float(g @ e.covariance @ g)
     return float(np.sqrt(var))
 
@@ -236,7 +253,9 @@ def edge_noise(residuals: np.ndarray) -> tuple[float, float]:
     return float(np.sqrt(d1 / (2 * (1 - rho)))), rho
 
 
-def _gaussian_smoother(where: np.ndarray, sigma: float, period: float | None) -> np.ndarray:
+def _gaussian_smoother(
+    where: np.ndarray, sigma: float, period: float | None
+) -> tuple[np.ndarray, np.ndarray]:
     """A banded Gaussian smoother over points at sorted positions ``where`` (N,): for each
     point, the indices (N, W) of its neighbours within 4 sigma (periodic positions wrap)
     and their normalised weights (N, W); -1 pads short rows (weight 0). O(N W) memory."""

@@ -136,7 +136,7 @@ def _whitening(
     if (sigma_px is None) == (point_covariances is None):
         raise InvalidInput("give either sigma_px or point_covariances")
     if point_covariances is None:
-        if not sigma_px > 0:  # type: ignore[operator]
+        if sigma_px is None or not sigma_px > 0:
             raise InvalidInput(f"sigma_px must be positive, got {sigma_px}")
         return np.broadcast_to(np.eye(2) / sigma_px, (*shape[:2], 2, 2))
     cov = np.asarray(point_covariances, dtype=np.float64)

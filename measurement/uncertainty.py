@@ -28,8 +28,8 @@ def calibration_uncertainty(
     names = camera.covariance_params if have_cov else ()
     p = len(names)
     cov = np.zeros((p + 7, p + 7))
-    if have_cov:
-        cov[: p + 6, : p + 6] = plane.covariance  # type: ignore[index]
+    if have_cov and plane.covariance is not None:
+        cov[: p + 6, : p + 6] = plane.covariance
     cov[-1, -1] = height_std_mm**2
     active = np.flatnonzero(np.diag(cov) > 0)
     if active.size == 0:

@@ -7,9 +7,9 @@ once with "database is locked" when another writer committed in between.
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import CursorResult, Engine, Executable, create_engine, event
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -75,3 +75,8 @@ class Database:
 
     def dispose(self) -> None:
         self.engine.dispose()
+
+
+def rows_updated(session: Session, statement: Executable) -> int:
+    """Rows an UPDATE or DELETE changed: how many its WHERE guard held for."""
+    return cast(CursorResult[Any], session.execute(statement)).rowcount

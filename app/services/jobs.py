@@ -10,6 +10,7 @@ from typing import Any
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, selectinload
 
+from app.db.engine import rows_updated
 from app.db.models import Blob, Job, JobInput, Recipe
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibrations import resolve_for_job
@@ -199,19 +200,21 @@ def cancel_job(session: Session, job_id: int) -> Job:
     """Queued: cancelled at once. Running: flagged; the runner stops at its next progress call."""
     get_job(session, job_id)  # 404 for an unknown job
     # Each step is one guarded UPDATE: the job may move on between them (claimed, finished).
-    done = session.execute(
+    done = rows_updated(
+        session,
         update(Job)
         .where(Job.id == job_id, Job.status == "queued")
-        .values(**ended("cancelled", error="cancelled by request", error_code="cancelled"))
-    ).rowcount
+        .values(**ended("cancelled", error="cancelled by request", error_code="cancelled")),
+    )
     if done:
         settle_calibration(session, [job_id], "cancelled")
     else:
-        done = session.execute(
+        done = rows_updated(
+            session,
             update(Job)
             .where(Job.id == job_id, Job.status == "running")
-            .values(cancel_requested=True)
-        ).rowcount
+            .values(cancel_requested=True),
+        )
     session.expire_all()
     job = get_job(session, job_id)
     if not done:

@@ -30,7 +30,7 @@ def pipeline_or_422(name: str) -> Pipeline:
 
 def validate_params(pipeline: Pipeline, params: dict[str, Any]) -> Any:
     """Recipe parameters -> the pipeline's parameter object, or InvalidParams naming fields."""
-    adapter = TypeAdapter(pipeline.params_type)
+    adapter: TypeAdapter[Any] = TypeAdapter(pipeline.params_type)
     try:
         return adapter.validate_python(params, strict=False)
     except ValidationError as exc:

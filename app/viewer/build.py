@@ -14,7 +14,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from measurement.scene import Scene3D, SceneDeviation
+from measurement.scene import Scene3D, SceneCurve, SceneDeviation, ScenePoints
 
 PASS = (34, 150, 70)
 FAIL = (210, 40, 40)
@@ -86,8 +86,16 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
             thickness=3.0,
             thickness_units="screen",
         )
-    for p in s.planes:
-        _add_plane(scene, f"{root}/planes/{p.name}", p.centre, p.normal, p.size, view, p.feature)
+    for plane in s.planes:
+        _add_plane(
+            scene,
+            f"{root}/planes/{plane.name}",
+            plane.centre,
+            plane.normal,
+            plane.size,
+            view,
+            plane.feature,
+        )
     for cam in s.cameras:
         fy, cy = cam.camera_matrix[1, 1], cam.height / 2
         distance = float(np.linalg.norm(cam.t_scene_cam - _centre(view)))
@@ -231,7 +239,8 @@ def _label_text(marks: list[FeatureMark]) -> str:
 
 def _feature_points(view: SceneView) -> Iterable[tuple[str, np.ndarray]]:
     s = view.scene
-    for p in (*s.points, *s.curves):
+    marked: list[ScenePoints | SceneCurve] = [*s.points, *s.curves]
+    for p in marked:
         if p.feature is not None:
             yield p.feature, np.asarray(p.points).reshape(-1, 3)
     for d in s.deviations:
@@ -241,7 +250,8 @@ def _feature_points(view: SceneView) -> Iterable[tuple[str, np.ndarray]]:
 
 def _all_points(view: SceneView) -> np.ndarray:
     s = view.scene
-    parts = [np.asarray(p.points).reshape(-1, 3) for p in (*s.points, *s.curves)]
+    drawn: list[ScenePoints | SceneCurve] = [*s.points, *s.curves]
+    parts = [np.asarray(p.points).reshape(-1, 3) for p in drawn]
     parts += [np.vstack([d.nominal, d.measured]) for d in s.deviations]
     parts += [np.asarray(p.centre).reshape(1, 3) for p in s.planes]
     return np.vstack(parts) if parts else np.zeros((1, 3))

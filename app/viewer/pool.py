@@ -143,7 +143,11 @@ class ViewerPool:
         server = start_server(self._host, port)
         try:
             show(server, view)
-            server.on_client_connect(lambda client: client_controls(client, view))
+
+            def on_connect(client: viser.ClientHandle) -> None:
+                client_controls(client, view)
+
+            server.on_client_connect(on_connect)
         except Exception:
             stop_server(server)
             raise

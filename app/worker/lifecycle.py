@@ -19,7 +19,7 @@ import psutil
 from sqlalchemy import ColumnElement, case, select, true, update
 from sqlalchemy.orm import Session
 
-from app.db.engine import Database
+from app.db.engine import Database, rows_updated
 from app.db.models import CalibrationSession, Job, utcnow
 
 
@@ -67,7 +67,8 @@ def claim(db: Database, job_id: int) -> Claim | None:
     token = uuid.uuid4().hex
     now = utcnow()
     with db.transaction() as s:
-        taken = s.execute(
+        taken = rows_updated(
+            s,
             update(Job)
             .where(Job.id == job_id, Job.status == "queued", Job.cancel_requested.is_(False))
             .values(
@@ -79,8 +80,8 @@ def claim(db: Database, job_id: int) -> Claim | None:
                 heartbeat_at=now,
                 progress=0.0,
                 stage="starting",
-            )
-        ).rowcount
+            ),
+        )
     return Claim(job_id, token) if taken == 1 else None
 
 
@@ -90,11 +91,12 @@ def report_progress(db: Database, c: Claim, fraction: float, stage: str) -> bool
     Raises ClaimLost when the job is no longer this runner's to finish.
     """
     with db.transaction() as s:
-        held = s.execute(
+        held = rows_updated(
+            s,
             update(Job)
             .where(Job.id == c.job_id, Job.claim_token == c.token, Job.status == "running")
-            .values(progress=min(max(fraction, 0.0), 1.0), stage=stage[:64], heartbeat_at=utcnow())
-        ).rowcount
+            .values(progress=min(max(fraction, 0.0), 1.0), stage=stage[:64], heartbeat_at=utcnow()),
+        )
         if held != 1:
             raise ClaimLost(f"job {c.job_id} was taken over")
         return bool(s.scalar(select(Job.cancel_requested).where(Job.id == c.job_id)))
@@ -127,11 +129,12 @@ def settle_calibration(s: Session, job_ids: Any, job_status: str) -> None:
 def end_claimed(db: Database, c: Claim, status: str, error: str, code: str) -> bool:
     """Mark the claimed job failed or cancelled; False if the claim was lost meanwhile."""
     with db.transaction() as s:
-        done = s.execute(
+        done = rows_updated(
+            s,
             update(Job)
             .where(Job.id == c.job_id, Job.claim_token == c.token, Job.status == "running")
-            .values(**ended(status, error=error, error_code=code))
-        ).rowcount
+            .values(**ended(status, error=error, error_code=code)),
+        )
         if done == 1:
             settle_calibration(s, [c.job_id], status)
         return done == 1
@@ -196,11 +199,12 @@ def release_orphans(
                 "stage": "requeued after worker loss",
             }
         with db.transaction() as s:
-            done = s.execute(
+            done = rows_updated(
+                s,
                 update(Job)
                 .where(Job.id == job_id, Job.status == "running", Job.claim_token == token)
-                .values(**values)
-            ).rowcount
+                .values(**values),
+            )
             if done == 1 and values["status"] != "queued":
                 settle_calibration(s, [job_id], values["status"])
         if done == 1 and values["status"] == "queued":

@@ -5,6 +5,7 @@ ProcessPoolExecutor, so the pool is rebuilt and the jobs it held are released; w
 with the server (app.worker.process); the spawn start method avoids forking a threaded server.
 """
 
+import functools
 import logging
 import multiprocessing
 import os
@@ -75,7 +76,7 @@ class LocalPoolDispatcher:
                     pool = self._pool = self._new_pool()
                     fut = pool.submit(run_job, job_id)
                 self._futures[job_id] = fut
-            fut.add_done_callback(lambda f, j=job_id, p=pool: self._done(j, p, f))
+            fut.add_done_callback(functools.partial(self._done, job_id, pool))
 
     def _done(self, job_id: int, pool: ProcessPoolExecutor, fut: Future[str]) -> None:
         with self._lock:

@@ -15,6 +15,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.context import Context
+from app.db.engine import rows_updated
 from app.db.models import Artifact, FeatureResult, Job, RecipeFeature
 from app.images import InvalidImage, load_pixels
 from app.services.calibrations import get_calibration, to_measurement
@@ -152,7 +153,8 @@ def _execute(ctx: Context, claim: Claim, time_limit_errors: tuple[type[Exception
 
 def _finish(ctx: Context, claim: Claim, outcome: Outcome) -> bool:
     with ctx.db.transaction() as s:
-        done = s.execute(
+        done = rows_updated(
+            s,
             update(Job)
             .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
             .values(
@@ -164,8 +166,8 @@ def _finish(ctx: Context, claim: Claim, outcome: Outcome) -> bool:
                     error_code=None,
                     **outcome.values,
                 )
-            )
-        ).rowcount
+            ),
+        )
         if done != 1:
             return False
         outcome.write(s)

@@ -13,6 +13,7 @@ import httpx
 from sqlalchemy import or_, select, update
 
 from app.context import Context
+from app.db.engine import rows_updated
 from app.db.models import Job, utcnow
 from app.services.jobs import get_job, job_summary
 
@@ -36,7 +37,8 @@ def deliver_webhook(ctx: Context, job_id: int) -> None:
     """One delivery attempt, if one is due for this job."""
     now = utcnow()
     with ctx.db.transaction() as s:
-        claimed = s.execute(
+        claimed = rows_updated(
+            s,
             update(Job)
             .where(
                 Job.id == job_id,
@@ -46,8 +48,8 @@ def deliver_webhook(ctx: Context, job_id: int) -> None:
             .values(
                 webhook_attempts=Job.webhook_attempts + 1,
                 webhook_next_at=now + timedelta(seconds=CLAIM_SECONDS),
-            )
-        ).rowcount
+            ),
+        )
         if claimed != 1:
             return
         job = get_job(s, job_id)

@@ -25,7 +25,11 @@ def free_parameters(n_dist: int, fix_k3: bool) -> tuple[str, ...]:
 
 
 def _jacobians(
-    object_points: np.ndarray, R: np.ndarray, t: np.ndarray, camera: CameraIntrinsics, free
+    object_points: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    camera: CameraIntrinsics,
+    free: Sequence[str],
 ) -> tuple[np.ndarray, np.ndarray]:
     """(J_intrinsics (2N, p), J_pose (2N, 6)) of the projections of object points (N, 3)."""
     rvec = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0]

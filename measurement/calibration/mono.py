@@ -76,7 +76,8 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
     if model == "fisheye":
         flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
         try:
-            _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(
+            # OpenCV's stubs admit no None for the matrices it computes (it takes them)
+            _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(  # type: ignore[call-overload]
                 [o.reshape(-1, 1, 3) for o in obj],
                 img,
                 size,
@@ -88,7 +89,7 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
         except cv2.error as exc:
             raise DegenerateFit(f"fisheye calibration failed: {exc.err}") from exc
     else:
-        _, K, d, rvecs, tvecs, std_in, _, _ = cv2.calibrateCameraExtended(
+        _, K, d, rvecs, tvecs, std_in, _, _ = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
             obj, img, size, None, None, flags=_flags(model), criteria=CRITERIA
         )
         std = {n: float(s) for n, s in zip(STD_NAMES, std_in.ravel(), strict=False)}
@@ -173,11 +174,12 @@ def calibrate_mono(
         limit = max(OUTLIER_FACTOR * float(np.median(rms)), OUTLIER_FLOOR_PX)
         if not reject_outliers or rms[worst] <= limit or len(kept) <= MIN_VIEWS:
             observed = list(kept)
-            for _ in range(2 if dot_radius_mm else 0):
+            radius = dot_radius_mm or 0.0
+            for _ in range(2 if radius else 0):
                 kept = [
                     View(
                         v.name,
-                        v.image_points - _ellipse_offsets(v, cal, k, dot_radius_mm),
+                        v.image_points - _ellipse_offsets(v, cal, k, radius),
                         v.object_points,
                     )
                     for k, v in enumerate(observed)

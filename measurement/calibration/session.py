@@ -65,7 +65,7 @@ class SessionResult:
 
 def _detect_all(
     shots: Sequence[Shot], target: TargetSpec, progress: Progress, done: int, total: int
-) -> tuple[dict[str, View], list[RejectedView], dict]:
+) -> tuple[dict[str, View], list[RejectedView], dict[str, float]]:
     views: dict[str, View] = {}
     rejected: list[RejectedView] = []
     sharp: dict[str, float] = {}

@@ -59,7 +59,7 @@ class TargetSpec:
         ((j + 1) * pitch, (i + 1) * pitch) for k = i * cols + j.
         """
         if self.kind == "charuco":
-            return self.charuco_board().getChessboardCorners().astype(np.float64)
+            return np.asarray(self.charuco_board().getChessboardCorners(), dtype=np.float64)
         j, i = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
         x = (
             (2 * j + i % 2) * self.pitch_mm

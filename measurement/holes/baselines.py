@@ -21,6 +21,7 @@ from measurement.errors import PatternNotFound
 from measurement.fitting import EllipseFit
 from measurement.holes.extract import (
     EdgeEnhancement,
+    Region,
     RegionLimits,
     binarise,
     candidate_regions,
@@ -133,7 +134,9 @@ def kmedoid_holes(
     ]
 
 
-def _nearest_regions(medoids: np.ndarray, regions: list, offset: tuple[int, int]) -> list:
+def _nearest_regions(
+    medoids: np.ndarray, regions: list[Region], offset: tuple[int, int]
+) -> list[Region]:
     centres = np.array(
         [
             [r.window[0] + r.window[2] / 2 + offset[0], r.window[1] + r.window[3] / 2 + offset[1]]

@@ -211,7 +211,9 @@ class Binarised:
         dx0, dy0 = x // s, y // s
         dx1, dy1 = -(-(x + w) // s), -(-(y + h) // s)
         mean = cv2.resize(
-            self.mean[dy0:dy1, dx0:dx1], ((dx1 - dx0) * s, (dy1 - dy0) * s), cv2.INTER_LINEAR
+            self.mean[dy0:dy1, dx0:dx1],
+            ((dx1 - dx0) * s, (dy1 - dy0) * s),
+            interpolation=cv2.INTER_LINEAR,
         )[y - dy0 * s : y - dy0 * s + h, x - dx0 * s : x - dx0 * s + w]
         return np.where(g8 < mean - self.offset, 255, 0).astype(np.uint8)
 
@@ -221,7 +223,7 @@ def binarise(g8: np.ndarray, limits: RegionLimits, settings: EdgeEnhancement) ->
     # decimate while the smallest accepted hole keeps 16 px across
     factor = max(1, int(limits.major_axis_px[0] // 16))
     small = (
-        cv2.resize(g8, (g8.shape[1] // factor, g8.shape[0] // factor), cv2.INTER_AREA)
+        cv2.resize(g8, (g8.shape[1] // factor, g8.shape[0] // factor), interpolation=cv2.INTER_AREA)
         if factor > 1
         else g8
     )
@@ -544,7 +546,7 @@ def extract_holes(
     return Extraction(tuple(holes), tuple(dropped))
 
 
-def _region_fields(r: Region) -> tuple:
+def _region_fields(r: Region) -> tuple[np.ndarray, float, float, float, float, float]:
     return r.mask, r.area_px, r.major_axis_px, r.eccentricity, r.solidity, r.extent
 
 

@@ -66,7 +66,7 @@ def hole_scene(
         deviations.append(SceneDeviation(f"hole {h}", n, c, f"hole_{h}.position"))
         if np.isfinite(d):
             curves.append(SceneCurve(f"hole {h} rim", c + 0.5 * d * ring, f"hole_{h}.diameter"))
-    planes = ()
+    planes: tuple[ScenePlane, ...] = ()
     if len(ids) >= 3:
         reach = np.nanmax(diameters) if np.isfinite(diameters).any() else 0.0
         size = np.ptp(centres @ np.column_stack([u, v]), axis=0) + reach + 2 * PLANE_MARGIN_MM

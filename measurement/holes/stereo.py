@@ -150,7 +150,7 @@ def match_holes(
         size = np.zeros(i.size)
         for (cam, R, t), views, k in zip(pair.cameras, (first, second), (i, j), strict=True):
             z = points @ R[2] + t[2]
-            axes = np.array([np.sqrt(views[n].ellipse.a * views[n].ellipse.b) for n in k])
+            axes = np.array([np.sqrt(views[int(n)].ellipse.a * views[int(n)].ellipse.b) for n in k])
             size += axes * z / cam.camera_matrix[0, 0]  # radius mm
         ratio = size[:, None] / (np.asarray(diameters_mm)[None, :] / 2)  # two views: 2 r each
         fits = np.abs(ratio / 2 - 1).min(axis=1) <= diameter_tolerance

@@ -22,7 +22,14 @@ from measurement.camera import (
 )
 from measurement.edges import CoarseEllipse, locate_rim
 from measurement.errors import InvalidInput, PatternNotFound
-from measurement.gauging import Circle, dimension, fit_edge, fit_uncertainty, form_error
+from measurement.gauging import (
+    Circle,
+    DimensionKind,
+    dimension,
+    fit_edge,
+    fit_uncertainty,
+    form_error,
+)
 from measurement.images import to_display_bgr, to_grey
 from measurement.pipelines.base import (
     FeatureSpec,
@@ -139,7 +146,7 @@ def run(
             )
     with clock.stage("fit"):
         fit, inliers = fit_edge(image_to_plane(rim_px[valid], camera, plane), "circle")
-    kinds = ("diameter", "centre_x", "centre_y", "roundness")
+    kinds: tuple[DimensionKind, ...] = ("diameter", "centre_x", "centre_y", "roundness")
 
     def evaluate(cam: CameraIntrinsics, measuring: PlanePose) -> np.ndarray:
         refit, _ = fit_edge(image_to_plane(rim_px[valid][inliers], cam, measuring), "circle")

@@ -693,7 +693,7 @@ def _features(
             out.append(_not_measured(name, spec.unit, reason))
             continue
         value, u, u_cal = values[name]
-        details: dict[str, float | str] = {"datum": params.datum}
+        details = {"datum": params.datum}
         if u_cal is not None:
             details["u_calibration"] = (
                 float(u_cal)
@@ -719,7 +719,8 @@ def _usable(stitched: Stitched) -> list[int]:
 def _datum(params: HoleArrayParams, layout: Layout, ids: Sequence[str]) -> Datum:
     if params.datum == "best_fit":
         return best_fit_datum(layout, ids)
-    return hole_datum(layout, ids, *params.datum_holes)  # type: ignore[misc]
+    assert params.datum_holes is not None  # the params' validator requires them
+    return hole_datum(layout, ids, *params.datum_holes)
 
 
 def _scene(

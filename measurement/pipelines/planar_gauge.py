@@ -17,7 +17,13 @@ import cv2
 import numpy as np
 from annotated_types import Ge, Gt, Interval, Len
 
-from measurement.camera import CameraIntrinsics, PlanePose, image_to_plane, plane_to_image
+from measurement.camera import (
+    Calibration,
+    CameraIntrinsics,
+    PlanePose,
+    image_to_plane,
+    plane_to_image,
+)
 from measurement.consistency import Consistency
 from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, refine_edge_points
 from measurement.errors import InvalidInput, PatternNotFound
@@ -85,8 +91,20 @@ class Region:
             raise InvalidInput(f"rectangle region '{self.name}' needs size_mm (length, width)")
         if self.shape == "annulus" and (self.radius_mm is None or self.band_mm is None):
             raise InvalidInput(f"annulus region '{self.name}' needs radius_mm and band_mm")
-        if self.shape == "annulus" and self.band_mm >= self.radius_mm:  # type: ignore[operator]
+        if self.shape == "annulus" and self.ring[1] >= self.ring[0]:
             raise InvalidInput(f"annulus region '{self.name}': band_mm must be below radius_mm")
+
+    @property
+    def ring(self) -> tuple[float, float]:
+        """An annulus's (radius_mm, band_mm), both given (checked on construction)."""
+        assert self.radius_mm is not None and self.band_mm is not None
+        return self.radius_mm, self.band_mm
+
+    @property
+    def sides(self) -> tuple[float, float]:
+        """A rectangle's (length, width) mm, given (checked on construction)."""
+        assert self.size_mm is not None
+        return self.size_mm
 
     @property
     def edge_shape(self) -> Literal["line", "circle"]:
@@ -101,11 +119,11 @@ class Region:
         """(N,) bool: which plane points (N, 2) lie inside."""
         d = points_mm - np.asarray(self.centre_mm)
         if self.shape == "annulus":
-            r = np.hypot(d[:, 0], d[:, 1])
-            return np.abs(r - self.radius_mm) <= self.band_mm  # type: ignore[operator]
+            radius, band = self.ring
+            return np.abs(np.hypot(d[:, 0], d[:, 1]) - radius) <= band
         along = d @ self.axis
         across = d @ np.array([-self.axis[1], self.axis[0]])
-        length, width = self.size_mm  # type: ignore[misc]
+        length, width = self.sides
         return (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
 
     def outline(self) -> np.ndarray:
@@ -114,13 +132,9 @@ class Region:
         if self.shape == "annulus":
             t = np.linspace(0, 2 * np.pi, 181)
             ring = np.column_stack([np.cos(t), np.sin(t)])
-            return np.vstack(
-                [
-                    c + (self.radius_mm + self.band_mm) * ring,
-                    c + (self.radius_mm - self.band_mm) * ring[::-1],
-                ]
-            )  # type: ignore[operator]
-        length, width = self.size_mm  # type: ignore[misc]
+            radius, band = self.ring
+            return np.vstack([c + (radius + band) * ring, c + (radius - band) * ring[::-1]])
+        length, width = self.sides
         n = np.array([-self.axis[1], self.axis[0]])
         corners = [
             (sx * length / 2) * self.axis + (sy * width / 2) * n
@@ -200,12 +214,12 @@ class RegionEdge:
 def stack_frames(images: Sequence[InputImage], camera: CameraIntrinsics) -> np.ndarray:
     """The mean (H, W) float64 of the frames (noise falls as 1/sqrt(N); no alignment: the
     part and camera are still)."""
-    total = None
+    total = np.zeros((camera.height, camera.width))
     for image in images:
         grey = to_grey(image.pixels).astype(np.float64)
         check_image_size(image, grey, camera)
-        total = grey if total is None else total + grey
-    return total / len(images)  # type: ignore[operator]
+        total += grey
+    return total / len(images)
 
 
 def contour_pixels(filtered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -337,7 +351,7 @@ def dimensions(params: PlanarGaugeParams, edges: Mapping[str, Edge]) -> np.ndarr
 
 def run(
     images: Sequence[InputImage],
-    calibration,
+    calibration: Calibration | None,
     params: PlanarGaugeParams,
     progress: Progress,
 ) -> PipelineResult:
@@ -562,12 +576,12 @@ def _straddle_warnings(
             continue
         if m.kind != "distance":
             continue
-        lines = [edges[r] for r in m.regions if isinstance(edges[r], Line)]
+        lines = [e for e in (edges[r] for r in m.regions) if isinstance(e, Line)]
         if len(lines) == 2:
-            sides = [np.sign((foot - ln.point) @ ln.normal) for ln in lines]  # type: ignore[union-attr]
+            sides = [np.sign((foot - ln.point) @ ln.normal) for ln in lines]
             centre_sides = [
                 np.sign((lines[1 - i].point - ln.point) @ ln.normal) for i, ln in enumerate(lines)
-            ]  # type: ignore[union-attr]
+            ]
             if any(s != c for s, c in zip(sides, centre_sides, strict=True)):
                 out[m.feature] = (
                     "the point below the camera is not between the two edges: the part's side "
@@ -631,7 +645,7 @@ def _edge_curve(edge: Edge, region: Region) -> np.ndarray:
     if isinstance(edge, Circle):
         t = np.linspace(0, 2 * np.pi, 361)
         return edge.centre + edge.radius * np.column_stack([np.cos(t), np.sin(t)])
-    half = 0.5 * max(region.size_mm)  # type: ignore[arg-type]
+    half = 0.5 * max(region.sides)
     s = np.linspace(-half, half, 2)
     return edge.point + s[:, None] * edge.direction
 

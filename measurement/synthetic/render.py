@@ -41,7 +41,8 @@ ROWS_PER_TILE = 256
 
 
 class Surface(Protocol):
-    channels: int
+    @property
+    def channels(self) -> int: ...
 
     def intersect(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rays from one ``origin`` (3,) along unit ``dirs`` (N, 3), world mm -> distance t

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 
 @dataclass(frozen=True)
@@ -68,10 +69,12 @@ def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) 
     if sensor.noise_sigma_dn > 0:
         dn = dn + rng.normal(0.0, sensor.noise_sigma_dn, dn.shape)
     top = 255 if sensor.bit_depth == 8 else 65535
-    frame = np.clip(np.round(dn), 0, top).astype(np.uint8 if sensor.bit_depth == 8 else np.uint16)
+    frame: npt.NDArray[np.unsignedinteger] = np.clip(np.round(dn), 0, top).astype(
+        np.uint8 if sensor.bit_depth == 8 else np.uint16
+    )
     if sensor.jpeg_quality is not None:
         ok, data = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, sensor.jpeg_quality])
         if not ok:
             raise RuntimeError("JPEG encoding failed")
-        frame = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        return np.asarray(cv2.imdecode(data, cv2.IMREAD_UNCHANGED))
     return frame

@@ -19,7 +19,7 @@ def healthz() -> dict[str, str]:
 def readyz(ctx: CtxDep, supervisor: SupervisorDep) -> JSONResponse:
     """Database reachable and at the latest migration; the dispatch backend up (local pool
     running, or broker reachable), with its queue depth and the workers alive."""
-    checks: dict[str, object] = {}
+    checks: dict[str, dict[str, object]] = {}
     queued = None
     try:
         with ctx.db.session() as s:
@@ -33,5 +33,5 @@ def readyz(ctx: CtxDep, supervisor: SupervisorDep) -> JSONResponse:
         # Queue depth: the broker's own count where there is one (Celery), else queued jobs.
         d = {"queue_depth": queued, **supervisor.dispatcher.describe()}
         checks["workers"] = {"ok": bool(d["alive"]), **d}
-    ready = all(bool(c["ok"]) for c in checks.values())  # type: ignore[index]
+    ready = all(bool(c["ok"]) for c in checks.values())
     return JSONResponse({"ready": ready, "checks": checks}, status_code=200 if ready else 503)

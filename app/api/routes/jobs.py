@@ -1,5 +1,5 @@
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, BackgroundTasks, File, Form, Header, Query, Response, UploadFile
 from fastapi.responses import FileResponse
@@ -121,7 +121,7 @@ def create_job(
     return _submit(ctx, supervisor, req, idempotency_key, response)
 
 
-def _meta(meta: JobMeta) -> dict[str, object]:
+def _meta(meta: JobMeta) -> dict[str, Any]:
     d = meta.model_dump(include=set(JobMeta.model_fields))
     d["webhook_url"] = str(meta.webhook_url) if meta.webhook_url else None
     return d
@@ -178,12 +178,13 @@ def create_job_with_images(
     with ctx.db.transaction() as s:
         for img in stored:
             record_image(s, img)
+    per_image: list[int | None] = [*stations] if stations else [None] * len(stored)
     req = JobRequest(
         recipe_id=recipe_id,
         rig_id=rig_id,
         inputs=tuple(
             InputRef(i.sha256, r, i.filename, s)
-            for i, r, s in zip(stored, roles, stations or [None] * len(stored), strict=True)
+            for i, r, s in zip(stored, roles, per_image, strict=True)
         ),
         **_meta(meta),
     )

@@ -5,6 +5,8 @@ World frame: floor Z = 0, room centred on the origin; the rig looks along world 
 height, left camera at -baseline/2 along X.
 """
 
+from collections.abc import Callable
+
 import numpy as np
 
 from measurement.synthetic.cameras import GOPRO_HERO4, RigCamera, look_at, make_intrinsics
@@ -50,12 +52,12 @@ def room_scene(rng: np.random.Generator) -> Scene:
     pieces = []
     for k, (c, size) in enumerate(FURNITURE):
         tex = noise_texture(rng, 15.0 + 5 * k, mean=0.4 + 0.1 * k, contrast=0.5)
+
+        def pattern(face: int, uv: np.ndarray, tex: Callable = tex) -> np.ndarray:
+            return tex(uv)
+
         pieces.append(
-            Box(
-                tuple(s / 2 for s in size),
-                lambda face, uv, tex=tex: tex(uv),
-                t_world_obj=np.array(c),
-            )
+            Box((size[0] / 2, size[1] / 2, size[2] / 2), pattern, t_world_obj=np.array(c))
         )
     return Scene([room, *pieces], background=(0.0,))
 
