@@ -212,3 +212,52 @@ def test_chunked_body_over_the_limit_is_413(tmp_path) -> None:  # type: ignore[n
 
         r = c.post("/api/v1/jobs", content=chunks(), headers={"content-type": "application/json"})
         assert_error(r, 413, "payload_too_large", "0.1 MB")
+
+
+def test_a_recipe_the_rig_cannot_serve_is_refused_at_submission(
+    client: TestClient, cell: dict
+) -> None:
+    """The pipeline's declared needs are checked before any job exists: a stereo recipe on a
+    mono rig, a planar recipe whose calibration has no reference plane."""
+    from measurement.camera import Calibration
+    from measurement.synthetic.cells import hole_plate
+    from tests.conftest import demo_scene, import_calibration
+
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "plate-on-a-mono-rig",
+            "pipeline": "hole_array",
+            "params": hole_plate.recipe_params(hole_plate.rig(0.25)[0]),
+            "features": [],
+        },
+    )
+    assert r.status_code == 201, r.text
+    stereo = r.json()["id"]
+    grey = disk_png(16.0)
+    before = counts(client)
+    r = client.post(
+        "/api/v1/jobs/upload",
+        data={"recipe_id": stereo, "rig_id": cell["rig"], "roles": ["c1", "c1"]},
+        files=[("images", (f"s{k}.png", grey, "image/png")) for k in range(2)],
+    )
+    assert_error(r, 422, "rig_lacks_cameras", "hole_array", "2 cameras", "cell-bad")
+
+    rig = create_rig(client, "cell-no-plane", calibrated=False)
+    import_calibration(client, rig, Calibration({"c1": demo_scene().camera}), "mono")
+    r = upload_job(client, cell["recipe"], rig, grey)
+    assert_error(r, 422, "calibration_incomplete", "no reference plane for camera 'c1'")
+    assert counts(client)["jobs"] == before["jobs"]
+
+
+def test_pipelines_declare_what_they_need(client: TestClient) -> None:
+    needs = {p["name"]: p["needs"] for p in client.get("/api/v1/pipelines").json()}
+    assert needs["hole_array"] == {
+        "cameras": 2,
+        "calibration": ["camera_poses", "intrinsics"],
+        "grouping": "stations",
+        "min_images": 2,
+        "max_images": 128,
+    }
+    assert needs["planar_gauge"]["calibration"] == ["intrinsics", "reference_plane"]
+    assert needs["test_sleepy"]["calibration"] == []

@@ -193,17 +193,26 @@ class PipelineFeatureOut(BaseModel):
     description: str
 
 
+class PipelineNeedsOut(BaseModel):
+    """What a pipeline takes; a job that does not give it is refused at submission (422)."""
+
+    cameras: int = Field(description="how many cameras the images come from")
+    calibration: list[Literal["intrinsics", "reference_plane", "camera_poses"]] = Field(
+        description="the parts of the rig's calibration it reads (empty: none)"
+    )
+    grouping: Literal["frames", "stations", "sequence"] = Field(
+        description="several images of one camera: frames of one view (stacked), stations of "
+        "a moving part (give each image its station), or a time sequence"
+    )
+    min_images: int
+    max_images: int
+
+
 class PipelineOut(BaseModel):
     name: str
     version: str
     summary: str
-    min_images: int
-    max_images: int
-    needs_calibration: bool
-    multi_station: bool = Field(
-        description="several images of one camera are stations of a moving part: give each "
-        "image its station"
-    )
+    needs: PipelineNeedsOut
     features: dict[str, PipelineFeatureOut]
     params_schema: dict[str, Any]
 

@@ -11,12 +11,13 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, selectinload
 
 from app.db.engine import rows_updated
-from app.db.models import Blob, Job, JobInput, Recipe
+from app.db.models import Blob, Job, JobInput, Recipe, Rig
 from app.errors import Conflict, NotFound, Unprocessable
-from app.services.calibrations import resolve_for_job
+from app.services.calibrations import resolve_for_job, to_measurement
 from app.services.recipes import pipeline_or_422
 from app.services.rigs import get_rig
 from app.worker.lifecycle import ended, settle_calibration
+from measurement.pipelines.base import Pipeline
 
 
 @dataclass(frozen=True)
@@ -66,32 +67,24 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
         rig = get_rig(session, req.rig_id)
     except NotFound as exc:
         raise Unprocessable(exc.detail, exc.code) from exc
-    n = len(req.inputs)
-    if not pipeline.min_images <= n <= pipeline.max_images:
-        expected = (
-            str(pipeline.min_images)
-            if pipeline.min_images == pipeline.max_images
-            else f"{pipeline.min_images} to {pipeline.max_images}"
-        )
-        raise Unprocessable(
-            f"recipe '{recipe.name}' ({pipeline.name}) takes {expected} image(s), got {n}",
-            "wrong_image_count",
-        )
     cameras = {c.role: c for c in rig.cameras}
+    _check_cameras_and_count(pipeline, f"recipe '{recipe.name}' ({pipeline.name})", rig, req)
     calibration = None
-    if pipeline.needs_calibration:
+    if pipeline.needs.calibration:
         calibration = resolve_for_job(session, rig=rig, calibration_id=req.calibration_id)
+        roles = list(dict.fromkeys(r.role for r in req.inputs))
+        gaps = pipeline.needs.calibration_gaps(to_measurement(calibration.result or {}), roles)
+        if gaps:
+            raise Unprocessable(
+                f"calibration {calibration.id} ('{calibration.name}') cannot serve recipe "
+                f"'{recipe.name}' ({pipeline.name}): {'; '.join(gaps)}",
+                "calibration_incomplete",
+            )
     for ref in req.inputs:
         if ref.station is not None and ref.station < 0:
             raise Unprocessable(
                 f"'{ref.filename}' has station {ref.station}: stations count from 0",
                 "bad_station",
-            )
-        if ref.role not in cameras:
-            raise Unprocessable(
-                f"'{ref.filename}' is for camera '{ref.role}', but rig '{rig.name}' has "
-                f"cameras {sorted(cameras)}",
-                "unknown_camera_role",
             )
         blob = session.get(Blob, ref.sha256)
         if blob is None:
@@ -103,7 +96,7 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
                 f"'{ref.role}' of rig '{rig.name}' is {cam.width}x{cam.height}",
                 "image_size_mismatch",
             )
-    if pipeline.multi_station:
+    if pipeline.needs.grouping == "stations":
         _check_one_image_per_station(req.inputs)
     job = Job(
         recipe_id=recipe.id,
@@ -130,6 +123,36 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     session.add(job)
     session.flush()
     return job
+
+
+def _check_cameras_and_count(pipeline: Pipeline, what: str, rig: Rig, req: JobRequest) -> None:
+    """The image count and the number of cameras the pipeline declares (Needs)."""
+    lo, hi = pipeline.needs.images
+    n, k = len(req.inputs), pipeline.needs.cameras
+    if not lo <= n <= hi:
+        expected = str(lo) if lo == hi else f"{lo} to {hi}"
+        raise Unprocessable(f"{what} takes {expected} image(s), got {n}", "wrong_image_count")
+    rig_roles = sorted(c.role for c in rig.cameras)
+    for ref in req.inputs:
+        if ref.role not in rig_roles:
+            raise Unprocessable(
+                f"'{ref.filename}' is for camera '{ref.role}', but rig '{rig.name}' has "
+                f"cameras {rig_roles}",
+                "unknown_camera_role",
+            )
+    if len(rig_roles) < k:
+        raise Unprocessable(
+            f"{what} measures with {k} cameras, but rig '{rig.name}' has {len(rig_roles)} "
+            f"({', '.join(rig_roles)}): use a rig with {k} calibrated cameras",
+            "rig_lacks_cameras",
+        )
+    used = sorted({r.role for r in req.inputs})
+    if len(used) != k:
+        raise Unprocessable(
+            f"{what} measures with {k} camera(s), but the images come from {len(used)} "
+            f"({', '.join(used)}): give images of exactly {k}",
+            "wrong_camera_count",
+        )
 
 
 def _check_one_image_per_station(inputs: tuple[InputRef, ...]) -> None:

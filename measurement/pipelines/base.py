@@ -4,7 +4,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -74,16 +74,66 @@ class PipelineResult:
     scene: Scene3D | None = None
 
 
+CalibrationPart = Literal["intrinsics", "reference_plane", "camera_poses"]
+Grouping = Literal["frames", "stations", "sequence"]
+
+
+@dataclass(frozen=True)
+class Needs:
+    """What a pipeline takes, checked when a job is submitted, before any job exists.
+
+    cameras: how many cameras its images come from; calibration: the parts of the rig's
+    calibration it reads, for each of those cameras (none: it runs uncalibrated;
+    camera_poses: the cameras' poses in the rig); grouping: how several images of one
+    camera relate (frames of one still view, stacked; stations of a moving part, each image
+    carrying its station; a time sequence); images: the accepted count, all cameras together.
+    """
+
+    cameras: int = 1
+    calibration: frozenset[CalibrationPart] = frozenset({"intrinsics"})
+    grouping: Grouping = "frames"
+    images: tuple[int, int] = (1, 1)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.images
+        if not (self.cameras >= 1 and self.cameras <= lo <= hi):
+            raise ValueError(f"needs {self.cameras} cameras and {lo}..{hi} images: inconsistent")
+        if "camera_poses" in self.calibration and self.cameras < 2:
+            raise ValueError("camera poses need at least two cameras")
+
+    def calibration_gaps(self, calibration: Calibration, roles: Sequence[str]) -> list[str]:
+        """What ``calibration`` lacks for images of the cameras ``roles``, in words a person
+        can act on (empty: nothing)."""
+        gaps = []
+        for role in roles:
+            if role not in calibration.cameras:
+                gaps.append(f"camera '{role}' is not in the calibration")
+                continue
+            if "reference_plane" in self.calibration and role not in calibration.reference_planes:
+                gaps.append(
+                    f"no reference plane for camera '{role}' (a reference_plane calibration "
+                    "gives it)"
+                )
+            if "camera_poses" in self.calibration:
+                try:
+                    calibration.pose(role)
+                except InvalidInput:
+                    gaps.append(
+                        f"no pose for camera '{role}' in the rig (a stereo or multi "
+                        "calibration gives it)"
+                    )
+        return gaps
+
+
 @dataclass(frozen=True)
 class Pipeline:
     """A registered pipeline.
 
     params_type is a dataclass whose fields are the recipe parameters (validated at the API
-    edge); run(images, calibration, params, progress) does the work. ``features`` lists what
-    the pipeline can measure; where the recipe's parameters name the features (planar_gauge),
-    ``features_of(params)`` gives the names a recipe may put tolerances on. A
-    ``multi_station`` pipeline takes several images of each camera as stations of a moving
-    part (each image carries its station), not as frames of one view to stack.
+    edge); run(images, calibration, params, progress) does the work; ``needs`` says what it
+    takes. ``features`` lists what the pipeline can measure; where the recipe's parameters
+    name the features (planar_gauge), ``features_of(params)`` gives the names a recipe may
+    put tolerances on.
     """
 
     name: str
@@ -92,11 +142,8 @@ class Pipeline:
     params_type: type
     run: Callable[[Sequence[InputImage], Calibration | None, Any, Progress], PipelineResult]
     features: Mapping[str, FeatureSpec]
-    min_images: int = 1
-    max_images: int = 1
-    needs_calibration: bool = True
+    needs: Needs = Needs()
     features_of: Callable[[Any], Mapping[str, FeatureSpec]] | None = None
-    multi_station: bool = False
 
     def features_for(self, params: Any) -> Mapping[str, FeatureSpec]:
         return self.features if self.features_of is None else self.features_of(params)

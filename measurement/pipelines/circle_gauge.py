@@ -35,6 +35,7 @@ from measurement.pipelines.base import (
     FeatureSpec,
     InputImage,
     MeasuredFeature,
+    Needs,
     Overlay,
     Pipeline,
     PipelineResult,
@@ -233,5 +234,6 @@ PIPELINE = register(
             "centre_y": FeatureSpec("mm", "Circle centre Y in the reference-plane frame"),
             "roundness": FeatureSpec("mm", "Peak-to-valley radial deviation from the fit"),
         },
+        needs=Needs(calibration=frozenset({"intrinsics", "reference_plane"})),
     )
 )

@@ -69,6 +69,7 @@ from measurement.pipelines.base import (
     FeatureSpec,
     InputImage,
     MeasuredFeature,
+    Needs,
     Overlay,
     Pipeline,
     PipelineResult,
@@ -862,8 +863,11 @@ PIPELINE = register(
             "station_<k>.holes": FeatureSpec("count", "holes a station contributed"),
         },
         features_of=features_of,
-        min_images=2,
-        max_images=128,
-        multi_station=True,
+        needs=Needs(
+            cameras=2,
+            calibration=frozenset({"intrinsics", "camera_poses"}),
+            grouping="stations",
+            images=(2, 128),
+        ),
     )
 )

@@ -49,6 +49,7 @@ from measurement.pipelines.base import (
     FeatureSpec,
     InputImage,
     MeasuredFeature,
+    Needs,
     Overlay,
     Pipeline,
     PipelineResult,
@@ -663,6 +664,6 @@ PIPELINE = register(
             for kind in ("distance", "angle", "straightness", *ROUND_KINDS)
         },
         features_of=features_of,
-        max_images=64,
+        needs=Needs(calibration=frozenset({"intrinsics", "reference_plane"}), images=(1, 64)),
     )
 )

@@ -13,6 +13,7 @@ from measurement.pipelines.base import (
     FeatureSpec,
     InputImage,
     MeasuredFeature,
+    Needs,
     Pipeline,
     PipelineResult,
     Progress,
@@ -64,6 +65,6 @@ register(
         params_type=SleepyParams,
         run=run,
         features={"mean_grey": FeatureSpec("grey", "Mean grey level")},
-        needs_calibration=False,
+        needs=Needs(calibration=frozenset()),
     )
 )

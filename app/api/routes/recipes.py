@@ -3,7 +3,13 @@ from pydantic import TypeAdapter
 from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep
-from app.api.schemas import PipelineFeatureOut, PipelineOut, RecipeIn, RecipeOut
+from app.api.schemas import (
+    PipelineFeatureOut,
+    PipelineNeedsOut,
+    PipelineOut,
+    RecipeIn,
+    RecipeOut,
+)
 from app.services import recipes
 from measurement.pipelines import all_pipelines
 
@@ -18,10 +24,13 @@ def list_pipelines() -> list[PipelineOut]:
             name=p.name,
             version=p.version,
             summary=p.summary,
-            min_images=p.min_images,
-            max_images=p.max_images,
-            needs_calibration=p.needs_calibration,
-            multi_station=p.multi_station,
+            needs=PipelineNeedsOut(
+                cameras=p.needs.cameras,
+                calibration=sorted(p.needs.calibration),
+                grouping=p.needs.grouping,
+                min_images=p.needs.images[0],
+                max_images=p.needs.images[1],
+            ),
             features={
                 k: PipelineFeatureOut(unit=v.unit, description=v.description)
                 for k, v in p.features.items()

@@ -36,27 +36,34 @@ export async function render(main, { query }) {
     check();
   }
 
-  // The pipeline's image count, one image per camera for a multi-camera rig, and for a
-  // multi-station pipeline as many images (stations) for every camera.
+  // What the pipeline declares it needs (GET /pipelines: needs): its image count, its
+  // number of cameras, and for a multi-station pipeline as many images (stations) for every
+  // camera. The server checks the same at submission.
   function check() {
     const p = byPipeline[recipe()?.pipeline];
+    const needs = p?.needs;
     const counts = roles.map((z) => z.zone.files().length);
-    stationNote.hidden = !p?.multi_station;
-    stationNote.textContent = p?.multi_station
+    const stations = needs?.grouping === "stations";
+    stationNote.hidden = !stations;
+    stationNote.textContent = stations
       ? `${p.name} measures the part at several stations: the first image of each camera is station 0, the second station 1, and so on (in the order shown).`
       : "";
     const total = counts.reduce((a, b) => a + b, 0);
+    const used = roles.filter((z, i) => counts[i] > 0);
     let problem = "";
     if (!p) problem = "Choose a recipe.";
-    else if (total === 0) problem = "Add the part's images.";
-    else if (total < p.min_images || total > p.max_images) {
-      problem = `${p.name} takes ${p.min_images === p.max_images ? p.min_images : `${p.min_images} to ${p.max_images}`} image(s); ${total} added.`;
-    } else if (roles.length > 1) {
+    else if (roles.length < needs.cameras) {
+      problem = `${p.name} measures with ${needs.cameras} cameras; this rig has ${roles.length}.`;
+    } else if (total === 0) problem = "Add the part's images.";
+    else if (total < needs.min_images || total > needs.max_images) {
+      problem = `${p.name} takes ${needs.min_images === needs.max_images ? needs.min_images : `${needs.min_images} to ${needs.max_images}`} image(s); ${total} added.`;
+    } else if (used.length < needs.cameras && roles.length === needs.cameras) {
       const missing = roles.filter((z, i) => counts[i] === 0).map((z) => z.role);
-      if (missing.length) problem = `Every camera needs its image: none for ${missing.join(", ")}.`;
-      else if (p.multi_station && new Set(counts).size > 1) {
-        problem = `One image per station for every camera: ${roles.map((z, i) => `${z.role} has ${counts[i]}`).join(", ")}.`;
-      }
+      problem = `Every camera needs its image: none for ${missing.join(", ")}.`;
+    } else if (used.length !== needs.cameras) {
+      problem = `${p.name} measures with ${needs.cameras} camera(s); images of ${used.length} added (${used.map((z) => z.role).join(", ")}).`;
+    } else if (stations && new Set(used.map((z) => z.zone.files().length)).size > 1) {
+      problem = `One image per station for every camera: ${used.map((z) => `${z.role} has ${z.zone.files().length}`).join(", ")}.`;
     }
     summary.textContent = total === 0 ? "" : problem;
     submit.disabled = Boolean(problem);
@@ -73,7 +80,7 @@ export async function render(main, { query }) {
     if (serial.value) data.set("part_serial", serial.value);
     if (lot.value) data.set("lot", lot.value);
     data.set("requester", "dashboard");
-    const multiStation = byPipeline[recipe()?.pipeline]?.multi_station;
+    const multiStation = byPipeline[recipe()?.pipeline]?.needs.grouping === "stations";
     for (const z of roles) {
       z.zone.files().forEach((f, station) => {
         data.append("images", f, f.name);
