@@ -35,9 +35,9 @@ from app.settings import Settings
 from app.worker.dispatch import Dispatcher
 from app.worker.local_pool import LocalPoolDispatcher
 from app.worker.supervisor import Supervisor
+from bench.workers import forget_queue, start_worker, stop, wait_until_alive
 from measurement.camera import Calibration
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
-from tests.support.workers import forget_queue, start_worker, stop, wait_until_alive
 
 POSTGRES_ADMIN = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
 REDIS = "redis://127.0.0.1:6379/0"

@@ -19,6 +19,7 @@ from sqlalchemy import select
 from app.db.models import Job
 from app.main import create_app
 from app.settings import Settings
+from bench.workers import children, forget_queue, start_worker, stop, wait_until_alive
 from tests.conftest import (
     create_recipe,
     create_rig,
@@ -28,7 +29,6 @@ from tests.conftest import (
     upload_job,
     wait_for,
 )
-from tests.support.workers import children, forget_queue, start_worker, stop, wait_until_alive
 
 pytestmark = pytest.mark.slow
 REDIS = "redis://127.0.0.1:6379/0"

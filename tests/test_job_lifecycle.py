@@ -219,7 +219,7 @@ def test_liveness_where_the_host_hides_its_processes(tmp_path, monkeypatch) -> N
     from sqlalchemy import update
 
     from app.db.models import Job, utcnow
-    from app.worker import lifecycle
+    from app.services import job_lifecycle as lifecycle
 
     with TestClient(create_app(make_settings(tmp_path, workers=0))) as c:
         rig_id = create_rig(c, "hidden", calibrated=False)

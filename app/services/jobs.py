@@ -14,9 +14,9 @@ from app.db.engine import rows_updated
 from app.db.models import Blob, Job, JobInput, Recipe, Rig
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibrations import resolve_for_job, to_measurement
+from app.services.job_lifecycle import ended, settle_calibration
 from app.services.recipes import pipeline_or_422
 from app.services.rigs import get_rig
-from app.worker.lifecycle import ended, settle_calibration
 from measurement.pipelines.base import Pipeline
 
 

@@ -10,14 +10,14 @@ from app.context import Context
 from app.db.models import CalibrationSession
 from app.images import load_pixels
 from app.services.calibrations import from_measurement, get_calibration, view_key
+from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig
-from app.worker.lifecycle import Claim
 from app.worker.outcome import Outcome
 from measurement.calibration.session import SessionResult, Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, CameraPose
-from measurement.pipelines.base import Progress
+from measurement.progress import Progress
 
 
 def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:

@@ -18,20 +18,21 @@ from app.context import Context
 from app.db.engine import rows_updated
 from app.db.models import Artifact, FeatureResult, Job, RecipeFeature
 from app.images import InvalidImage, load_pixels
+from app.services import job_lifecycle as lifecycle
 from app.services.calibrations import get_calibration, to_measurement
+from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.recipes import validate_params
 from app.services.uploads import record_blob
 from app.settings import Settings
 from app.viewer.artifacts import ArtifactFile, scene_artifacts
-from app.worker import lifecycle
 from app.worker.calibration_runner import calibrate
-from app.worker.lifecycle import Claim
 from app.worker.outcome import Outcome
 from app.worker.webhooks import deliver_webhook
 from measurement.errors import MeasurementError
 from measurement.pipelines import get_pipeline
-from measurement.pipelines.base import InputImage, MeasuredFeature, Progress
+from measurement.pipelines.base import InputImage, MeasuredFeature
+from measurement.progress import Progress
 from measurement.tolerance import Tolerance, judge
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 from app.context import Context
-from app.worker import lifecycle
+from app.services import job_lifecycle as lifecycle
 from app.worker.dispatch import Dispatcher
 from app.worker.webhooks import deliver_webhook, due_webhooks
 

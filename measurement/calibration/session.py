@@ -22,7 +22,7 @@ from measurement.calibration.stereo import StereoCalibration, calibrate_stereo, 
 from measurement.calibration.target import TargetSpec
 from measurement.camera import PlanePose
 from measurement.errors import InvalidInput
-from measurement.pipelines.base import Progress
+from measurement.progress import Progress
 
 Mode = Literal["mono", "stereo", "multi", "reference_plane"]
 BLUR_FACTOR = 0.35  # a view whose sharpness is below this fraction of the median is blurred

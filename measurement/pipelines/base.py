@@ -1,8 +1,6 @@
 """What every pipeline takes and returns, and the registry the service looks pipelines up in."""
 
-import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -10,10 +8,8 @@ import numpy as np
 
 from measurement.camera import Calibration, CameraIntrinsics
 from measurement.errors import InvalidInput
+from measurement.progress import Progress
 from measurement.scene import Scene3D
-
-Progress = Callable[[float, str], None]
-"""progress(fraction 0..1, stage name); the caller may raise from it to stop the pipeline."""
 
 
 @dataclass(frozen=True)
@@ -147,22 +143,6 @@ class Pipeline:
 
     def features_for(self, params: Any) -> Mapping[str, FeatureSpec]:
         return self.features if self.features_of is None else self.features_of(params)
-
-
-class StageClock:
-    """Reports progress at each stage start and records the milliseconds each stage took."""
-
-    def __init__(self, progress: Progress, stages: Sequence[str]) -> None:
-        self._progress = progress
-        self._stages = list(stages)
-        self.ms: dict[str, float] = {}
-
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        self._progress(self._stages.index(name) / len(self._stages), name)
-        start = time.perf_counter()
-        yield
-        self.ms[name] = (time.perf_counter() - start) * 1e3
 
 
 _REGISTRY: dict[str, Pipeline] = {}

@@ -39,11 +39,10 @@ from measurement.pipelines.base import (
     Overlay,
     Pipeline,
     PipelineResult,
-    Progress,
-    StageClock,
     check_image_size,
     register,
 )
+from measurement.progress import Progress, StageClock
 from measurement.uncertainty import calibration_uncertainty
 
 ROUNDNESS_CUTOFF_UPR = 50  # ISO 12181-2's Gaussian filter for the roundness

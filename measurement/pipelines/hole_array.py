@@ -73,10 +73,9 @@ from measurement.pipelines.base import (
     Overlay,
     Pipeline,
     PipelineResult,
-    Progress,
-    StageClock,
     register,
 )
+from measurement.progress import Progress, StageClock
 from measurement.scene import Scene3D
 
 HOLE_ID = re.compile(r"^[A-Za-z0-9]{1,16}$")

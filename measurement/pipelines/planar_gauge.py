@@ -53,11 +53,10 @@ from measurement.pipelines.base import (
     Overlay,
     Pipeline,
     PipelineResult,
-    Progress,
-    StageClock,
     check_image_size,
     register,
 )
+from measurement.progress import Progress, StageClock
 from measurement.scene import Scene3D, SceneCamera, SceneCurve, ScenePlane, ScenePoints
 from measurement.uncertainty import calibration_uncertainty
 

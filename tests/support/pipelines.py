@@ -16,9 +16,9 @@ from measurement.pipelines.base import (
     Needs,
     Pipeline,
     PipelineResult,
-    Progress,
     register,
 )
+from measurement.progress import Progress
 
 
 @dataclass(frozen=True)

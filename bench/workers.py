@@ -12,7 +12,7 @@ import redis
 
 from app.settings import Settings
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def start_worker(settings: Settings, processes: int, log: Path) -> subprocess.Popen[bytes]:
