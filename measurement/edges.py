@@ -247,7 +247,7 @@ class EdgePoints:
     width: (N,) logistic scale w, px (``width * LOGISTIC_TO_GAUSS_SIGMA`` ~ blur sigma).
     contrast: (N,) grey-level step along the normal direction (positive: dark to bright).
     valid: (N,) the fit converged inside the profile with a contrast of the edge's sign and
-    at least half the median contrast of all the points.
+    at least half the median contrast of all the points (of its group, where grouped).
     """
 
     points: np.ndarray
@@ -258,11 +258,17 @@ class EdgePoints:
     valid: np.ndarray
 
 
-def _valid(fits: EdgeFits) -> np.ndarray:
-    """Converged fits whose contrast has the median's sign and at least half its size."""
+def _valid(fits: EdgeFits, groups: np.ndarray | None) -> np.ndarray:
+    """Converged fits whose contrast has the median's sign and at least half its size; the
+    median of their group where ``groups`` (N,) labels the points."""
     ok = fits.converged
-    typical = np.median(fits.contrast[ok]) if ok.any() else 0.0
-    return ok & (fits.contrast * np.sign(typical) > 0.5 * abs(typical))
+    labels = np.zeros(len(ok), dtype=np.intp) if groups is None else np.asarray(groups)
+    typical = np.zeros(len(ok))
+    for label in np.unique(labels):
+        mine = labels == label
+        if (ok & mine).any():
+            typical[mine] = np.median(fits.contrast[ok & mine])
+    return ok & (fits.contrast * np.sign(typical) > 0.5 * np.abs(typical))
 
 
 def refine_edge_points(
@@ -271,6 +277,7 @@ def refine_edge_points(
     normals: np.ndarray,
     half_length: int = 8,
     recentre: bool = True,
+    groups: np.ndarray | None = None,
 ) -> EdgePoints:
     """Subpixel edge points from profiles of ``grey`` (H, W) along unit normals (N, 2).
 
@@ -287,8 +294,9 @@ def refine_edge_points(
     position_std assumes independent samples; bilinear samples between pixel centres share
     pixels, which makes it about 15 % optimistic for edges at oblique angles.
 
-    Points of one edge (or of edges of like contrast) belong in one call: the validity test
-    compares each contrast with their median. On a curved edge the half-level point lies
+    The validity test compares each contrast with the median of the call's points, or of
+    their group where ``groups`` (N,) labels them: points of one edge (or of edges of like
+    contrast) belong in one call or one group. On a curved edge the half-level point lies
     sigma^2 / (2 r) towards the centre of curvature (sigma: blur, r: radius).
     """
     pts = np.asarray(points_px, dtype=np.float64)
@@ -322,7 +330,7 @@ def refine_edge_points(
         position_std=fits.position_std,
         width=fits.width,
         contrast=fits.contrast,
-        valid=_valid(fits),
+        valid=_valid(fits, groups),
     )
 
 
