@@ -14,7 +14,6 @@ from app.api.limits import BodySizeLimit
 from app.api.routes import blobs, calibrations, events, health, jobs, recipes, rigs, trends
 from app.context import Context
 from app.db.migrate import upgrade
-from app.demo import seed_demo
 from app.settings import Settings, get_settings
 from app.viewer import routes as viewer
 from app.viewer.load import load_view
@@ -57,6 +56,8 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
             supervisor = Supervisor(ctx, factory)
             supervisor.start()
         if demo:
+            from app.demo import seed_demo  # the renderer and its cells: only for the demo
+
             job_ids = seed_demo(ctx)
             if supervisor is not None:
                 for job_id in job_ids:

@@ -1,9 +1,11 @@
-"""Request and response bodies of the API (pydantic lives here, at the edge, only)."""
+"""Request and response bodies of the API (a service's dataclass serves as is where it fits)."""
 
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator
+
+from app.services.trends import Capability, TrendPoint
 
 Role = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Camera role: c1, left, right, c2...")
 
@@ -334,33 +336,9 @@ class JobPage(BaseModel):
     offset: int
 
 
-class TrendPointOut(BaseModel):
-    job_id: int
-    part_serial: str | None
-    created_at: datetime
-    recipe_version: int
-    measured: float | None
-    uncertainty: float | None
-    nominal: float | None
-    lower_tol: float | None
-    upper_tol: float | None
-    passed: bool | None
-
-
-class CapabilityOut(BaseModel):
-    n: int = Field(description="values in the window (measured)")
-    not_measured: int
-    mean: float | None
-    sigma: float | None = Field(description="sample standard deviation")
-    lsl: float | None = Field(description="nominal + lower_tol of the newest point")
-    usl: float | None = Field(description="nominal + upper_tol of the newest point")
-    cp: float | None = Field(description="(USL - LSL) / 6 sigma")
-    cpk: float | None = Field(description="min(USL - mean, mean - LSL) / 3 sigma")
-
-
 class TrendOut(BaseModel):
     recipe: str
     feature: str
     unit: str | None
-    points: list[TrendPointOut]
-    capability: CapabilityOut
+    points: list[TrendPoint]
+    capability: Capability

@@ -5,7 +5,9 @@ import math
 import statistics
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Annotated
 
+from pydantic import Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -32,14 +34,14 @@ class Capability:
     newest point (LSL = nominal + lower_tol, USL = nominal + upper_tol); None where undefined
     (fewer than 2 values, no spread, no tolerance)."""
 
-    n: int
+    n: Annotated[int, Field(description="values in the window (measured)")]
     not_measured: int
     mean: float | None
-    sigma: float | None
-    lsl: float | None
-    usl: float | None
-    cp: float | None
-    cpk: float | None
+    sigma: Annotated[float | None, Field(description="sample standard deviation")]
+    lsl: Annotated[float | None, Field(description="nominal + lower_tol of the newest point")]
+    usl: Annotated[float | None, Field(description="nominal + upper_tol of the newest point")]
+    cp: Annotated[float | None, Field(description="(USL - LSL) / 6 sigma")]
+    cpk: Annotated[float | None, Field(description="min(USL - mean, mean - LSL) / 3 sigma")]
 
 
 def trend(

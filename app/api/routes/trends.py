@@ -1,11 +1,10 @@
-from dataclasses import asdict
 from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Query
 
 from app.api.deps import SessionDep
-from app.api.schemas import CapabilityOut, TrendOut, TrendPointOut
+from app.api.schemas import TrendOut
 from app.services.trends import capability, trend
 
 router = APIRouter(tags=["trends"])
@@ -34,6 +33,6 @@ def feature_trend(
         recipe=recipe,
         feature=feature,
         unit=unit,
-        points=[TrendPointOut(**asdict(p)) for p in points],
-        capability=CapabilityOut(**asdict(capability(points))),
+        points=list(points),
+        capability=capability(points),
     )
