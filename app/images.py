@@ -8,8 +8,19 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 MIN_SIDE = 8
-# Pillow's format names -> the media types the pipelines decode (through OpenCV)
-MEDIA_TYPES = {"JPEG": "image/jpeg", "PNG": "image/png", "TIFF": "image/tiff", "BMP": "image/bmp"}
+OPENED = ["JPEG", "PNG", "TIFF", "BMP"]  # the only decoders Pillow may try on an upload
+# Pillow's format names -> the media types the pipelines decode (through OpenCV); MPO is a
+# camera JPEG with embedded previews (Pillow's JPEG decoder reports it)
+MEDIA_TYPES = {
+    "JPEG": "image/jpeg",
+    "MPO": "image/jpeg",
+    "PNG": "image/png",
+    "TIFF": "image/tiff",
+    "BMP": "image/bmp",
+}
+# The pixel limit is the service's (max_pixels, checked from the header below), not Pillow's
+# decompression-bomb default, which would warn or refuse within a configured limit.
+Image.MAX_IMAGE_PIXELS = None
 PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 
 
@@ -31,12 +42,10 @@ def _header(path: Path, filename: str) -> tuple[str, tuple[int, int]]:
     refused before it is decoded (Pillow parses the markers and IFDs: JPEG fill bytes,
     BigTIFF and the rest that a hand-written parser gets wrong)."""
     try:
-        with Image.open(path) as img:
+        with Image.open(path, formats=OPENED) as img:
             fmt, size = img.format, img.size
     except UnidentifiedImageError:
         fmt, size = None, (0, 0)
-    except Image.DecompressionBombError as exc:  # far beyond any limit of ours
-        raise InvalidImage(f"'{filename}' has too many pixels: {exc}") from exc
     except (OSError, ValueError, SyntaxError) as exc:  # a header Pillow recognised but not read
         raise InvalidImage(f"'{filename}' has an unreadable image header: {exc}") from exc
     media_type = MEDIA_TYPES.get(fmt or "")

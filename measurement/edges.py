@@ -262,13 +262,30 @@ def _valid(fits: EdgeFits, groups: np.ndarray | None) -> np.ndarray:
     """Converged fits whose contrast has the median's sign and at least half its size; the
     median of their group where ``groups`` (N,) labels the points."""
     ok = fits.converged
-    labels = np.zeros(len(ok), dtype=np.intp) if groups is None else np.asarray(groups)
-    typical = np.zeros(len(ok))
-    for label in np.unique(labels):
-        mine = labels == label
-        if (ok & mine).any():
-            typical[mine] = np.median(fits.contrast[ok & mine])
+    if groups is None:
+        typical: np.ndarray | float = np.median(fits.contrast[ok]) if ok.any() else 0.0
+    else:
+        typical = _group_medians(fits.contrast, ok, np.asarray(groups))
     return ok & (fits.contrast * np.sign(typical) > 0.5 * np.abs(typical))
+
+
+def _group_medians(values: np.ndarray, use: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """(N,) the median of the used values (N,) of each point's group (0 where it has none),
+    in one sort for all groups."""
+    if groups.shape != values.shape:
+        raise InvalidInput(f"groups must label each of the {len(values)} points")
+    labels, inverse = np.unique(groups, return_inverse=True)
+    lab, val = inverse[use], values[use]
+    order = np.lexsort((val, lab))
+    lab, val = lab[order], val[order]
+    count = np.bincount(lab, minlength=len(labels))
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    has = count > 0
+    lo = start + np.maximum(count - 1, 0) // 2
+    hi = start + count // 2
+    median = np.zeros(len(labels))
+    median[has] = 0.5 * (val[lo[has]] + val[hi[has]])
+    return median[inverse]
 
 
 def refine_edge_points(

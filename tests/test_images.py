@@ -65,3 +65,12 @@ def test_gif_is_named_as_not_an_image_we_take(tmp_path: Path) -> None:
     Image.fromarray(PIXELS).save(path)
     with pytest.raises(InvalidImage, match=r"anim\.gif.*JPEG, PNG, TIFF or BMP expected"):
         inspect_image(path, "anim.gif", LIMIT)
+
+
+def test_camera_jpeg_with_a_preview_is_a_jpeg(tmp_path: Path) -> None:
+    """Cameras write JPEGs with embedded previews (MPF: Pillow calls them MPO)."""
+    path = tmp_path / "dslr.jpg"
+    rgb = Image.fromarray(PIXELS).convert("RGB")
+    rgb.save(path, format="MPO", save_all=True, append_images=[rgb.resize((32, 24))])
+    info = inspect_image(path, "dslr.jpg", LIMIT)
+    assert (info.media_type, info.width, info.height, info.channels) == ("image/jpeg", 64, 48, 3)

@@ -253,3 +253,7 @@ def test_liveness_where_the_host_hides_its_processes(tmp_path, monkeypatch) -> N
         assert lifecycle.claim(db, job_id) is not None
         set_job(worker=f"{host}:{pid}:{float(started) - 3600:.2f}", heartbeat_at=utcnow())
         assert release() == [job_id]
+        # a clock step of a second moves psutil's start times: still the same process
+        assert lifecycle.claim(db, job_id) is not None
+        set_job(worker=f"{host}:{pid}:{float(started) + 1.0:.2f}")
+        assert release() == []

@@ -22,14 +22,21 @@ from sqlalchemy.orm import Session
 from app.db.engine import Database, rows_updated
 from app.db.models import CalibrationSession, Job, utcnow
 
+# psutil derives a start time from the boot time, which moves with clock steps (NTP): a
+# pid whose start time is within this of the recorded one is the same process
+SAME_START_S = 5.0
 
-def _start_time(pid: int) -> str | None:
+
+def _start_time(pid: int) -> float | None:
     """The process's start time (seconds since the epoch, from psutil on every platform), to
-    tell a reused pid apart; None when no process has that pid. Raises psutil.Error when this
-    host cannot tell (access denied)."""
+    tell a reused pid apart; None when no process has that pid or it has exited (a zombie).
+    Raises psutil.Error when this host cannot tell (access denied)."""
     try:
-        return f"{psutil.Process(pid).create_time():.2f}"
-    except psutil.NoSuchProcess:
+        process = psutil.Process(pid)
+        if process.status() == psutil.STATUS_ZOMBIE:
+            return None
+        return process.create_time()
+    except psutil.NoSuchProcess:  # psutil.ZombieProcess included
         return None
 
 
@@ -37,10 +44,10 @@ def worker_name(pid: int | None = None) -> str:
     """host:pid:start-time of the runner process."""
     pid = pid or os.getpid()
     try:
-        started = _start_time(pid) or "?"
+        start = _start_time(pid)
     except psutil.Error:
-        started = "?"
-    return f"{socket.gethostname()}:{pid}:{started}"
+        start = None
+    return f"{socket.gethostname()}:{pid}:{'?' if start is None else f'{start:.2f}'}"
 
 
 def ended(status: str, **values: Any) -> dict[str, Any]:
@@ -148,7 +155,13 @@ def _runner_is_gone(worker: str | None, heartbeat_at: Any, lease: timedelta) -> 
         except psutil.Error:  # this host hides its processes: the heartbeat decides
             pass
         else:
-            return alive is None or (started != "?" and alive != started)
+            if alive is None:
+                return True
+            try:  # "?" (unknown), or clock ticks written before start times were seconds
+                recorded = float(started) if "." in started else None
+            except ValueError:
+                recorded = None
+            return recorded is not None and abs(alive - recorded) > SAME_START_S
     return heartbeat_at is None or utcnow() - heartbeat_at > lease
 
 

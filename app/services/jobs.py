@@ -73,7 +73,15 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     if pipeline.needs.calibration:
         calibration = resolve_for_job(session, rig=rig, calibration_id=req.calibration_id)
         roles = list(dict.fromkeys(r.role for r in req.inputs))
-        gaps = pipeline.needs.calibration_gaps(to_measurement(calibration.result or {}), roles)
+        try:
+            stored = to_measurement(calibration.result or {})
+        except (ValueError, KeyError, TypeError) as exc:  # InvalidInput is a ValueError
+            raise Unprocessable(
+                f"calibration {calibration.id} ('{calibration.name}') is not usable: {exc}; "
+                "import or compute it again",
+                "invalid_calibration",
+            ) from exc
+        gaps = pipeline.needs.calibration_gaps(stored, roles)
         if gaps:
             raise Unprocessable(
                 f"calibration {calibration.id} ('{calibration.name}') cannot serve recipe "

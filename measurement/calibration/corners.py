@@ -62,7 +62,7 @@ def refine_chessboard_corners(grey: np.ndarray, grid_px: np.ndarray) -> np.ndarr
     rows, cols, _ = grid_px.shape
     grid = grid_px.astype(np.float64)
     u, v, su, sv = _grid_axes(grid)
-    # edges (K = rows * cols * 2: along the rows, then the columns) x sides (2) x samples
+    # edges (K = 2 per corner: 2n along its row, 2n + 1 along its column) x sides x samples
     corner = np.repeat(grid.reshape(-1, 2), 2, axis=0)  # (K, 2)
     along = np.stack([u, v], axis=2).reshape(-1, 2)
     spacing = np.stack([su, sv], axis=2).reshape(-1)

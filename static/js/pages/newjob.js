@@ -65,7 +65,8 @@ export async function render(main, { query }) {
     } else if (stations && new Set(used.map((z) => z.zone.files().length)).size > 1) {
       problem = `One image per station for every camera: ${used.map((z) => `${z.role} has ${z.zone.files().length}`).join(", ")}.`;
     }
-    summary.textContent = total === 0 ? "" : problem;
+    const rigTooSmall = p && roles.length < needs.cameras;
+    summary.textContent = total === 0 && !rigTooSmall ? "" : problem;
     submit.disabled = Boolean(problem);
     return !problem;
   }
