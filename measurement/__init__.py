@@ -10,5 +10,5 @@ Conventions, followed by every module here (in full: docs/conventions.md):
 - Failure is explicit: a :class:`measurement.errors.MeasurementError` subclass with a message a
   person can act on, never a sentinel value.
 
-Nothing here imports web, database or validation frameworks (a test checks it).
+Nothing here imports web, database or validation frameworks (lint-imports checks it).
 """
