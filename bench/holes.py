@@ -40,9 +40,11 @@ from measurement.synthetic.targets import random_board_pose
 
 SENSOR = SensorModel(noise_sigma_dn=2.0)
 PAPER = {"pitch_mean": 0.0068, "pitch_std": 0.0023, "local_ms": 300.0, "part_ms": 800.0}
-LIMITS = {"pitch_mean": 0.002, "pitch_std": 0.001, "rms": 0.03, "repeat": 0.01, "flaw": 0.01}
+LIMITS = {"pitch_mean": 0.002, "pitch_std": 0.001, "repeat": 0.01, "flaw": 0.01}
 GOALS = {"flatness": 0.01, "rms": 0.03, "diameter": 0.01, "baseline": 5.0, "within": (0.9, 0.98)}
 TURNS = (1.2, -0.8, 0.5)
+BOARD_DEPTH = 2  # path depth of the board renders: a flat print has no interreflections
+FLOOR_MM = -60.0  # the floor below the plate in the Mitsuba scene (world Z)
 PIPE = get_pipeline("hole_array")
 NOMINAL = np.column_stack([hole_plate.hole_centres(), np.zeros(12)])
 
@@ -92,13 +94,22 @@ def mitsuba_cell(scale: float, views: int, spp: int) -> Cell:
         R, t = random_board_pose(board, list(cams), rng)
         rads = {
             c.role: cached_radiance(
-                {"name": "mitsuba-board", "scale": scale, "spp": spp, "R": R, "t": t, "cam": c},
+                {
+                    "name": "mitsuba-board",
+                    "board": board,
+                    "spp": spp,
+                    "max_depth": BOARD_DEPTH,
+                    "seed": k,
+                    "R": R,
+                    "t": t,
+                    "cam": c,
+                },
                 lambda c=c, R=R, t=t, k=k: pathtraced.render(
                     mi,
                     pathtraced.board_shapes(mi, [pathtraced.Board(board, R, t)], c),
                     c,
                     spp,
-                    2,
+                    BOARD_DEPTH,
                     k,
                 ),
             )
@@ -121,6 +132,7 @@ def mitsuba_cell(scale: float, views: int, spp: int) -> Cell:
                     "turn": TURNS[k],
                     "flaws": flaws,
                     "build": hole_plate.PlateBuild(),
+                    "floor_mm": FLOOR_MM,
                     "materials": (hole_plate.LIGHTING, hole_plate.TOP_FACE, hole_plate.BORE),
                 },
                 lambda c=c, plate=plate: pathtraced.render(
@@ -128,7 +140,7 @@ def mitsuba_cell(scale: float, views: int, spp: int) -> Cell:
                     {
                         **pathtraced.plate_shapes(mi, plate),
                         **pathtraced.lights(mi, plate.lighting),
-                        "floor": pathtraced.floor(mi, -60.0),
+                        "floor": pathtraced.floor(mi, FLOOR_MM),
                     },
                     c,
                     spp,

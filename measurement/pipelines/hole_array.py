@@ -616,7 +616,9 @@ def _features(
                 details["stitch_rms_mm"] = fit.residual_rms_mm
                 details["shared_holes"] = " ".join(sorted(fit.shared))
                 if fit.dof > 0:
-                    details["stitch_birge_ratio"] = float(np.sqrt(fit.chi2 / fit.dof))
+                    details["stitch_birge_ratio"] = Consistency(
+                        JOINS, fit.chi2, fit.dof
+                    ).birge_ratio
         if r.missing and r.station not in failed:
             details["status"] = "incomplete"
             details["error"] = (

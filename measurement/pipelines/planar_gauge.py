@@ -401,19 +401,17 @@ def run(
         u_cal, with_cov = calibration_uncertainty(
             evaluate, camera, plane, params.part_height_mm, params.part_height_uncertainty_mm
         )
+    at_height = plane.raised(params.part_height_mm)
     with clock.stage("overlay"):
-        overlay = draw_overlay(
-            stacked, params, found, values, camera, plane.raised(params.part_height_mm)
-        )
+        overlay = draw_overlay(stacked, params, found, values, camera, at_height)
     progress(1.0, "done")
     scope = (
         "edge fits, calibration covariance and part height"
         if with_cov
         else "edge fits and part height (the calibration carries no covariance)"
     )
-    bores = _bores(stacked, params, edges, camera, plane.raised(params.part_height_mm))
+    bores = _bores(stacked, params, edges, camera, at_height)
     warnings = _straddle_warnings(params, edges, camera, plane, bores)
-    at_height = plane.raised(params.part_height_mm)
     features = []
     for m, v, uf, uc in zip(params.measurements, values, u_fit, u_cal, strict=True):
         form = None

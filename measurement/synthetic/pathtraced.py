@@ -405,26 +405,6 @@ def board_shapes(
     return out
 
 
-def board_views(
-    mi: Any,
-    target: TargetSpec,
-    cameras: Sequence[RigCamera],
-    poses: Sequence[tuple[np.ndarray, np.ndarray]],
-    spp: int,
-) -> list[dict[str, Radiance]]:
-    """The radiance of each camera (by role) for each board pose (R_world_board,
-    t_world_board), as measurement.synthetic.targets.calibration_views draws them."""
-    return [
-        {
-            cam.role: render(
-                mi, board_shapes(mi, [Board(target, R, t)], cam), cam, spp, max_depth=2, seed=k
-            )
-            for cam in cameras
-        }
-        for k, (R, t) in enumerate(poses)
-    ]
-
-
 BACKLIGHT = 0.92  # the backlight's radiance (measurement.synthetic.cells.gauging.BACKLIGHT)
 STEEL = Metal(diffuse=0.05, f0=0.6, roughness=0.08)  # a lapped gauge block: near a mirror
 

@@ -88,10 +88,6 @@ class PerforatedPlate:
             self._top_shading[key] = RectBivariateSpline(gx, gy, value.reshape(mx.shape))
         return self._top_shading[key].ev(xy[:, 0], xy[:, 1])
 
-    def top_rim_radii(self) -> np.ndarray:
-        """(M,) mm radius of each hole's top rim, where it meets the top face (nicks aside)."""
-        return self.radii + self.chamfer_mm
-
     def intersect(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         eye = np.asarray(origin, dtype=np.float64)
         o, d = _to_local(self.R_world_obj, self.t_world_obj, eye, dirs)
@@ -217,7 +213,7 @@ class PerforatedPlate:
                     [-np.cos(angle[sel]), -np.sin(angle[sel]), np.zeros(sel.sum())]
                 )
                 depth = -qs[:, 2]
-                lit = self._bore_lit(qs + origin_shift[sel], qs, rs)
+                lit = self._bore_lit(qs + origin_shift[sel], qs)
                 sky = 0.5 * (1 - depth / np.hypot(depth, 2 * rs))
             else:
                 normal = np.tile([0.0, 0.0, 1.0], (sel.sum(), 1))
@@ -233,7 +229,7 @@ class PerforatedPlate:
         to_light, _ = self.lighting.towards_lights(world)
         return to_light @ self.R_world_obj
 
-    def _bore_lit(self, points: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    def _bore_lit(self, points: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(L, N): which lights points on the bore (plate frame; q in the hole's frame) see:
         the ray to the light must reach the chamfer's foot before it leaves the cylinder."""
         ray = self._lights_local(points)

@@ -50,9 +50,11 @@ export async function render(main, { query }) {
       : "";
     const total = counts.reduce((a, b) => a + b, 0);
     const used = roles.filter((z, i) => counts[i] > 0);
+    const usedCounts = counts.filter((c) => c > 0);
+    const rigTooSmall = Boolean(p) && roles.length < needs.cameras;
     let problem = "";
     if (!p) problem = "Choose a recipe.";
-    else if (roles.length < needs.cameras) {
+    else if (rigTooSmall) {
       problem = `${p.name} measures with ${needs.cameras} cameras; this rig has ${roles.length}.`;
     } else if (total === 0) problem = "Add the part's images.";
     else if (total < needs.min_images || total > needs.max_images) {
@@ -62,10 +64,9 @@ export async function render(main, { query }) {
       problem = `Every camera needs its image: none for ${missing.join(", ")}.`;
     } else if (used.length !== needs.cameras) {
       problem = `${p.name} measures with ${needs.cameras} camera(s); images of ${used.length} added (${used.map((z) => z.role).join(", ")}).`;
-    } else if (stations && new Set(used.map((z) => z.zone.files().length)).size > 1) {
-      problem = `One image per station for every camera: ${used.map((z) => `${z.role} has ${z.zone.files().length}`).join(", ")}.`;
+    } else if (stations && new Set(usedCounts).size > 1) {
+      problem = `One image per station for every camera: ${used.map((z, i) => `${z.role} has ${usedCounts[i]}`).join(", ")}.`;
     }
-    const rigTooSmall = p && roles.length < needs.cameras;
     summary.textContent = total === 0 && !rigTooSmall ? "" : problem;
     submit.disabled = Boolean(problem);
     return !problem;
