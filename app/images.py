@@ -27,6 +27,8 @@ PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 class InvalidImage(Exception):
     """The file is not a usable image; the message names the file and says why."""
 
+    code = "invalid_image"
+
 
 @dataclass(frozen=True)
 class ImageInfo:

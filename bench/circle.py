@@ -40,7 +40,9 @@ def main(quick: bool) -> None:
         image = render_plane_disk(scene, rng)
         cal = Calibration({"c1": scene.camera}, {"c1": scene.plane})
         t0 = time.perf_counter()
-        res = pipe.run([InputImage("c1", "x", image)], cal, pipe.params_type(), lambda f, s: None)
+        res = pipe.run(
+            [InputImage.of("c1", "x", image)], cal, pipe.params_type(), lambda f, s: None
+        )
         ms.append((time.perf_counter() - t0) * 1e3)
         stage_ms.append(res.stage_ms)
         f = {x.name: x for x in res.features}

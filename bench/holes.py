@@ -63,7 +63,7 @@ class Cell:
     def frames(self, seed: int, stations: tuple[int, ...] = (0, 1, 2)) -> list[InputImage]:
         rng = np.random.default_rng(seed)
         return [
-            InputImage(role, f"s{k}_{role}", exposure(rad, SENSOR, rng), k)
+            InputImage.of(role, f"s{k}_{role}", exposure(rad, SENSOR, rng), k)
             for k in stations
             for role, rad in self.stations[k].items()
         ]
@@ -199,12 +199,17 @@ class Figures:
     runs: list[PipelineResult]
 
 
+def _or_nan(value: float | None) -> float:
+    """NaN for what was not measured, so arrays of results stay float."""
+    return np.nan if value is None else value
+
+
 def _positions(result: PipelineResult) -> tuple[np.ndarray, np.ndarray]:
     v = {f.name: f for f in result.features}
     names = [[f"hole_{k:02d}.{a}" for a in "xyz"] for k in range(1, 13)]
     return (
-        np.array([[v[n].value for n in row] for row in names]),
-        np.array([[v[n].uncertainty for n in row] for row in names]),
+        np.array([[_or_nan(v[n].value) for n in row] for row in names]),
+        np.array([[_or_nan(v[n].uncertainty) for n in row] for row in names]),
     )
 
 
@@ -223,7 +228,7 @@ def _pooled_birge(result: PipelineResult) -> dict[str, float]:
             n = (
                 3 * len(str(f.details["shared_holes"]).split()) - 6
                 if check == "stitch"
-                else f.value
+                else _or_nan(f.value)
             )
             chi2[check] = chi2.get(check, 0.0) + float(ratio) ** 2 * n
             dof[check] = dof.get(check, 0.0) + n
@@ -276,7 +281,7 @@ def evaluate(cell: Cell, captures: int) -> Figures:
     u = np.array([s[1] for s in stacked])
     err = p - NOMINAL
     z = err / u
-    values = [{f.name: f.value for f in r.features} for r in runs]
+    values = [{f.name: _or_nan(f.value) for f in r.features} for r in runs]
     diameters = np.array([[v[f"hole_{k:02d}.diameter"] for k in range(1, 13)] for v in values])
     limits = RegionLimits.for_diameters(
         np.array([hole_plate.HOLE_DIAMETER]),
@@ -473,7 +478,7 @@ def _speed(cell: Cell, runs: list[PipelineResult]) -> None:
         for k in range(3)
     )
     total = statistics.median(sum(s.values()) for s in stages)
-    _, png = cv2.imencode(".png", cell.frames(1, (1,))[0].pixels)
+    _, png = cv2.imencode(".png", cell.frames(1, (1,))[0].pixels())
     decode = []
     for _ in range(5):
         start = time.perf_counter()

@@ -112,7 +112,7 @@ def measure(
     rng: np.random.Generator,
     frames: int = 1,
 ) -> tuple[PipelineResult, float]:
-    images = [InputImage("c1", f"f{k}", exposure(radiance, SENSOR, rng)) for k in range(frames)]
+    images = [InputImage.of("c1", f"f{k}", exposure(radiance, SENSOR, rng)) for k in range(frames)]
     t0 = time.perf_counter()
     res = PIPE.run(images, cal, params, lambda f, s: None)
     return res, (time.perf_counter() - t0) * 1e3

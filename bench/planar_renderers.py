@@ -183,7 +183,7 @@ def evaluate(r: Renderer, views: int, poses: int, seed: int) -> Figures:
         for slide in (0.0, SLIDE_MM):
             block = _block(LENGTHS[k % len(LENGTHS)], slide, rng)
             params = gauging.block_recipe(block, truth)
-            images = [InputImage("c1", "f", exposure(r.block(block), SENSOR, rng))]
+            images = [InputImage.of("c1", "f", exposure(r.block(block), SENSOR, rng))]
             res = {f.name: f for f in PIPE.run(images, cal, params, lambda f, s: None).features}
             errors.append(res["length"].value - block.length_mm)
             us.append(res["length"].uncertainty)
@@ -207,7 +207,7 @@ def evaluate(r: Renderer, views: int, poses: int, seed: int) -> Figures:
             ),
             part_height_mm=14.41,
         )
-        images = [InputImage("c1", "f", exposure(r.cylinder(c), SENSOR, rng))]
+        images = [InputImage.of("c1", "f", exposure(r.cylinder(c), SENSOR, rng))]
         res = {f.name: f for f in PIPE.run(images, cal, params, lambda f, s: None).features}
         radius.append(res["radius"].value - 18.0)
         f = res["roundness"]

@@ -2,8 +2,6 @@
 the library's numbers, with per-station results, stage timings and stage images; images
 without their stations are refused before a job exists."""
 
-import math
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -92,14 +90,14 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
             "rig_id": rig,
             "part_serial": "M-7",
             "roles": [role for f in frames.values() for role in f],
-            "stations": [k for k, f in frames.items() for _ in f],
+            "groups": [k for k, f in frames.items() for _ in f],
         },
         files=_files(frames),
     )
     assert r.status_code == 201, r.text
     job = wait_for(client, r.json()["id"], timeout=180)
     assert job["status"] == "succeeded", job["error"]
-    assert [i["station"] for i in job["inputs"]] == [0, 0, 1, 1, 2, 2]
+    assert [i["group"] for i in job["inputs"]] == [0, 0, 1, 1, 2, 2]
     got = {f["name"]: f for f in job["results"]}
 
     stored = to_measurement(from_measurement(calibration))
@@ -108,20 +106,20 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
         hole_plate.recipe_params(cams[0], build=BUILD)
     )
     images = [
-        InputImage(role, f"s{k}_{role}.png", px, k)
+        InputImage.of(role, f"s{k}_{role}.png", px, k)
         for k, f in frames.items()
         for role, px in f.items()
     ]
     lib = pipe.run(images, stored, params, lambda f, s: None)
     assert len(got) == len(lib.features)
     for f in lib.features:
-        if math.isfinite(f.value):
+        if f.value is not None:
             assert got[f.name]["measured"] == pytest.approx(f.value, abs=1e-9), f.name
             u = None if f.uncertainty is None else pytest.approx(f.uncertainty, rel=1e-6)
             assert got[f.name]["uncertainty"] == u, f.name
         else:
             assert got[f.name]["measured"] is None
-            assert got[f.name]["details"]["not_measured"] == f.details["not_measured"]
+            assert got[f.name]["not_measured"] == f.not_measured
 
     # against the truth: the exact calibration leaves the pipeline's own error
     for k in range(3):
@@ -180,13 +178,13 @@ def test_images_without_their_stations_are_refused(client: TestClient, cell) -> 
     )
     assert r.status_code == 422
     body = r.json()
-    assert body["code"] == "duplicate_station_image"
+    assert body["code"] == "duplicate_group_image"
     assert "'s0_left.png' and 's1_left.png' are both camera 'left' at station 0" in body["detail"]
     r = client.post(
         "/api/v1/jobs/upload",
         data={"recipe_id": recipe, "rig_id": rig, "roles": roles, "stations": [0, 1]},
         files=_files(frames),
     )
-    assert r.status_code == 422 and r.json()["code"] == "stations_mismatch"
-    assert "got 2 stations for 6 images" in r.json()["detail"]
+    assert r.status_code == 422 and r.json()["code"] == "groups_mismatch"
+    assert "got 2 groups for 6 images" in r.json()["detail"]  # "stations": the former name
     assert counts(client)["jobs"] == before["jobs"]

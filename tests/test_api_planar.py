@@ -90,7 +90,7 @@ def test_planar_job_over_http_matches_the_library(client: TestClient, cell) -> N
     # the library on the same frames and the calibration as stored
     stored = to_measurement(from_measurement(calibration))
     lib = get_pipeline("planar_gauge").run(
-        [InputImage("c1", f"f{k}.png", f) for k, f in enumerate(frames)],
+        [InputImage.of("c1", f"f{k}.png", f) for k, f in enumerate(frames)],
         stored,
         params,
         lambda f, s: None,

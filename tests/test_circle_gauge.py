@@ -19,7 +19,7 @@ def measure(image: np.ndarray, scene, params: CircleGaugeParams | None = None) -
     cal = Calibration({"c1": scene.camera}, {"c1": scene.plane})
     stages: list[str] = []
     res = PIPE.run(
-        [InputImage("c1", "x.png", image)],
+        [InputImage.of("c1", "x.png", image)],
         cal,
         params or CircleGaugeParams(),
         lambda f, s: stages.append(s),

@@ -69,7 +69,7 @@ def test_one_sided_tolerances_have_no_lower_limit() -> None:
 
 def test_stored_results_judge_form_and_position_one_sided() -> None:
     from app.db.models import RecipeFeature
-    from app.worker.runner import feature_row
+    from app.services.results import feature_row
     from measurement.pipelines.base import MeasuredFeature
 
     spec = RecipeFeature(

@@ -263,11 +263,11 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
     stations = page.locator("#stations tbody tr")
     assert stations.count() == 3
     for k in range(3):
-        row = page.locator(f'#stations tr[data-station="{k}"]').inner_text()
+        row = page.locator(f'#stations tr[data-key="{k}"]').inner_text()
         assert "ok" in row
-    assert "base" in page.locator('#stations tr[data-station="1"]').inner_text()
+    assert "base" in page.locator('#stations tr[data-key="1"]').inner_text()
     job = api.get(f"/api/v1/jobs/{job_id}").json()
-    assert [(i["camera_role"], i["station"]) for i in job["inputs"]] == [
+    assert [(i["camera_role"], i["group"]) for i in job["inputs"]] == [
         (role, k) for role in ("left", "right") for k in range(3)
     ]
     shot(page, "plate-job")

@@ -55,7 +55,7 @@ def _frames(radiance, seed: int) -> dict[str, np.ndarray]:
 def _run(cell, stations: dict[int, dict[str, np.ndarray]], params=None) -> PipelineResult:
     _, calibration, _, _, default = cell
     images = [
-        InputImage(role, f"s{k}_{role}.png", px, k)
+        InputImage.of(role, f"s{k}_{role}.png", px, k)
         for k, f in stations.items()
         for role, px in f.items()
     ]
@@ -67,7 +67,7 @@ def _positions(result: PipelineResult) -> dict[str, np.ndarray]:
     return {
         h: np.array([values[f"hole_{h}.{a}"] for a in "xyz"])
         for h in (f"{k:02d}" for k in range(1, 13))
-        if np.isfinite(values.get(f"hole_{h}.x", np.nan))
+        if values.get(f"hole_{h}.x") is not None
     }
 
 
@@ -221,20 +221,19 @@ def test_a_failing_station_keeps_the_others(cell) -> None:
     values = {f.name: f for f in result.features}
     s2 = values["station_2.holes"]
     assert s2.value == 5 and s2.details["status"] == "incomplete" and "06" in s2.details["error"]
-    assert not np.isfinite(values["hole_06.position"].value)
-    assert (
-        "hole 06 was in view of both cameras at station 2 but not found"
-        in (values["hole_06.position"].details["not_measured"])
+    assert values["hole_06.position"].value is None
+    assert "hole 06 was in view of both cameras at station 2 but not found" in str(
+        values["hole_06.position"].not_measured
     )
-    assert np.isfinite(values["hole_12.position"].value)
+    assert values["hole_12.position"].value is not None
     # stations 0 and 2 share no hole: station 2 cannot be stitched, station 0 is kept
     result = _run(cell, {0: frames[0], 2: frames[2]})
     values = {f.name: f for f in result.features}
     assert values["station_0.holes"].value == 6
     assert values["station_2.holes"].value == 0
     assert "shares 0 hole(s)" in values["station_2.holes"].details["error"]
-    assert np.isfinite(values["hole_01.position"].value)
-    assert "station 2" in values["hole_12.position"].details["not_measured"]
+    assert values["hole_01.position"].value is not None
+    assert "station 2" in str(values["hole_12.position"].not_measured)
 
 
 def test_baselines_run_on_the_same_frames(cell) -> None:

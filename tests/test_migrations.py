@@ -1,5 +1,6 @@
 """Migrations produce exactly the ORM models, on SQLite and PostgreSQL, and keep data."""
 
+import json
 from collections.abc import Iterator
 
 import pytest
@@ -79,6 +80,14 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
             ),
             {"j": job_id},
         )
+        c.execute(
+            text(
+                "INSERT INTO feature_results (job_id, name, unit, measured, passed, decision, "
+                "details) VALUES (:j, 'hole_06.x', 'mm', NULL, false, 'not_measured', "
+                '\'{"not_measured": "covered", "datum": "best_fit"}\')'
+            ),
+            {"j": job_id},
+        )
     upgrade(database_url)
     upgrade(database_url)  # every start runs it again
     with engine.connect() as c:
@@ -86,7 +95,18 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
         assert c.execute(text("SELECT count(*) FROM cameras")).scalar() == 1
         # the jobs table is rebuilt by a batch migration on SQLite: children must survive
         assert c.execute(text("SELECT requester FROM jobs")).scalar() == "mes"
-        assert c.execute(text("SELECT measured FROM feature_results")).scalar() == 16.01
+        assert (
+            c.execute(text("SELECT measured FROM feature_results WHERE name = 'diameter'")).scalar()
+            == 16.01
+        )
+        if previous == "0003":  # the not-measured reason moves from details to its column
+            reason, details = c.execute(
+                text("SELECT not_measured, details FROM feature_results WHERE measured IS NULL")
+            ).one()
+            assert reason == "covered"
+            assert (json.loads(details) if isinstance(details, str) else details) == {
+                "datum": "best_fit"
+            }
     engine.dispose()
 
 

@@ -26,7 +26,8 @@ PIPE = get_pipeline("planar_gauge")
 def _measure(block, cam, calibration, reference_truth, rng, frames=1):
     scene = gauging.gauge_block_scene(block)
     images = [
-        InputImage("c1", f"f{k}", shoot(scene, [cam], SENSOR, rng)[0]["c1"]) for k in range(frames)
+        InputImage.of("c1", f"f{k}", shoot(scene, [cam], SENSOR, rng)[0]["c1"])
+        for k in range(frames)
     ]
     res = PIPE.run(
         images, calibration, gauging.block_recipe(block, reference_truth), lambda f, s: None
@@ -99,7 +100,7 @@ def test_frames_that_disagree_inflate_the_stated_u(cell) -> None:
         breathing.append(cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR))
     results = []
     for frames in (still, breathing):
-        images = [InputImage("c1", f"f{k}", f) for k, f in enumerate(frames)]
+        images = [InputImage.of("c1", f"f{k}", f) for k, f in enumerate(frames)]
         res = PIPE.run(images, cal, params, lambda f, s: None)
         results.append({f.name: f for f in res.features}["length"])
     calm, shaken = results
@@ -122,7 +123,7 @@ def test_cylinder_diameter(cell) -> None:
         ),
         part_height_mm=14.41,
     )
-    res = PIPE.run([InputImage("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
+    res = PIPE.run([InputImage.of("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
     f = {x.name: x for x in res.features}
     assert f["diameter"].value == pytest.approx(36.0, abs=0.004)
     # a perfect cylinder's roundness conforms to 0.02 mm (1/12 px here; one-sided: zero is
@@ -145,7 +146,7 @@ def test_a_cylinder_off_the_axis_warns_of_its_side_wall(cell) -> None:
         measurements=(Measurement("diameter", "diameter", ("rim",)),),
         part_height_mm=14.41,
     )
-    res = PIPE.run([InputImage("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
+    res = PIPE.run([InputImage.of("c1", "cyl", frames["c1"])], cal, params, lambda f, s: None)
     assert "cylinder's side wall is seen" in res.features[0].details["warning"]
 
 
@@ -176,7 +177,7 @@ def test_regions_without_an_edge_and_bad_recipes(cell) -> None:
     )
     frames, _ = shoot(gauging.gauge_block_scene(block), [cam], SENSOR, np.random.default_rng(1))
     with pytest.raises(PatternNotFound, match="region 'side' holds 0 edge pixels"):
-        PIPE.run([InputImage("c1", "x", frames["c1"])], cal, moved, lambda f, s: None)
+        PIPE.run([InputImage.of("c1", "x", frames["c1"])], cal, moved, lambda f, s: None)
     with pytest.raises(InvalidInput, match="unknown regions"):
         PlanarGaugeParams(
             regions=params.regions, measurements=(Measurement("x", "distance", ("left", "nope")),)

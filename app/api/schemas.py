@@ -3,9 +3,10 @@
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, HttpUrl, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, HttpUrl, field_validator
 
 from app.services.trends import Capability, TrendPoint
+from measurement.pipelines.base import ResultSection
 
 Role = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Camera role: c1, left, right, c2...")
 
@@ -216,6 +217,7 @@ class PipelineOut(BaseModel):
     summary: str
     needs: PipelineNeedsOut
     features: dict[str, PipelineFeatureOut]
+    sections: list[ResultSection]
     params_schema: dict[str, Any]
 
 
@@ -238,7 +240,16 @@ class JobInputIn(BaseModel):
     sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
     role: str = Role
     filename: str = Field("", max_length=255)
-    station: int | None = None
+    group: int | None = Field(
+        None,
+        ge=0,
+        validation_alias=AliasChoices("group", "station"),
+        description="the image's station (a moving part) or frame (a sequence), from 0; "
+        "'station' is accepted as its former name",
+    )
+    timestamp_s: float | None = Field(
+        None, allow_inf_nan=False, description="when the image was taken, seconds"
+    )
 
 
 class JobMeta(BaseModel):
@@ -263,7 +274,8 @@ class JobInputOut(BaseModel):
     index: int
     camera_role: str
     filename: str
-    station: int | None
+    group: int | None
+    timestamp_s: float | None
     blob_sha256: str
 
 
@@ -271,7 +283,7 @@ class FeatureResultOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     name: str
     unit: str
-    measured: float | None = Field(description="null: not measured (see details.not_measured)")
+    measured: float | None = Field(description="null: not measured (why: not_measured)")
     uncertainty: float | None
     nominal: float | None
     deviation: float | None
@@ -279,7 +291,21 @@ class FeatureResultOut(BaseModel):
     upper_tol: float | None
     passed: bool | None
     decision: str | None
+    not_measured: str | None = Field(description="why the feature was not measured")
     details: dict[str, Any]
+
+
+class VectorResultOut(BaseModel):
+    """A quantity measured with several components, with their joint covariance (angles in
+    degrees, lengths in millimetres)."""
+
+    name: str
+    frame: str
+    components: list[str]
+    units: list[str]
+    values: list[float]
+    uncertainties: list[float] | None = Field(description="standard uncertainties (k = 1)")
+    covariance: list[list[float]] | None
 
 
 class ArtifactOut(BaseModel):
@@ -323,7 +349,11 @@ class JobOut(BaseModel):
 class JobDetailOut(JobOut):
     inputs: list[JobInputOut]
     results: list[FeatureResultOut]
+    vectors: list[VectorResultOut]
     artifacts: list[ArtifactOut]
+    sections: list[ResultSection] = Field(
+        description="how the pipeline's results are shown beyond the feature table"
+    )
     stage_ms: dict[str, float] | None
     webhook_url: str | None
     webhook_status: str | None

@@ -243,11 +243,15 @@ class Job(Base):
     artifacts: Mapped[list["Artifact"]] = relationship(
         order_by="Artifact.id", cascade="all, delete-orphan"
     )
+    vectors: Mapped[list["VectorResult"]] = relationship(
+        order_by="VectorResult.id", cascade="all, delete-orphan"
+    )
     recipe: Mapped[Recipe | None] = relationship()
 
 
 class JobInput(Base):
-    """One input image of a job: blob, camera role, original file name, station (stitching)."""
+    """One input image of a job: blob, camera role, original file name, group index (its
+    station, for a moving part; its frame, for a sequence) and when it was taken."""
 
     __tablename__ = "job_inputs"
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -255,14 +259,15 @@ class JobInput(Base):
     index: Mapped[int]
     camera_role: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str] = mapped_column(String(255))
-    station: Mapped[int | None]
+    group: Mapped[int | None] = mapped_column("group_index")
+    timestamp_s: Mapped[float | None]
     blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
 
 
 class FeatureResult(Base):
     """A measured feature. Without a recipe tolerance, nominal and verdict fields are null;
-    a feature the pipeline could not measure has no value, passed False and decision
-    'not_measured', with the reason in details."""
+    a feature the pipeline could not measure has no value, passed False, decision
+    'not_measured' and the reason in not_measured."""
 
     __tablename__ = "feature_results"
     __table_args__ = (Index("ix_feature_results_name_job", "name", "job_id"),)
@@ -278,7 +283,23 @@ class FeatureResult(Base):
     upper_tol: Mapped[float | None]
     passed: Mapped[bool | None]
     decision: Mapped[str | None] = mapped_column(String(20))
+    not_measured: Mapped[str | None] = mapped_column(Text)
     details: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+class VectorResult(Base):
+    """A quantity measured with several components (a 3D position, a pose): values, units
+    and their covariance as lists, in the frame named by frame (millimetres, radians)."""
+
+    __tablename__ = "vector_results"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(100))
+    frame: Mapped[str] = mapped_column(String(32))
+    components: Mapped[list[Any]]
+    units: Mapped[list[Any]]
+    values: Mapped[list[Any]]
+    covariance: Mapped[list[Any] | None]
 
 
 class Artifact(Base):

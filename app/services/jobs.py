@@ -3,7 +3,8 @@ cancellation."""
 
 import hashlib
 import json
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from datetime import datetime
 from typing import Any
 
@@ -19,13 +20,17 @@ from app.services.recipes import pipeline_or_422
 from app.services.rigs import get_rig
 from measurement.pipelines.base import Pipeline
 
+GROUP_WORD = {"frames": "frame", "stations": "station", "sequence": "frame"}
+"""What a pipeline's image groups are called in messages, by its grouping."""
+
 
 @dataclass(frozen=True)
 class InputRef:
     sha256: str
     role: str
     filename: str
-    station: int | None = None
+    group: int | None = None
+    timestamp_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -88,12 +93,15 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
                 f"'{recipe.name}' ({pipeline.name}): {'; '.join(gaps)}",
                 "calibration_incomplete",
             )
-    for ref in req.inputs:
-        if ref.station is not None and ref.station < 0:
+    word = GROUP_WORD[pipeline.needs.grouping]
+    inputs = _numbered(req.inputs) if pipeline.needs.grouping == "sequence" else req.inputs
+    for ref in inputs:
+        if ref.group is not None and ref.group < 0:
             raise Unprocessable(
-                f"'{ref.filename}' has station {ref.station}: stations count from 0",
-                "bad_station",
+                f"'{ref.filename}' has {word} {ref.group}: {word}s count from 0", "bad_group"
             )
+        if ref.timestamp_s is not None and not math.isfinite(ref.timestamp_s):
+            raise Unprocessable(f"'{ref.filename}' has no finite timestamp", "bad_timestamp")
         blob = session.get(Blob, ref.sha256)
         if blob is None:
             raise Unprocessable(f"no uploaded image with hash {ref.sha256}", "unknown_blob")
@@ -104,8 +112,8 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
                 f"'{ref.role}' of rig '{rig.name}' is {cam.width}x{cam.height}",
                 "image_size_mismatch",
             )
-    if pipeline.needs.grouping == "stations":
-        _check_one_image_per_station(req.inputs)
+    if pipeline.needs.grouping != "frames":
+        _check_one_image_per_group(inputs, word)
     job = Job(
         recipe_id=recipe.id,
         rig_id=rig.id,
@@ -122,10 +130,11 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
                 index=i,
                 camera_role=r.role,
                 filename=r.filename,
-                station=r.station,
+                group=r.group,
+                timestamp_s=r.timestamp_s,
                 blob_sha256=r.sha256,
             )
-            for i, r in enumerate(req.inputs)
+            for i, r in enumerate(inputs)
         ],
     )
     session.add(job)
@@ -133,7 +142,7 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     return job
 
 
-def _check_cameras_and_count(pipeline: Pipeline, what: str, rig: Rig, req: JobRequest) -> None:
+def _check_cameras_and_count(pipeline: Pipeline[Any], what: str, rig: Rig, req: JobRequest) -> None:
     """The image count and the number of cameras the pipeline declares (Needs)."""
     lo, hi = pipeline.needs.images
     n, k = len(req.inputs), pipeline.needs.cameras
@@ -163,17 +172,30 @@ def _check_cameras_and_count(pipeline: Pipeline, what: str, rig: Rig, req: JobRe
         )
 
 
-def _check_one_image_per_station(inputs: tuple[InputRef, ...]) -> None:
-    """A multi-station pipeline takes one image per camera and station."""
+def _numbered(inputs: tuple[InputRef, ...]) -> tuple[InputRef, ...]:
+    """A sequence given without frame numbers: each camera's images are frames 0, 1, ... in
+    the order given."""
+    if any(ref.group is not None for ref in inputs):
+        return inputs
+    count: dict[str, int] = {}
+    out = []
+    for ref in inputs:
+        out.append(replace(ref, group=count.get(ref.role, 0)))
+        count[ref.role] = count.get(ref.role, 0) + 1
+    return tuple(out)
+
+
+def _check_one_image_per_group(inputs: tuple[InputRef, ...], word: str) -> None:
+    """Stations of a moving part, frames of a sequence: one image per camera and group."""
     seen: dict[tuple[str, int], str] = {}
     for ref in inputs:
-        key = (ref.role, ref.station or 0)
+        key = (ref.role, ref.group or 0)
         if key in seen:
             raise Unprocessable(
-                f"'{seen[key]}' and '{ref.filename}' are both camera '{ref.role}' at station "
-                f"{key[1]}: give each image its station (form field 'stations', or "
-                "inputs[].station)",
-                "duplicate_station_image",
+                f"'{seen[key]}' and '{ref.filename}' are both camera '{ref.role}' at {word} "
+                f"{key[1]}: give each image its {word} (form field 'groups', or "
+                "inputs[].group)",
+                "duplicate_group_image",
             )
         seen[key] = ref.filename
 

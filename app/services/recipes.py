@@ -60,7 +60,7 @@ def create_recipe(
     # Store every parameter explicitly, defaults included: the job must be re-runnable as is.
     params_obj = validate_params(pipe, params)
     stored_params = params_json(pipe, params_obj)
-    measured = pipe.features_for(params_obj)
+    measured = pipe.features_of(params_obj)
     rows = []
     for i, f in enumerate(features):
         spec = measured.get(f["name"])

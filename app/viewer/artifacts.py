@@ -3,9 +3,10 @@ scene.html (a self-contained viser page, for reports)."""
 
 import json
 from collections.abc import Iterable
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 from app.blobs import BlobStore
+from app.services.artifacts import ArtifactFile, stored
 from app.viewer.build import FeatureMark, SceneView
 from app.viewer.scene_json import scene_to_json
 from app.viewer.servers import snapshot_html
@@ -13,16 +14,6 @@ from measurement.scene import Scene3D
 
 SCENE_JSON = "scene.json"
 SCENE_HTML = "scene.html"
-
-
-class ArtifactFile(NamedTuple):
-    """A stored blob to be recorded as one of the job's artifacts."""
-
-    kind: str
-    name: str
-    media_type: str
-    sha256: str
-    size: int
 
 
 class FeatureLike(Protocol):
@@ -44,6 +35,6 @@ def scene_artifacts(
     data = json.dumps(scene_to_json(scene)).encode()
     html = snapshot_html(SceneView(job_id, scene, feature_marks(results))).encode()
     return [
-        ArtifactFile("scene", SCENE_JSON, "application/json", blobs.put_bytes(data), len(data)),
-        ArtifactFile("scene_snapshot", SCENE_HTML, "text/html", blobs.put_bytes(html), len(html)),
+        stored(blobs, "scene", SCENE_JSON, "application/json", data),
+        stored(blobs, "scene_snapshot", SCENE_HTML, "text/html", html),
     ]

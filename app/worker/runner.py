@@ -1,39 +1,30 @@
 """run_job(job_id): the one function every dispatch backend runs in a worker process.
 
-load the job -> claim it -> do the work (a measurement pipeline, or a calibration session)
-with progress, heartbeat and cancel -> write its rows and the final status in one guarded
-transaction -> webhook.
+load the job -> claim it -> do the work its kind maps to in HANDLERS (a measurement
+pipeline, a calibration session) with progress, heartbeat and cancel -> write its rows and
+the final status in one guarded transaction -> webhook.
 """
 
 import logging
-import math
 import threading
 import time
+from collections.abc import Callable
 
-import cv2
 from sqlalchemy import select, update
-from sqlalchemy.orm import Session
 
 from app.context import Context
 from app.db.engine import rows_updated
-from app.db.models import Artifact, FeatureResult, Job, RecipeFeature
-from app.images import InvalidImage, load_pixels
+from app.db.models import Job
+from app.images import InvalidImage
 from app.services import job_lifecycle as lifecycle
-from app.services.calibrations import get_calibration, to_measurement
 from app.services.job_lifecycle import Claim
-from app.services.jobs import get_job
-from app.services.recipes import validate_params
-from app.services.uploads import record_blob
 from app.settings import Settings
-from app.viewer.artifacts import ArtifactFile, scene_artifacts
 from app.worker.calibration_runner import calibrate
+from app.worker.measure import measure
 from app.worker.outcome import Outcome
 from app.worker.webhooks import deliver_webhook
 from measurement.errors import MeasurementError
-from measurement.pipelines import get_pipeline
-from measurement.pipelines.base import InputImage, MeasuredFeature
 from measurement.progress import Progress
-from measurement.tolerance import Tolerance, judge
 
 log = logging.getLogger(__name__)
 PROGRESS_INTERVAL_S = 0.25
@@ -58,8 +49,9 @@ class JobCancelled(Exception):
     pass
 
 
-def _snake(name: str) -> str:
-    return "".join("_" + ch.lower() if ch.isupper() else ch for ch in name).lstrip("_")
+Handler = Callable[[Context, Claim, Progress], Outcome]
+HANDLERS: dict[str, Handler] = {"measurement": measure, "calibration": calibrate}
+"""What each kind of job runs; a new kind (a gauge study, a map) adds its handler here."""
 
 
 def run_job(job_id: int, time_limit_errors: tuple[type[Exception], ...] = ()) -> str:
@@ -123,7 +115,12 @@ def _execute(ctx: Context, claim: Claim, time_limit_errors: tuple[type[Exception
     try:
         with ctx.db.session() as s:
             kind = s.scalar(select(Job.kind).where(Job.id == claim.job_id))
-        work = calibrate if kind == "calibration" else measure
+        work = HANDLERS.get(kind or "")
+        if work is None:
+            ok = lifecycle.end_claimed(
+                ctx.db, claim, "failed", f"no handler for jobs of kind {kind!r}", "unknown_kind"
+            )
+            return "failed" if ok else "lost"
         outcome = work(ctx, claim, progress_reporter(ctx, claim))
         return "succeeded" if _finish(ctx, claim, outcome) else "lost"
     except lifecycle.ClaimLost:
@@ -138,7 +135,7 @@ def _execute(ctx: Context, claim: Claim, time_limit_errors: tuple[type[Exception
         )
         return "failed" if ok else "lost"
     except (MeasurementError, InvalidImage) as exc:
-        ok = lifecycle.end_claimed(ctx.db, claim, "failed", str(exc), _snake(type(exc).__name__))
+        ok = lifecycle.end_claimed(ctx.db, claim, "failed", str(exc), exc.code)
         return "failed" if ok else "lost"
     except Exception as exc:
         log.exception("job %s failed with an internal error", claim.job_id)
@@ -173,100 +170,3 @@ def _finish(ctx: Context, claim: Claim, outcome: Outcome) -> bool:
             return False
         outcome.write(s)
     return True
-
-
-def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
-    """Run the job's recipe pipeline; judge each feature against the recipe's tolerance."""
-    with ctx.db.session() as s:
-        job = get_job(s, claim.job_id)
-        recipe = job.recipe
-        if recipe is None:
-            raise MeasurementError(f"job {job.id} has no recipe")
-        pipeline = get_pipeline(recipe.pipeline)
-        params = validate_params(pipeline, recipe.params)
-        specs = {f.name: f for f in recipe.features}
-        calibration = None
-        if job.calibration_id is not None:
-            calibration = to_measurement(get_calibration(s, job.calibration_id).result or {})
-        inputs = [(i.camera_role, i.filename, i.station, i.blob_sha256) for i in job.inputs]
-    images = [
-        InputImage(role, name, load_pixels(ctx.blobs.path(sha)), station)
-        for role, name, station, sha in inputs
-    ]
-    progress(0.0, "loaded")
-    result = pipeline.run(images, calibration, params, progress)
-    features = [feature_row(f, specs.get(f.name)) for f in result.features]
-    missing = set(specs) - {r.name for r in features}
-    if missing:
-        raise MeasurementError(f"the pipeline did not measure {sorted(missing)}")
-    artifacts = []
-    for overlay in result.overlays:
-        ok, png = cv2.imencode(".png", overlay.image)
-        if not ok:
-            raise RuntimeError(f"could not encode overlay {overlay.name}")
-        sha = ctx.blobs.put_bytes(png.tobytes())
-        artifacts.append(ArtifactFile("overlay", overlay.name, "image/png", sha, len(png)))
-    if result.scene is not None:
-        artifacts += scene_artifacts(ctx.blobs, claim.job_id, result.scene, features)
-    toleranced = [f.passed for f in features if f.passed is not None]
-    verdict = None if not toleranced else ("pass" if all(toleranced) else "fail")
-
-    def write(s: Session) -> None:
-        for a in artifacts:
-            record_blob(s, sha256=a.sha256, size=a.size, media_type=a.media_type)
-            s.add(
-                Artifact(
-                    job_id=claim.job_id,
-                    kind=a.kind,
-                    name=a.name,
-                    media_type=a.media_type,
-                    blob_sha256=a.sha256,
-                )
-            )
-        for f in features:
-            f.job_id = claim.job_id
-            s.add(f)
-
-    return Outcome(
-        {
-            "verdict": verdict,
-            "pipeline_version": pipeline.version,
-            "stage_ms": {k: float(v) for k, v in result.stage_ms.items()},
-        },
-        write,
-    )
-
-
-def _json_safe(value: object) -> float | str:
-    if isinstance(value, str):
-        return value
-    v = float(value)  # type: ignore[arg-type]
-    return v if math.isfinite(v) else str(v)
-
-
-def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult:
-    """A stored result: the measured value judged against the recipe's tolerance, if any.
-
-    A feature the pipeline reports not measured (a NaN value with the reason in
-    details["not_measured"]) is stored without a value and fails its tolerance.
-    """
-    details = {k: _json_safe(v) for k, v in f.details.items()}
-    if not math.isfinite(f.value):
-        if "not_measured" not in f.details:
-            raise MeasurementError(f"the pipeline produced no finite value for '{f.name}'")
-        row = FeatureResult(name=f.name, unit=f.unit, measured=None, details=details)
-        if spec is not None:
-            row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
-            row.passed, row.decision = False, "not_measured"
-        return row
-    u = None if f.uncertainty is None or not math.isfinite(f.uncertainty) else float(f.uncertainty)
-    row = FeatureResult(
-        name=f.name, unit=f.unit, measured=float(f.value), uncertainty=u, details=details
-    )
-    if spec is not None:
-        natural = f.natural_zero and spec.nominal + spec.lower_tol <= 0
-        tolerance = Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol, natural)
-        j = judge(float(f.value), u, tolerance)
-        row.nominal, row.lower_tol, row.upper_tol = spec.nominal, spec.lower_tol, spec.upper_tol
-        row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
-    return row

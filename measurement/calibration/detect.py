@@ -29,6 +29,8 @@ class Detection:
 class TargetRejected(PatternNotFound):
     """The target was not usable in this image; reason is one of not_found, partial."""
 
+    code = "target_rejected"
+
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
         self.reason = reason

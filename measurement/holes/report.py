@@ -28,13 +28,23 @@ def neighbour_pairs(layout: Layout) -> tuple[tuple[str, str], ...]:
 
 @dataclass(frozen=True)
 class ArrayFeatures:
-    """Feature values by name (mm), as functions of the stitched centres, with standard
-    uncertainties and the calibration's share of them (zero without a shared covariance)."""
+    """Feature values by name (mm), as functions of the stitched centres, with their joint
+    covariance, standard uncertainties and the calibration's share of them (zero without a
+    shared covariance)."""
 
     names: tuple[str, ...]
     values: np.ndarray
-    uncertainties: np.ndarray
+    covariance: np.ndarray
     u_calibration: np.ndarray
+
+    @property
+    def uncertainties(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.covariance), 0, None))
+
+    def centre(self, hole: str) -> tuple[np.ndarray, np.ndarray]:
+        """A hole's (x, y, z) in the part frame and their 3 x 3 covariance."""
+        k = self.names.index(f"hole_{hole}.x")
+        return self.values[k : k + 3], self.covariance[k : k + 3, k : k + 3]
 
 
 def _values(
@@ -97,17 +107,15 @@ def array_features(
         up = _values((x + step).reshape(-1, 3), datum, nominal, pitch_index, flat)
         down = _values((x - step).reshape(-1, 3), datum, nominal, pitch_index, flat)
         J[:, k] = (up - down) / (2 * STEP_MM)
-    var = np.zeros(values.size)
-    for k, cov in enumerate(covariances):
+    cov = np.zeros((values.size, values.size))
+    for k, centre_cov in enumerate(covariances):
         block = J[:, 3 * k : 3 * k + 3]
-        var += np.einsum("fi,ij,fj->f", block, cov, block)
-    shared = (
-        np.zeros(values.size)
-        if shared_covariance is None
-        else np.einsum("fi,ij,fj->f", J, shared_covariance, J)
-    )
+        cov += block @ centre_cov @ block.T
+    shared = np.zeros_like(cov) if shared_covariance is None else J @ shared_covariance @ J.T
     names = [f"hole_{h}.{what}" for h in ids for what in ("position", "x", "y", "z")]
     names += [f"pitch_{a}_{b}" for a, b in pairs]
     if flat:
         names.append("flatness")
-    return ArrayFeatures(tuple(names), values, np.sqrt(var + shared), np.sqrt(shared))
+    return ArrayFeatures(
+        tuple(names), values, cov + shared, np.sqrt(np.clip(np.diag(shared), 0, None))
+    )

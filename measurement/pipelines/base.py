@@ -1,25 +1,49 @@
 """What every pipeline takes and returns, and the registry the service looks pipelines up in."""
 
+import logging
+import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from importlib.metadata import entry_points
+from typing import Any, Generic, Literal, TypeVar
 
 import numpy as np
 
 from measurement.camera import Calibration, CameraIntrinsics
-from measurement.errors import InvalidInput
+from measurement.errors import InvalidInput, MeasurementError
 from measurement.progress import Progress
 from measurement.scene import Scene3D
 
 
 @dataclass(frozen=True)
 class InputImage:
-    """One decoded frame. pixels: (H, W) or (H, W, 3) BGR, uint8 or uint16."""
+    """One input frame, decoded on demand: ``pixels()`` reads it each time it is called, so a
+    pipeline walking a long sequence holds one frame at a time (keep the array where it is
+    needed twice). group: the image's group index (its station, for a moving part; its frame
+    number, for a sequence); timestamp_s: when it was taken, seconds on the cell's clock."""
 
     role: str
     name: str
-    pixels: np.ndarray
-    station: int | None = None
+    load: Callable[[], np.ndarray] = field(repr=False, compare=False)
+    group: int | None = None
+    timestamp_s: float | None = None
+
+    @classmethod
+    def of(
+        cls,
+        role: str,
+        name: str,
+        pixels: np.ndarray,
+        group: int | None = None,
+        timestamp_s: float | None = None,
+    ) -> "InputImage":
+        """An image already in memory (tests, benchmarks, the demo)."""
+        return cls(role, name, lambda: pixels, group, timestamp_s)
+
+    def pixels(self) -> np.ndarray:
+        """(H, W) or (H, W, 3) BGR, uint8 or uint16."""
+        return self.load()
 
 
 def check_image_size(image: InputImage, grey: np.ndarray, camera: CameraIntrinsics) -> None:
@@ -41,17 +65,54 @@ class FeatureSpec:
 
 @dataclass(frozen=True)
 class MeasuredFeature:
-    """A measured value with its standard uncertainty (k = 1), same unit. A feature the
-    pipeline could not measure (and says why) has value NaN and the reason in
-    details["not_measured"]: the job stores it without a value, failed. natural_zero: a form
-    or position error, zero at best (a tolerance's lower limit of 0 is then no limit)."""
+    """A measured value with its standard uncertainty (k = 1), same unit; or, where the
+    pipeline could not measure it, value None and the reason in ``not_measured`` (the job
+    stores it without a value, failed). natural_zero: a form or position error, zero at best
+    (a tolerance's lower limit of 0 is then no limit)."""
 
     name: str
-    value: float
+    value: float | None
     unit: str
     uncertainty: float | None
     details: Mapping[str, float | str] = field(default_factory=dict)
     natural_zero: bool = False
+    not_measured: str | None = None
+
+    def __post_init__(self) -> None:
+        if (self.value is None) == (self.not_measured is None):
+            raise ValueError(f"feature {self.name!r}: give a value or why it was not measured")
+        if self.value is not None and not math.isfinite(self.value):
+            raise MeasurementError(f"the pipeline produced no finite value for {self.name!r}")
+
+    @classmethod
+    def missing(cls, name: str, unit: str, reason: str) -> "MeasuredFeature":
+        return cls(name, None, unit, None, not_measured=reason)
+
+
+@dataclass(frozen=True, eq=False)
+class MeasuredVector:
+    """A quantity with several components measured together (a 3D position, a pose), with
+    their joint covariance (n, n) in the components' units, in the frame ``frame``. Units
+    are per component: millimetres and radians (the API shows degrees)."""
+
+    name: str
+    components: tuple[str, ...]
+    units: tuple[str, ...]
+    values: np.ndarray
+    covariance: np.ndarray | None
+    frame: str
+
+    def __post_init__(self) -> None:
+        n = len(self.components)
+        if len(self.units) != n or self.values.shape != (n,):
+            raise ValueError(f"vector {self.name!r}: {n} components, units and values")
+        if self.covariance is not None and self.covariance.shape != (n, n):
+            raise ValueError(f"vector {self.name!r}: covariance must be {n}x{n}")
+        finite = np.isfinite(self.values).all() and (
+            self.covariance is None or np.isfinite(self.covariance).all()
+        )
+        if not finite:
+            raise MeasurementError(f"the pipeline produced a non-finite vector {self.name!r}")
 
 
 @dataclass(frozen=True)
@@ -63,11 +124,54 @@ class Overlay:
 
 
 @dataclass(frozen=True)
+class DataFile:
+    """A result file of any media type, stored as given: a point cloud (PLY), a disparity
+    map (TIFF), a trajectory (CSV)."""
+
+    name: str
+    media_type: str
+    content: bytes
+
+
+@dataclass(frozen=True)
 class PipelineResult:
     features: tuple[MeasuredFeature, ...]
     overlays: tuple[Overlay, ...] = ()
     stage_ms: Mapping[str, float] = field(default_factory=dict)
     scene: Scene3D | None = None
+    vectors: tuple[MeasuredVector, ...] = ()
+    files: tuple[DataFile, ...] = ()
+
+
+@dataclass(frozen=True)
+class Column:
+    """A column of a result table: the first of ``keys`` a row has ("measured": the
+    feature's value; any other: that key of its details), shown as a number with
+    ``digits``, as text, or as a status badge (ok, incomplete, failed)."""
+
+    label: str
+    keys: tuple[str, ...]
+    show: Literal["number", "text", "status"] = "text"
+    digits: int = 4
+
+
+@dataclass(frozen=True)
+class ResultSection:
+    """A block of the job page, so the page needs no pipeline's name: ``table``: one row per
+    feature whose name matches ``match`` (a regular expression; its first group is the
+    row's key, in the first column ``key``); ``vectors``: the vector results whose names
+    match, each with its components and their standard uncertainties."""
+
+    id: str
+    title: str
+    kind: Literal["table", "vectors"]
+    match: str
+    key: str = ""
+    columns: tuple[Column, ...] = ()
+
+    def __post_init__(self) -> None:
+        if re.compile(self.match).groups < (1 if self.kind == "table" else 0):
+            raise ValueError(f"section {self.id!r}: a table's match needs a group for its key")
 
 
 CalibrationPart = Literal["intrinsics", "reference_plane", "camera_poses"]
@@ -121,46 +225,67 @@ class Needs:
         return gaps
 
 
+P = TypeVar("P")
+
+
 @dataclass(frozen=True)
-class Pipeline:
+class Pipeline(Generic[P]):
     """A registered pipeline.
 
     params_type is a dataclass whose fields are the recipe parameters (validated at the API
     edge); run(images, calibration, params, progress) does the work; ``needs`` says what it
-    takes. ``features`` lists what the pipeline can measure; where the recipe's parameters
-    name the features (planar_gauge), ``features_of(params)`` gives the names a recipe may
-    put tolerances on.
+    takes. ``features`` documents what the pipeline can measure; ``features_of(params)``
+    gives the names a recipe with these parameters may put tolerances on. ``sections``: how
+    the job page shows its results beyond the feature table.
     """
 
     name: str
     version: str
     summary: str
-    params_type: type
-    run: Callable[[Sequence[InputImage], Calibration | None, Any, Progress], PipelineResult]
+    params_type: type[P]
+    run: Callable[[Sequence[InputImage], Calibration | None, P, Progress], PipelineResult]
     features: Mapping[str, FeatureSpec]
+    features_of: Callable[[P], Mapping[str, FeatureSpec]]
     needs: Needs = Needs()
-    features_of: Callable[[Any], Mapping[str, FeatureSpec]] | None = None
-
-    def features_for(self, params: Any) -> Mapping[str, FeatureSpec]:
-        return self.features if self.features_of is None else self.features_of(params)
+    sections: tuple[ResultSection, ...] = ()
 
 
-_REGISTRY: dict[str, Pipeline] = {}
+ENTRY_POINTS = "cellgauge.pipelines"
+"""The entry-point group a plant's own package registers its pipelines under: each entry
+names a module that calls ``register`` when imported, or a Pipeline object."""
+
+log = logging.getLogger(__name__)
+_REGISTRY: dict[str, Pipeline[Any]] = {}
 
 
-def register(pipeline: Pipeline) -> Pipeline:
+def register(pipeline: Pipeline[P]) -> Pipeline[P]:
     if pipeline.name in _REGISTRY:
         raise ValueError(f"pipeline {pipeline.name!r} registered twice")
     _REGISTRY[pipeline.name] = pipeline
     return pipeline
 
 
-def get_pipeline(name: str) -> Pipeline:
+def discover() -> list[str]:
+    """Load the pipelines installed packages offer under ENTRY_POINTS; returns the names of
+    the entries that failed (logged: one broken plug-in does not stop the service)."""
+    failed = []
+    for entry in entry_points(group=ENTRY_POINTS):
+        try:
+            loaded = entry.load()
+            if isinstance(loaded, Pipeline) and _REGISTRY.get(loaded.name) is not loaded:
+                register(loaded)
+        except Exception:
+            log.exception("pipeline entry point %r (%s) failed to load", entry.name, entry.value)
+            failed.append(entry.name)
+    return failed
+
+
+def get_pipeline(name: str) -> Pipeline[Any]:
     if name not in _REGISTRY:
         known = ", ".join(sorted(_REGISTRY)) or "none"
         raise InvalidInput(f"unknown pipeline '{name}' (known pipelines: {known})")
     return _REGISTRY[name]
 
 
-def all_pipelines() -> list[Pipeline]:
+def all_pipelines() -> list[Pipeline[Any]]:
     return [_REGISTRY[k] for k in sorted(_REGISTRY)]

@@ -123,7 +123,7 @@ def run(
     image = images[0]
     camera = calibration.camera(image.role)
     plane = calibration.reference_plane(image.role)
-    grey_full = to_grey(image.pixels)
+    grey_full = to_grey(image.pixels())
     check_image_size(image, grey_full, camera)
     x0, y0 = 0, 0
     grey = grey_full
@@ -220,6 +220,13 @@ def draw_overlay(
     return Overlay(name="circle_overlay.png", image=canvas)
 
 
+FEATURES = {
+    "diameter": FeatureSpec("mm", "Diameter of the fitted circle on the measuring plane"),
+    "centre_x": FeatureSpec("mm", "Circle centre X in the reference-plane frame"),
+    "centre_y": FeatureSpec("mm", "Circle centre Y in the reference-plane frame"),
+    "roundness": FeatureSpec("mm", "Peak-to-valley radial deviation from the fit"),
+}
+
 PIPELINE = register(
     Pipeline(
         name="circle_gauge",
@@ -227,12 +234,8 @@ PIPELINE = register(
         summary="Diameter, centre and roundness of one circular feature on a calibrated plane.",
         params_type=CircleGaugeParams,
         run=run,
-        features={
-            "diameter": FeatureSpec("mm", "Diameter of the fitted circle on the measuring plane"),
-            "centre_x": FeatureSpec("mm", "Circle centre X in the reference-plane frame"),
-            "centre_y": FeatureSpec("mm", "Circle centre Y in the reference-plane frame"),
-            "roundness": FeatureSpec("mm", "Peak-to-valley radial deviation from the fit"),
-        },
+        features=FEATURES,
+        features_of=lambda _params: FEATURES,
         needs=Needs(calibration=frozenset({"intrinsics", "reference_plane"})),
     )
 )

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 from annotated_types import Ge, Gt, Interval, Len
 
-from measurement.camera import Calibration, CameraIntrinsics, project_points
+from measurement.camera import Calibration, project_points
 from measurement.consistency import Consistency
 from measurement.errors import InvalidInput, MeasurementError, PatternNotFound
 from measurement.holes.extract import (
@@ -66,15 +66,19 @@ from measurement.holes.stitch import (
 from measurement.holes.top_rim import HoleIn3D, HoleSection, refine_top_rims
 from measurement.images import to_display_bgr
 from measurement.pipelines.base import (
+    Column,
     FeatureSpec,
     InputImage,
     MeasuredFeature,
+    MeasuredVector,
     Needs,
     Overlay,
     Pipeline,
     PipelineResult,
+    ResultSection,
     register,
 )
+from measurement.pipelines.inputs import PosedCamera, by_group, posed_cameras
 from measurement.progress import Progress, StageClock
 from measurement.scene import Scene3D
 
@@ -220,23 +224,11 @@ class StationReport:
     radii: Consistency | None = None  # the two views' radii against the diameters' u
 
 
-def _cameras(
-    calibration: Calibration, roles: tuple[str, str]
-) -> tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...]:
-    cams = tuple((calibration.camera(r), *calibration.pose(r)) for r in roles)
-    R, t = cams[0][1], cams[0][2]
-    if not (np.allclose(R, np.eye(3)) and np.allclose(t, 0)):
-        raise InvalidInput(
-            f"camera '{roles[0]}' must be the rig's reference camera (the first in roles)"
-        )
-    return cams
-
-
 def measure_station(
     station: int,
     frames: Mapping[str, np.ndarray],
     params: HoleArrayParams,
-    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    cameras: tuple[PosedCamera, ...],
     limits: RegionLimits,
     clock: StageClock,
 ) -> StationReport:
@@ -352,7 +344,7 @@ def _top_rims(
     matches: Matches,
     stereo: StereoHoles,
     pair: StereoPair,
-    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    cameras: tuple[PosedCamera, ...],
     params: HoleArrayParams,
 ) -> tuple[tuple[Extraction, ...], Matches, StereoHoles]:
     """The matched holes refitted at their top rims (measurement.holes.top_rim) from the
@@ -432,7 +424,7 @@ def _ellipse_radius_mm(
 def _missing(
     report: StationReport,
     layout: Layout,
-    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    cameras: tuple[PosedCamera, ...],
     predicted: np.ndarray,
     limits: RegionLimits,
 ) -> tuple[str, ...]:
@@ -454,24 +446,8 @@ def _missing(
     )
 
 
-def _group(
-    images: Sequence[InputImage], roles: tuple[str, str]
-) -> dict[int, dict[str, np.ndarray]]:
-    stations: dict[int, dict[str, np.ndarray]] = {}
-    for image in images:
-        if image.role not in roles:
-            raise InvalidInput(
-                f"image '{image.name}' is from camera '{image.role}'; this recipe uses "
-                f"{' and '.join(roles)}"
-            )
-        frames = stations.setdefault(0 if image.station is None else image.station, {})
-        if image.role in frames:
-            raise InvalidInput(
-                f"station {image.station or 0} has two frames of camera '{image.role}': give "
-                "each image its station"
-            )
-        frames[image.role] = image.pixels
-    return stations
+def _decoded(group: Mapping[str, InputImage]) -> dict[str, np.ndarray]:
+    return {role: image.pixels() for role, image in group.items()}
 
 
 def run(
@@ -482,9 +458,9 @@ def run(
 ) -> PipelineResult:
     if calibration is None:
         raise InvalidInput("hole_array needs a stereo calibration")
-    cameras = _cameras(calibration, params.roles)
+    cameras = posed_cameras(calibration, params.roles)
     layout = params.layout()
-    grouped = _group(images, params.roles)
+    grouped = by_group(images, params.roles)
     limits = params.region_limits or RegionLimits.for_diameters(
         layout.diameters, float(cameras[0][0].camera_matrix[0, 0]), params.distance_mm
     )
@@ -498,7 +474,7 @@ def run(
     for station in sorted(grouped):
         try:
             reports.append(
-                measure_station(station, grouped[station], params, cameras, limits, clock)
+                measure_station(station, _decoded(grouped[station]), params, cameras, limits, clock)
             )
         except MeasurementError as exc:
             reports.append(StationReport(station, error=str(exc)))
@@ -512,14 +488,20 @@ def run(
             stitched = replace(stitched, covariances=stitched.covariances * factor**2)
     with clock.stage("features"):
         pose_covariance = calibration.poses[params.roles[1]].covariance
-        features = _features(params, layout, reports, stitched, checks, cameras, pose_covariance)
+        features, centres = _features(
+            params, layout, reports, stitched, checks, cameras, pose_covariance
+        )
     with clock.stage("overlay"):
         overlays = _overlays(reports, params)
     with clock.stage("scene"):
         scene = _scene(layout, params, stitched, cameras)
     progress(1.0, "done")
     return PipelineResult(
-        features=tuple(features), overlays=overlays, stage_ms=clock.ms, scene=scene
+        features=tuple(features),
+        overlays=overlays,
+        stage_ms=clock.ms,
+        scene=scene,
+        vectors=centres,
     )
 
 
@@ -584,19 +566,17 @@ def _stitch_check(stitched: Stitched) -> Consistency | None:
     return Consistency(JOINS, sum(f.chi2 for f in joined), sum(f.dof for f in joined))
 
 
-def _not_measured(name: str, unit: str, reason: str) -> MeasuredFeature:
-    return MeasuredFeature(name, float("nan"), unit, None, {"not_measured": reason})
-
-
 def _features(
     params: HoleArrayParams,
     layout: Layout,
     reports: Sequence[StationReport],
     stitched: Stitched | None,
     checks: Checks,
-    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    cameras: tuple[PosedCamera, ...],
     pose_covariance: np.ndarray | None,
-) -> list[MeasuredFeature]:
+) -> tuple[list[MeasuredFeature], tuple[MeasuredVector, ...]]:
+    """The recipe's features, and each measured hole's centre in the part frame with its
+    3 x 3 covariance."""
     failed = {r.station: r.error for r in reports if r.error}
     fits = {f.station: f for f in stitched.stations} if stitched is not None else {}
     for s, f in fits.items():
@@ -638,10 +618,10 @@ def _features(
             f"station {s}: {e}" for s, e in failed.items()
         )
         return out + [
-            _not_measured(n, spec.unit, reason)
+            MeasuredFeature.missing(n, spec.unit, reason)
             for n, spec in features_of(params).items()
             if not n.startswith("station_")
-        ]
+        ], ()
     usable = _usable(stitched)
     ids = tuple(stitched.ids[k] for k in usable)
     datum = _datum(params, layout, ids)
@@ -667,10 +647,10 @@ def _features(
         )
     except MeasurementError as exc:
         return out + [
-            _not_measured(n, spec.unit, f"the part frame could not be set: {exc}")
+            MeasuredFeature.missing(n, spec.unit, f"the part frame could not be set: {exc}")
             for n, spec in features_of(params).items()
             if not n.startswith("station_")
-        ]
+        ], ()
     values = {
         n: (v, u, uc)
         for n, v, u, uc in zip(
@@ -692,7 +672,7 @@ def _features(
             reason = "; ".join(
                 reason_by_hole.get(h, "") for group in holes for h in group if h in reason_by_hole
             ) or ("fewer than 4 holes measured" if name == "flatness" else "not measured")
-            out.append(_not_measured(name, spec.unit, reason))
+            out.append(MeasuredFeature.missing(name, spec.unit, reason))
             continue
         value, u, u_cal = values[name]
         details = {"datum": params.datum}
@@ -708,7 +688,13 @@ def _features(
         details.update(checks.of(name))
         natural = name.endswith(".position") or name == "flatness"
         out.append(MeasuredFeature(name, float(value), spec.unit, float(u), details, natural))
-    return out
+    centres = tuple(
+        MeasuredVector(
+            f"hole_{h}.centre", ("x", "y", "z"), ("mm",) * 3, *computed.centre(h), "part"
+        )
+        for h in ids
+    )
+    return out, centres
 
 
 def _usable(stitched: Stitched) -> list[int]:
@@ -729,7 +715,7 @@ def _scene(
     layout: Layout,
     params: HoleArrayParams,
     stitched: Stitched | None,
-    cameras: tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...],
+    cameras: tuple[PosedCamera, ...],
 ) -> Scene3D | None:
     """The 3D view in the part frame: the stitched holes against nominal, their plane, and
     each stitched station's cameras; None where no part frame could be set."""
@@ -869,6 +855,24 @@ PIPELINE = register(
             calibration=frozenset({"intrinsics", "camera_poses"}),
             grouping="stations",
             images=(2, 128),
+        ),
+        sections=(
+            ResultSection(
+                "stations",
+                "Stations",
+                "table",
+                r"^station_(\d+)\.holes$",
+                "Station",
+                (
+                    Column("Holes", ("measured",), "number", 0),
+                    Column("Status", ("status",), "status"),
+                    Column("Stitch RMS mm", ("stitch_rms_mm", "stitch"), "number"),
+                    Column("Shared holes", ("shared_holes",)),
+                    Column("Reprojection RMS px", ("reprojection_rms_px",), "number", 3),
+                    Column("Problem", ("error",)),
+                ),
+            ),
+            ResultSection("centres", "Hole centres (part frame)", "vectors", r"^hole_.*\.centre$"),
         ),
     )
 )

@@ -216,7 +216,7 @@ def stack_frames(images: Sequence[InputImage], camera: CameraIntrinsics) -> np.n
     part and camera are still)."""
     total = np.zeros((camera.height, camera.width))
     for image in images:
-        grey = to_grey(image.pixels).astype(np.float64)
+        grey = to_grey(image.pixels()).astype(np.float64)
         check_image_size(image, grey, camera)
         total += grey
     return total / len(images)

@@ -10,7 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from app.api.deps import CtxDep
-from app.api.routes.jobs import job_out
+from app.api.serializers import job_out
 from app.context import Context
 from app.errors import NotFound
 from app.services.job_events import FINAL, state, watched_jobs

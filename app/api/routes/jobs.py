@@ -6,16 +6,9 @@ from fastapi.responses import FileResponse
 from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import CtxDep, SessionDep, SupervisorDep
-from app.api.schemas import (
-    ArtifactOut,
-    JobDetailOut,
-    JobIn,
-    JobMeta,
-    JobOut,
-    JobPage,
-)
+from app.api.schemas import JobDetailOut, JobIn, JobMeta, JobPage
+from app.api.serializers import job_detail, job_out
 from app.context import Context
-from app.db.models import Job
 from app.errors import NotFound, Unprocessable
 from app.services import jobs
 from app.services.jobs import InputRef, JobFilter, JobRequest
@@ -33,43 +26,6 @@ IdempotencyKey = Annotated[
         description="Same key + same body returns the same job; same key + another body is 409",
     ),
 ]
-
-
-def job_out(job: Job) -> JobOut:
-    return JobOut(**_job_fields(job))
-
-
-def _job_fields(job: Job) -> dict[str, object]:
-    fields = {
-        name: getattr(job, name)
-        for name in JobOut.model_fields
-        if name not in ("recipe_name", "recipe_version", "pipeline")
-    }
-    if job.recipe is None:  # a calibration job
-        return fields | {"recipe_name": None, "recipe_version": None, "pipeline": None}
-    return fields | {
-        "recipe_name": job.recipe.name,
-        "recipe_version": job.recipe.version,
-        "pipeline": job.recipe.pipeline,
-    }
-
-
-def job_detail(job: Job) -> JobDetailOut:
-    artifacts = [
-        ArtifactOut.model_validate(a).model_copy(
-            update={"url": f"/api/v1/jobs/{job.id}/artifacts/{a.id}"}
-        )
-        for a in job.artifacts
-    ]
-    return JobDetailOut(
-        **_job_fields(job),
-        inputs=job.inputs,
-        results=job.results,
-        artifacts=artifacts,
-        stage_ms=job.stage_ms,
-        webhook_url=job.webhook_url,
-        webhook_status=job.webhook_status,
-    )
 
 
 def _submit(
@@ -115,7 +71,9 @@ def create_job(
     req = JobRequest(
         recipe_id=body.recipe_id,
         rig_id=body.rig_id,
-        inputs=tuple(InputRef(i.sha256, i.role, i.filename, i.station) for i in body.inputs),
+        inputs=tuple(
+            InputRef(i.sha256, i.role, i.filename, i.group, i.timestamp_s) for i in body.inputs
+        ),
         **_meta(body),
     )
     return _submit(ctx, supervisor, req, idempotency_key, response)
@@ -143,17 +101,25 @@ def create_job_with_images(
             "single-camera rig"
         ),
     ] = None,
-    stations: Annotated[
+    groups: Annotated[
         list[int] | None,
         Form(
-            description="Station of each image, in order, for a multi-station pipeline "
-            "(hole_array: the part moved between stations)"
+            description="Group of each image, in order: its station for a multi-station "
+            "pipeline (hole_array: the part moved between stations), its frame for a "
+            "sequence (left out: each camera's images in the order given)"
         ),
+    ] = None,
+    stations: Annotated[
+        list[int] | None, Form(deprecated=True, description="The former name of groups")
+    ] = None,
+    timestamps: Annotated[
+        list[float] | None, Form(description="When each image was taken, seconds, in order")
     ] = None,
     idempotency_key: IdempotencyKey = None,
 ) -> JobDetailOut:
     """A job with its images in the same multipart request."""
-    for name, given in (("roles", roles), ("stations", stations)):
+    groups = groups if groups is not None else stations
+    for name, given in (("roles", roles), ("groups", groups), ("timestamps", timestamps)):
         if given is not None and len(given) != len(images):
             raise Unprocessable(
                 f"got {len(given)} {name} for {len(images)} images: give one per image",
@@ -178,13 +144,13 @@ def create_job_with_images(
     with ctx.db.transaction() as s:
         for img in stored:
             record_image(s, img)
-    per_image: list[int | None] = [*stations] if stations else [None] * len(stored)
+    none: list[None] = [None] * len(stored)
     req = JobRequest(
         recipe_id=recipe_id,
         rig_id=rig_id,
         inputs=tuple(
-            InputRef(i.sha256, r, i.filename, s)
-            for i, r, s in zip(stored, roles, per_image, strict=True)
+            InputRef(i.sha256, r, i.filename, g, t)
+            for i, r, g, t in zip(stored, roles, groups or none, timestamps or none, strict=True)
         ),
         **_meta(meta),
     )

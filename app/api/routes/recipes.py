@@ -36,6 +36,7 @@ def list_pipelines() -> list[PipelineOut]:
                 for k, v in p.features.items()
             },
             params_schema=TypeAdapter(p.params_type).json_schema(),
+            sections=list(p.sections),
         )
         for p in all_pipelines()
     ]

@@ -28,6 +28,7 @@ function draw(main, job) {
   const scene = job.artifacts.find((a) => a.kind === "scene");
   const snapshot = job.artifacts.find((a) => a.kind === "scene_snapshot");
   const overlays = job.artifacts.filter((a) => a.kind === "overlay");
+  const files = job.artifacts.filter((a) => a.kind === "file");
   fill(main, 
     h("h1", {}, `Job #${job.id}`, h("span", { id: "job-status" }, badge(job.status), " ",
       FINAL.has(job.status) ? null : progressBar(job)),
@@ -38,11 +39,13 @@ function draw(main, job) {
     h("div", { class: "grid" },
       h("section", { class: "card" }, h("h2", {}, "What was measured"), provenance(job)),
       h("section", { class: "card" }, h("h2", {}, "Stage timings"), timings(job))),
-    stations(job),
+    sections(job),
     h("h2", {}, "Features"), features(job),
     overlays.length ? [h("h2", {}, "Annotated images"), h("div", { class: "grid wide" }, overlays.map((a) =>
       h("figure", {}, h("a", { href: a.url, target: "_blank" }, h("img", { src: a.url, alt: `overlay ${a.name}`, loading: "lazy" })),
         h("figcaption", {}, a.name))))] : null,
+    files.length ? [h("h2", {}, "Result files"), h("ul", { id: "result-files" }, files.map((a) =>
+      h("li", {}, h("a", { href: a.url, download: a.name }, a.name), h("span", { class: "muted" }, ` ${a.media_type}`))))] : null,
     scene ? [h("h2", {}, "3D view"),
       h("p", { class: "actions" },
         h("a", { class: "button secondary", href: `/viewer/${job.id}/`, target: "_blank" }, "Open the 3D view in a new tab"),
@@ -71,7 +74,7 @@ function features(job) {
   const rows = job.results.map((r) => {
     const tol = r.lower_tol === null ? "–" : `${signed(r.lower_tol)} / ${signed(r.upper_tol)}`;
     const verdict = r.passed === null ? badge("–", "") : badge(r.passed ? "PASS" : "FAIL", r.passed ? "pass" : "fail");
-    const note = r.details?.not_measured ?? r.details?.warning ?? r.details?.error;
+    const note = r.not_measured ?? r.details?.warning ?? r.details?.error;
     const digits = r.unit === "count" ? 0 : 4;
     return h("tr", { class: r.passed === false ? "row-fail" : r.passed ? "row-pass" : "", dataset: { feature: r.name } },
       h("th", { scope: "row" }, r.name, note ? h("div", { class: "field-error" }, note) : null),
@@ -88,26 +91,44 @@ function features(job) {
     "Unit", "Result"], rows, { id: "features" });
 }
 
-// Multi-station jobs (hole_array): what each station gave and how it was stitched.
-const STATION = /^station_(\d+)\.holes$/;
+// What the pipeline says to show beyond the feature table (GET /jobs/{id}: sections): tables
+// of the features whose names match, and vector results with their uncertainties.
+const BADGE = { ok: "pass", incomplete: "warn", failed: "fail" };
 
-function stations(job) {
-  const rows = job.results.filter((r) => STATION.test(r.name));
+function sections(job) {
+  return (job.sections ?? []).map((s) => (s.kind === "table" ? resultTable(job, s) : vectors(job, s)));
+}
+
+function cell(r, column) {
+  const key = column.keys.find((k) => (k === "measured" ? r.measured !== null : r.details?.[k] !== undefined));
+  const value = key === undefined ? undefined : key === "measured" ? r.measured : r.details[key];
+  if (value === undefined) return h("td", { class: column.show === "number" ? "num" : "muted" }, "–");
+  if (column.show === "status") return h("td", {}, badge(String(value), BADGE[value] ?? ""));
+  if (column.show === "number" && typeof value === "number") return h("td", { class: "num" }, fmt(value, column.digits));
+  return h("td", {}, String(value));
+}
+
+function resultTable(job, section) {
+  const match = new RegExp(section.match);
+  const rows = job.results.filter((r) => match.test(r.name));
   if (!rows.length) return null;
-  const status = { ok: "pass", incomplete: "warn", failed: "fail" };
-  return [h("h2", {}, "Stations"), table(["Station", h("th", { class: "num" }, "Holes"), "Status",
-    h("th", { class: "num" }, "Stitch RMS mm"), "Shared holes", h("th", { class: "num" }, "Reprojection RMS px"), "Problem"],
+  return [h("h2", {}, section.title), table([section.key, ...section.columns.map((c) =>
+    c.show === "number" ? h("th", { class: "num" }, c.label) : c.label)],
   rows.map((r) => {
-    const d = r.details ?? {};
-    return h("tr", { dataset: { station: r.name.match(STATION)[1] } },
-      h("th", { scope: "row" }, r.name.match(STATION)[1]),
-      h("td", { class: "num" }, fmt(r.measured, 0)),
-      h("td", {}, badge(d.status ?? "–", status[d.status] ?? "")),
-      h("td", { class: "num", title: d.stitch ?? "" }, d.stitch ? "base" : d.stitch_rms_mm === undefined ? "–" : fmt(d.stitch_rms_mm)),
-      h("td", {}, d.shared_holes || "–"),
-      h("td", { class: "num" }, d.reprojection_rms_px === undefined ? "–" : fmt(d.reprojection_rms_px, 3)),
-      h("td", { class: d.error ? "field-error" : "muted" }, d.error ?? ""));
-  }), { id: "stations" })];
+    const key = r.name.match(match)[1];
+    return h("tr", { dataset: { key } }, h("th", { scope: "row" }, key), section.columns.map((c) => cell(r, c)));
+  }), { id: section.id })];
+}
+
+function vectors(job, section) {
+  const match = new RegExp(section.match);
+  const rows = (job.vectors ?? []).filter((v) => match.test(v.name));
+  if (!rows.length) return null;
+  return [h("h2", {}, section.title), table(["Result", "Frame", "Value (± standard uncertainty)"], rows.map((v) =>
+    h("tr", { dataset: { vector: v.name } }, h("th", { scope: "row" }, v.name), h("td", {}, v.frame),
+      h("td", { class: "mono" }, v.components.map((c, i) =>
+        `${c} ${fmt(v.values[i])}${v.uncertainties ? ` ±${fmt(v.uncertainties[i])}` : ""} ${v.units[i]}`).join(", ")))),
+  { id: section.id })];
 }
 
 function provenance(job) {
@@ -130,9 +151,12 @@ function timings(job) {
 }
 
 function inputs(job) {
-  const staged = job.inputs.some((i) => i.station !== null);
-  return table(["#", "Camera role", ...(staged ? ["Station"] : []), "File", "SHA-256", "Image"], job.inputs.map((i) => h("tr", {},
-    h("td", {}, i.index), h("td", {}, i.camera_role), staged ? h("td", {}, i.station ?? "–") : null, h("td", {}, i.filename),
+  const grouped = job.inputs.some((i) => i.group !== null);
+  const timed = job.inputs.some((i) => i.timestamp_s !== null);
+  return table(["#", "Camera role", ...(grouped ? ["Group"] : []), ...(timed ? ["Time s"] : []), "File", "SHA-256", "Image"],
+    job.inputs.map((i) => h("tr", {},
+    h("td", {}, i.index), h("td", {}, i.camera_role), grouped ? h("td", {}, i.group ?? "–") : null,
+    timed ? h("td", { class: "num" }, i.timestamp_s ?? "–") : null, h("td", {}, i.filename),
     h("td", { class: "mono", title: i.blob_sha256 }, i.blob_sha256),
     h("td", {}, h("a", { href: `/api/v1/blobs/${i.blob_sha256}`, target: "_blank" }, "open")))));
 }
@@ -141,7 +165,7 @@ async function rerun(job) {
   const body = {
     recipe_id: job.recipe_id, rig_id: job.rig_id, calibration_id: job.calibration_id,
     part_serial: job.part_serial, lot: job.lot, station: job.station, requester: "dashboard re-run",
-    inputs: job.inputs.map((i) => ({ sha256: i.blob_sha256, role: i.camera_role, filename: i.filename, station: i.station })),
+    inputs: job.inputs.map((i) => ({ sha256: i.blob_sha256, role: i.camera_role, filename: i.filename, group: i.group, timestamp_s: i.timestamp_s })),
   };
   try {
     const created = await api("/jobs", { method: "POST", json: body });

@@ -37,16 +37,17 @@ export async function render(main, { query }) {
   }
 
   // What the pipeline declares it needs (GET /pipelines: needs): its image count, its
-  // number of cameras, and for a multi-station pipeline as many images (stations) for every
-  // camera. The server checks the same at submission.
+  // number of cameras, and for a multi-station or sequence pipeline as many images (stations,
+  // frames) for every camera. The server checks the same at submission.
   function check() {
     const p = byPipeline[recipe()?.pipeline];
     const needs = p?.needs;
     const counts = roles.map((z) => z.zone.files().length);
-    const stations = needs?.grouping === "stations";
-    stationNote.hidden = !stations;
-    stationNote.textContent = stations
-      ? `${p.name} measures the part at several stations: the first image of each camera is station 0, the second station 1, and so on (in the order shown).`
+    const grouped = needs?.grouping === "stations" || needs?.grouping === "sequence";
+    const word = needs?.grouping === "stations" ? "station" : "frame";
+    stationNote.hidden = !grouped;
+    stationNote.textContent = grouped
+      ? `${p.name} measures ${word === "station" ? "the part at several stations" : "a sequence of frames"}: the first image of each camera is ${word} 0, the second ${word} 1, and so on (in the order shown).`
       : "";
     const total = counts.reduce((a, b) => a + b, 0);
     const used = roles.filter((z, i) => counts[i] > 0);
@@ -64,8 +65,8 @@ export async function render(main, { query }) {
       problem = `Every camera needs its image: none for ${missing.join(", ")}.`;
     } else if (used.length !== needs.cameras) {
       problem = `${p.name} measures with ${needs.cameras} camera(s); images of ${used.length} added (${used.map((z) => z.role).join(", ")}).`;
-    } else if (stations && new Set(usedCounts).size > 1) {
-      problem = `One image per station for every camera: ${used.map((z, i) => `${z.role} has ${usedCounts[i]}`).join(", ")}.`;
+    } else if (grouped && new Set(usedCounts).size > 1) {
+      problem = `One image per ${word} for every camera: ${used.map((z, i) => `${z.role} has ${usedCounts[i]}`).join(", ")}.`;
     }
     summary.textContent = total === 0 && !rigTooSmall ? "" : problem;
     submit.disabled = Boolean(problem);
@@ -82,12 +83,12 @@ export async function render(main, { query }) {
     if (serial.value) data.set("part_serial", serial.value);
     if (lot.value) data.set("lot", lot.value);
     data.set("requester", "dashboard");
-    const multiStation = byPipeline[recipe()?.pipeline]?.needs.grouping === "stations";
+    const grouping = byPipeline[recipe()?.pipeline]?.needs.grouping;
     for (const z of roles) {
-      z.zone.files().forEach((f, station) => {
+      z.zone.files().forEach((f, group) => {
         data.append("images", f, f.name);
         data.append("roles", z.role);
-        if (multiStation) data.append("stations", String(station));
+        if (grouping !== "frames") data.append("groups", String(group));
       });
     }
     submit.disabled = true;

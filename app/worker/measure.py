@@ -1,0 +1,79 @@
+"""Measurement jobs: run the recipe's pipeline on the job's images (decoded on demand) and
+store its features, vectors and artifacts."""
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from app.blobs import BlobStore
+from app.context import Context
+from app.db.models import JobInput
+from app.images import load_pixels
+from app.services.artifacts import record_artifacts, result_files
+from app.services.calibrations import get_calibration, to_measurement
+from app.services.job_lifecycle import Claim
+from app.services.jobs import get_job
+from app.services.recipes import validate_params
+from app.services.results import feature_row, vector_row, verdict
+from app.viewer.artifacts import scene_artifacts
+from app.worker.outcome import Outcome
+from measurement.errors import MeasurementError
+from measurement.pipelines import get_pipeline
+from measurement.pipelines.base import InputImage
+from measurement.progress import Progress
+
+
+def job_images(blobs: BlobStore, inputs: Sequence[JobInput]) -> list[InputImage]:
+    """The job's images, each decoded only when the pipeline asks for its pixels."""
+
+    def loader(sha: str) -> Callable[[], np.ndarray]:
+        return lambda: load_pixels(blobs.path(sha))
+
+    return [
+        InputImage(i.camera_role, i.filename, loader(i.blob_sha256), i.group, i.timestamp_s)
+        for i in inputs
+    ]
+
+
+def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
+    """Run the job's recipe pipeline; judge each feature against the recipe's tolerance."""
+    with ctx.db.session() as s:
+        job = get_job(s, claim.job_id)
+        recipe = job.recipe
+        if recipe is None:
+            raise MeasurementError(f"job {job.id} has no recipe")
+        pipeline = get_pipeline(recipe.pipeline)
+        params = validate_params(pipeline, recipe.params)
+        specs = {f.name: f for f in recipe.features}
+        calibration = None
+        if job.calibration_id is not None:
+            calibration = to_measurement(get_calibration(s, job.calibration_id).result or {})
+        images = job_images(ctx.blobs, job.inputs)
+    progress(0.0, "loaded")
+    result = pipeline.run(images, calibration, params, progress)
+    features = [feature_row(f, specs.get(f.name)) for f in result.features]
+    missing = set(specs) - {r.name for r in features}
+    if missing:
+        raise MeasurementError(f"the pipeline did not measure {sorted(missing)}")
+    vectors = [vector_row(v) for v in result.vectors]
+    files = result_files(ctx.blobs, result)
+    if result.scene is not None:
+        files += scene_artifacts(ctx.blobs, claim.job_id, result.scene, features)
+
+    def write(s: Session) -> None:
+        record_artifacts(s, claim.job_id, files)
+        for feature in features:
+            feature.job_id = claim.job_id
+        for vector in vectors:
+            vector.job_id = claim.job_id
+        s.add_all([*features, *vectors])
+
+    return Outcome(
+        {
+            "verdict": verdict(features),
+            "pipeline_version": pipeline.version,
+            "stage_ms": {k: float(v) for k, v in result.stage_ms.items()},
+        },
+        write,
+    )
