@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from measurement.errors import InvalidInput
+from measurement.pose import camera_centre, checked_rotation
 
 CameraModel = Literal["pinhole", "fisheye"]
 # Intrinsic parameter names; k1..k4 are the Kannala-Brandt coefficients for fisheye lenses.
@@ -100,12 +101,7 @@ class PlanePose:
     covariance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        R = np.asarray(self.R_cam_plane, dtype=np.float64)
-        t = np.asarray(self.t_cam_plane, dtype=np.float64).ravel()
-        if R.shape != (3, 3) or t.shape != (3,):
-            raise InvalidInput("plane pose needs a 3x3 rotation and a 3-vector translation")
-        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise InvalidInput("plane rotation R_cam_plane is not a proper rotation matrix")
+        R, t = checked_rotation(self.R_cam_plane, self.t_cam_plane, "the plane pose R_cam_plane")
         object.__setattr__(self, "R_cam_plane", R)
         object.__setattr__(self, "t_cam_plane", t)
         if self.covariance is not None:
@@ -113,7 +109,7 @@ class PlanePose:
 
     def raised(self, height_mm: float) -> "PlanePose":
         """The parallel plane ``height_mm`` nearer the camera, same X, Y axes (no covariance)."""
-        camera_z = (-self.R_cam_plane.T @ self.t_cam_plane)[2]
+        camera_z = camera_centre(self.R_cam_plane, self.t_cam_plane)[2]
         shift = np.array([0.0, 0.0, np.sign(camera_z) * height_mm])
         return PlanePose(self.R_cam_plane, self.t_cam_plane + self.R_cam_plane @ shift)
 
@@ -139,12 +135,7 @@ class CameraPose:
     covariance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        R = np.asarray(self.R_cam_ref, dtype=np.float64)
-        t = np.asarray(self.t_cam_ref, dtype=np.float64).ravel()
-        if R.shape != (3, 3) or t.shape != (3,):
-            raise InvalidInput("a camera pose needs a 3x3 rotation and a 3-vector translation")
-        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise InvalidInput("camera pose rotation R_cam_ref is not a proper rotation matrix")
+        R, t = checked_rotation(self.R_cam_ref, self.t_cam_ref, "the camera pose R_cam_ref")
         object.__setattr__(self, "R_cam_ref", R)
         object.__setattr__(self, "t_cam_ref", t)
 

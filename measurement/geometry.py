@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 
 from measurement.camera import CameraIntrinsics, project_points, undistort_points
 from measurement.errors import DegenerateFit, InvalidInput, NotConverged
+from measurement.pose import camera_centre, checked_rotation
 
 PosedCamera = tuple[CameraIntrinsics, np.ndarray, np.ndarray]
 """(intrinsics, R_cam_world (3, 3), t_cam_world (3,)): x_cam = R_cam_world @ x_world + t."""
@@ -35,19 +36,6 @@ class Triangulated:
         return float(np.sqrt(np.mean(self.residuals**2)))
 
 
-def _checked_pose(
-    R: np.ndarray, t: np.ndarray, dim: int, what: str
-) -> tuple[np.ndarray, np.ndarray]:
-    """R (dim, dim) a proper rotation and t (dim,) as float64, or InvalidInput naming what."""
-    R = np.asarray(R, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64).ravel()
-    if R.shape != (dim, dim) or t.shape != (dim,):
-        raise InvalidInput(f"{what} needs a {dim}x{dim} rotation and a {dim}-vector translation")
-    if not np.allclose(R.T @ R, np.eye(dim), atol=1e-6) or np.linalg.det(R) < 0:
-        raise InvalidInput(f"{what}: the rotation is not a proper rotation matrix")
-    return R, t
-
-
 def _checked_views(
     points_px: Sequence[np.ndarray], cameras: Sequence[PosedCamera]
 ) -> tuple[np.ndarray, list[PosedCamera]]:
@@ -62,7 +50,7 @@ def _checked_views(
     uv = np.stack(obs)
     if not np.isfinite(uv).all():
         raise InvalidInput("image points must be finite")
-    posed = [(cam, *_checked_pose(R, t, 3, f"camera {k}")) for k, (cam, R, t) in enumerate(cameras)]
+    posed = [(cam, *checked_rotation(R, t, f"camera {k}")) for k, (cam, R, t) in enumerate(cameras)]
     return uv, posed
 
 
@@ -97,7 +85,7 @@ def _linear_triangulation(xy: np.ndarray, posed: list[PosedCamera]) -> np.ndarra
     Each view gives x (r3 . X + t3) = r1 . X + t1 and likewise for y; solved with the world
     origin moved to the mean camera centre (the right-hand sides stay of baseline size).
     """
-    origin = np.mean([-R.T @ t for _, R, t in posed], axis=0)
+    origin = np.mean([camera_centre(R, t) for _, R, t in posed], axis=0)
     rows, rhs = [], []
     for (_, R, t), x in zip(posed, xy, strict=True):
         t0 = t + R @ origin
@@ -183,7 +171,7 @@ def triangulate(
     _check_ray_angles(rays / np.linalg.norm(rays, axis=2, keepdims=True), min_ray_angle_deg)
     points = _linear_triangulation(xy, posed)
     _check_in_front(points, posed)
-    centres = np.stack([-R.T @ t for _, R, t in posed])  # (K, 3) world
+    centres = np.stack([camera_centre(R, t) for _, R, t in posed])  # (K, 3) world
     reach = np.linalg.norm(points[:, None] - centres[None], axis=2).min(axis=1)  # (N,) mm
     for _ in range(max_iter):
         projected, J = _reprojection_jacobian(points, posed, 1e-6 * reach)
@@ -231,7 +219,7 @@ class RigidTransform:
         """A given pose (a starting guess, a prior) in 2-D or 3-D: no pairs, and a covariance
         of NaN, for it is unknown."""
         dim = len(np.asarray(t_target_source).ravel())
-        R, t = _checked_pose(R_target_source, t_target_source, dim, "the pose")
+        R, t = checked_rotation(R_target_source, t_target_source, "the pose", dim)
         n_params = dim * (dim + 1) // 2 + (scale != 1.0)
         return cls(
             R,

@@ -61,7 +61,7 @@ class Pose:
 
     def inverse(self) -> "Pose":
         """Frame a in frame b (no covariance: it would need the Jacobian of the inverse)."""
-        return Pose(self.R.T, -self.R.T @ self.t)
+        return Pose(self.R.T, camera_centre(self.R, self.t))
 
     def compose(self, other: "Pose") -> "Pose":
         """``self`` (b in a) after ``other`` (c in b): c in a."""

@@ -11,6 +11,7 @@ from measurement.calibration.covariance import plane_covariance
 from measurement.calibration.mono import CRITERIA, View
 from measurement.camera import CameraIntrinsics, PlanePose
 from measurement.errors import NotConverged
+from measurement.pose import camera_centre
 
 
 def reference_plane(
@@ -38,7 +39,7 @@ def reference_plane(
     rms = float(np.sqrt(((proj.reshape(-1, 2) - pts) ** 2).sum(axis=1).mean()))
     if camera.model == "fisheye":
         rms *= float(camera.camera_matrix[0, 0])
-    camera_z = (-R.T @ t)[2]  # the camera's side of the target, in target coordinates
+    camera_z = camera_centre(R, t)[2]  # the camera's side of the target, in target coordinates
     drop = np.array([0.0, 0.0, -np.sign(camera_z) * thickness_mm])
     t_plane = t + R @ drop
     cov = None

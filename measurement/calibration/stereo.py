@@ -10,6 +10,7 @@ from measurement.calibration.covariance import stereo_pose_covariance
 from measurement.calibration.mono import CRITERIA, MonoCalibration, RejectedView, View
 from measurement.camera import CameraIntrinsics, rectify_points, undistort_points
 from measurement.errors import DegenerateFit, InvalidInput
+from measurement.pose import Pose
 
 PAIR_OUTLIER_FACTOR = 4.0
 PAIR_OUTLIER_FLOOR_PX = 1.0
@@ -75,8 +76,7 @@ def _pair_errors(
 ) -> np.ndarray:
     """Per pair: RMS distance (px in the second camera) of its points to the epipolar lines
     of the first camera's points, from the essential matrix on ideal normalised points."""
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    E = tx @ R
+    E = Pose(R, t).essential()
     f2 = cal2.intrinsics.camera_matrix[0, 0]
     out = []
     for v1, v2 in zip(views1, views2, strict=True):

@@ -24,6 +24,7 @@ from measurement.consistency import correlation_factor
 from measurement.errors import DegenerateFit, InvalidInput
 from measurement.fitting import EllipseFit, fit_circle, fit_plane, fit_plane_ransac
 from measurement.geometry import PosedCamera, triangulate
+from measurement.pose import Pose, camera_centre
 
 CORRECTION_ROUNDS = 2
 PLANE_TOLERANCE_MM = 1.0
@@ -67,10 +68,8 @@ class StereoPair:
         """F (3, 3) with x2^T F x1 = 0 for ideal pixels x1 of the first camera, x2 of the
         second."""
         (c1, R1, t1), (c2, R2, t2) = self.cameras
-        R = R2 @ R1.T
-        t = t2 - R @ t1
-        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-        return np.linalg.inv(c2.camera_matrix).T @ tx @ R @ np.linalg.inv(c1.camera_matrix)
+        E = Pose(R2, t2).compose(Pose(R1, t1).inverse()).essential()  # camera 1 in camera 2
+        return np.linalg.inv(c2.camera_matrix).T @ E @ np.linalg.inv(c1.camera_matrix)
 
 
 def ideal_camera(camera: CameraIntrinsics) -> CameraIntrinsics:
@@ -93,7 +92,7 @@ def midpoints(pair: StereoPair, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     for (cam, R, t), x in zip(pair.cameras, (x1, x2), strict=True):
         ray = np.column_stack([x, np.ones(len(x))]) @ np.linalg.inv(cam.camera_matrix).T
         dirs.append(ray @ R)  # camera -> ref
-        origins.append(-R.T @ t)
+        origins.append(camera_centre(R, t))
     d1, d2 = dirs
     w = origins[0] - origins[1]
     a, b, c = (d1 * d1).sum(1), (d1 * d2).sum(1), (d2 * d2).sum(1)
@@ -293,7 +292,7 @@ def _radii_on_plane(
                 continue
             rays = np.column_stack([rim, np.ones(len(rim))]) @ np.linalg.inv(cam.camera_matrix).T
             rays = rays @ R  # ref directions from the camera centre
-            origin = -R.T @ t
+            origin = camera_centre(R, t)
             s = ((c - origin) @ normal) / (rays @ normal)
             on_plane = origin + s[:, None] * rays - c
             u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])

@@ -17,6 +17,7 @@ from scipy.optimize import linear_sum_assignment
 from measurement.consistency import mahalanobis_chi2
 from measurement.errors import DegenerateFit, InvalidInput, MeasurementError
 from measurement.geometry import RigidTransform, icp, rigid_transform
+from measurement.pose import skew
 
 MIN_SHARED = 3
 
@@ -44,19 +45,6 @@ class Layout:
         return float(np.min(d[np.triu_indices(len(d), 1)])) if len(d) > 1 else np.inf
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) cross-product matrices [v]x of vectors (N, 3)."""
-    z = np.zeros(len(v))
-    return np.stack(
-        [
-            np.stack([z, -v[:, 2], v[:, 1]], axis=1),
-            np.stack([v[:, 2], z, -v[:, 0]], axis=1),
-            np.stack([-v[:, 1], v[:, 0], z], axis=1),
-        ],
-        axis=1,
-    )
-
-
 def map_with_covariance(
     transform: RigidTransform,
     points: np.ndarray,
@@ -70,7 +58,7 @@ def map_with_covariance(
     cov = R @ covariances @ R.T
     if pose_covariance is not None:
         J = np.concatenate(
-            [-_skew(points @ R.T), np.broadcast_to(np.eye(3), (len(points), 3, 3))], axis=2
+            [-skew(points @ R.T), np.broadcast_to(np.eye(3), (len(points), 3, 3))], axis=2
         )
         cov = cov + J @ pose_covariance @ J.transpose(0, 2, 1)
     return mapped, cov
@@ -84,7 +72,7 @@ def pose_covariance(
     inverse of sum J^T S^-1 J over the pairs (rather than RigidTransform's, from the residual
     scatter of a handful of pairs)."""
     m = source @ transform.R_target_source.T
-    J = np.concatenate([-_skew(m), np.broadcast_to(np.eye(3), (len(m), 3, 3))], axis=2)
+    J = np.concatenate([-skew(m), np.broadcast_to(np.eye(3), (len(m), 3, 3))], axis=2)
     info = np.einsum("nai,nab,nbj->ij", J, np.linalg.inv(pair_covariances), J)
     return np.linalg.inv(info)
 

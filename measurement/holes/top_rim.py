@@ -34,6 +34,7 @@ from measurement.geometry import PosedCamera
 from measurement.holes.extract import MIN_RIM_POINTS, OUTLIER_SIGMAS, HoleImage, ideal_pixels
 from measurement.holes.sensitivity import frame_pixels
 from measurement.holes.stereo import circle_images
+from measurement.pose import camera_centre
 
 SEARCH_PX = 4.0  # the top rim is searched this far either side of its predicted image
 MAX_ITERATIONS = 8
@@ -424,7 +425,7 @@ def circle_on_plane(
     ellipse is the fitted circle's image; its centre's covariance comes from the circle's.
     """
     cam, R, t = camera
-    origin = -R.T @ t
+    origin = camera_centre(R, t)
     rays = (
         np.column_stack([rim_ideal, np.ones(len(rim_ideal))]) @ np.linalg.inv(cam.camera_matrix).T
     )

@@ -79,6 +79,7 @@ from measurement.pipelines.base import (
     register,
 )
 from measurement.pipelines.inputs import PosedCamera, by_group, posed_cameras
+from measurement.pose import camera_centre
 from measurement.progress import Progress, StageClock
 from measurement.scene import Scene3D
 
@@ -734,7 +735,9 @@ def _scene(
             continue
         for role, (cam, R_cam_ref, t_cam_ref) in zip(params.roles, cameras, strict=True):
             R = to_part.R_target_source @ fit.transform.R_target_source @ R_cam_ref.T
-            centre = to_part.apply(fit.transform.apply((-R_cam_ref.T @ t_cam_ref)[None]))[0]
+            centre = to_part.apply(fit.transform.apply(camera_centre(R_cam_ref, t_cam_ref)[None]))[
+                0
+            ]
             posed.append(StationCamera(f"station {fit.station} {role}", R, centre, cam))
     return hole_scene(
         ids,

@@ -5,12 +5,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from measurement.camera import Calibration, CameraIntrinsics
+from measurement.camera import Calibration
 from measurement.errors import InvalidInput
+from measurement.geometry import PosedCamera
 from measurement.pipelines.base import InputImage
-
-PosedCamera = tuple[CameraIntrinsics, np.ndarray, np.ndarray]
-"""A camera with its pose in the rig: intrinsics, R_cam_ref (3, 3), t_cam_ref (3,) mm."""
 
 
 def posed_cameras(calibration: Calibration, roles: Sequence[str]) -> tuple[PosedCamera, ...]:
