@@ -1,9 +1,31 @@
-"""What a measurement reconstructed, for the 3D view: points, fitted curves and planes,
-deviations from nominal and the cameras, in one frame (mm)."""
+"""What a measurement reconstructed, for the 3D view: points (coloured by their feature or
+each its own colour), fitted curves, planes and spheres, deviations from nominal, coordinate
+frames, trajectories and the cameras, in one frame (mm). Arrays are stored read-only, as
+float32 or float64 (colours as uint8)."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
+
+
+def _frozen_arrays(item: object, shapes: dict[str, tuple[int, ...]]) -> None:
+    """Each array field of ``item`` as a read-only array of the given shape (-1: any)."""
+    for f in fields(item):  # type: ignore[arg-type]
+        value = getattr(item, f.name)
+        if not isinstance(value, np.ndarray) and f.name not in shapes:
+            continue
+        if value is None:
+            continue
+        a = np.array(value)
+        if f.name == "colours":
+            a = a.astype(np.uint8)
+        elif a.dtype not in (np.float32, np.float64):  # float32 kept: a large cloud's half
+            a = a.astype(np.float64)
+        want = shapes[f.name]
+        if a.ndim != len(want) or any(w not in (-1, n) for w, n in zip(want, a.shape, strict=True)):
+            raise ValueError(f"{type(item).__name__}.{f.name}: shape {a.shape}, not {want}")
+        a.flags.writeable = False
+        object.__setattr__(item, f.name, a)
 
 
 @dataclass(frozen=True)
@@ -14,6 +36,10 @@ class ScenePoints:
     name: str
     points: np.ndarray
     feature: str | None = None
+    colours: np.ndarray | None = None  # (N, 3) uint8 RGB, one per point, over the feature's
+
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"points": (-1, 3), "colours": (len(self.points), 3)})
 
 
 @dataclass(frozen=True)
@@ -23,6 +49,9 @@ class SceneCurve:
     name: str
     points: np.ndarray
     feature: str | None = None
+
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"points": (-1, 3)})
 
 
 @dataclass(frozen=True)
@@ -36,6 +65,10 @@ class ScenePlane:
     size: tuple[float, float]
     feature: str | None = None
 
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"centre": (3,), "normal": (3,)})
+        object.__setattr__(self, "size", (float(self.size[0]), float(self.size[1])))
+
 
 @dataclass(frozen=True)
 class SceneDeviation:
@@ -45,6 +78,9 @@ class SceneDeviation:
     nominal: np.ndarray
     measured: np.ndarray
     feature: str | None = None
+
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"nominal": (3,), "measured": (3,)})
 
 
 @dataclass(frozen=True)
@@ -58,6 +94,50 @@ class SceneCamera:
     width: int
     height: int
 
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"R_scene_cam": (3, 3), "t_scene_cam": (3,), "camera_matrix": (3, 3)})
+
+
+@dataclass(frozen=True)
+class SceneSphere:
+    """A fitted sphere (a tracking target's ball): centre (3,) mm, radius mm."""
+
+    name: str
+    centre: np.ndarray
+    radius: float
+    feature: str | None = None
+
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"centre": (3,)})
+
+
+@dataclass(frozen=True)
+class SceneFrame:
+    """A coordinate frame (a part's, a target's pose): ``x_scene = R_scene_frame @ x_frame +
+    t_scene_frame``; axes drawn ``axis_mm`` long."""
+
+    name: str
+    R_scene_frame: np.ndarray
+    t_scene_frame: np.ndarray
+    axis_mm: float = 10.0
+
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"R_scene_frame": (3, 3), "t_scene_frame": (3,)})
+
+
+@dataclass(frozen=True)
+class SceneTrajectory:
+    """A path through the scene (a tracked target's centre): points (K, 3) mm in time order,
+    times_s (K,) when each was taken, or None."""
+
+    name: str
+    points: np.ndarray
+    times_s: np.ndarray | None = None
+    feature: str | None = None
+
+    def __post_init__(self) -> None:
+        _frozen_arrays(self, {"points": (-1, 3), "times_s": (len(self.points),)})
+
 
 @dataclass(frozen=True)
 class Scene3D:
@@ -70,3 +150,6 @@ class Scene3D:
     planes: tuple[ScenePlane, ...] = ()
     deviations: tuple[SceneDeviation, ...] = ()
     cameras: tuple[SceneCamera, ...] = ()
+    spheres: tuple[SceneSphere, ...] = ()
+    frames: tuple[SceneFrame, ...] = ()
+    trajectories: tuple[SceneTrajectory, ...] = ()

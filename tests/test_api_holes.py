@@ -8,6 +8,7 @@ from fastapi.testclient import TestClient
 from pydantic import TypeAdapter
 
 from app.services.calibrations import from_measurement, to_measurement
+from app.viewer.scene_codec import decode_scene
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
 from measurement.synthetic.capture import exposure
@@ -149,21 +150,21 @@ def test_three_stations_over_http_match_the_library(client: TestClient, cell) ->
 
     # the 3D view, in the part frame: the holes as measured, the cameras where they were
     art = {a["name"]: a for a in job["artifacts"]}
-    scene = client.get(art["scene.json"]["url"]).json()
-    assert scene["frame"] == "part"
-    for d in scene["deviations"]:
-        hole = d["name"].split()[1]
-        assert d["measured"] == pytest.approx([got[f"hole_{hole}.{a}"]["measured"] for a in "xyz"])
-    assert len(scene["deviations"]) == 12 and len(scene["curves"]) == 12
-    assert scene["planes"][0]["feature"] == "flatness"
+    scene = decode_scene(client.get(art["scene.npz"]["url"]).content)
+    assert scene.frame == "part"
+    for d in scene.deviations:
+        hole = d.name.split()[1]
+        assert d.measured == pytest.approx([got[f"hole_{hole}.{a}"]["measured"] for a in "xyz"])
+    assert len(scene.deviations) == 12 and len(scene.curves) == 12
+    assert scene.planes[0].feature == "flatness"
     for k in range(3):
         R, t = hole_plate.station_pose(k, turn_deg=TURNS[k])
         for c in cams:
             true_centre = R.T @ (c.t_world_cam - t)  # the camera's centre in the part frame
-            shown = next(s for s in scene["cameras"] if s["role"] == f"station {k} {c.role}")
-            assert np.linalg.norm(np.array(shown["t_scene_cam"]) - true_centre) < 0.2
+            shown = next(s for s in scene.cameras if s.role == f"station {k} {c.role}")
+            assert np.linalg.norm(shown.t_scene_cam - true_centre) < 0.2
             true_axis = R.T @ c.R_world_cam[:, 2]
-            assert np.array(shown["R_scene_cam"])[:, 2] @ true_axis > np.cos(np.deg2rad(0.05))
+            assert shown.R_scene_cam[:, 2] @ true_axis > np.cos(np.deg2rad(0.05))
 
 
 def test_images_without_their_stations_are_refused(client: TestClient, cell) -> None:

@@ -14,6 +14,7 @@ from app.gauge_cell import BLOCK, FEATURES, block_frames, gauge_cell, png
 from app.main import create_app
 from app.services.trends import TrendPoint, capability
 from app.viewer.routes import PROTOCOL
+from app.viewer.scene_codec import decode_scene
 from tests.conftest import (
     create_recipe,
     create_rig,
@@ -125,10 +126,12 @@ def test_scene_artifacts_and_the_proxied_3d_view(client: TestClient, planar_job:
     job = planar_job
     assert job["status"] == "succeeded", job["error"]
     kinds = {a["kind"]: a for a in job["artifacts"]}
-    scene = client.get(kinds["scene"]["url"]).json()
-    assert scene["frame"] == "reference plane"
-    assert {p["name"] for p in scene["points"]} == {"left", "right", "side"}
-    assert client.get(kinds["scene_snapshot"]["url"]).text.count("__VISER_EMBED_DATA__") == 1
+    scene = decode_scene(client.get(kinds["scene"]["url"]).content)
+    assert scene.frame == "reference plane"
+    assert {p.name for p in scene.points} == {"left", "right", "side"}
+    snapshot = client.get(f"/viewer/{job['id']}/snapshot.html")
+    assert snapshot.status_code == 200 and snapshot.text.count("__VISER_EMBED_DATA__") == 1
+    assert "attachment" in snapshot.headers["content-disposition"]
 
     page = client.get(f"/viewer/{job['id']}/")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")

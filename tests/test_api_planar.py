@@ -106,7 +106,7 @@ def test_planar_job_over_http_matches_the_library(client: TestClient, cell) -> N
     assert job["verdict"] == "pass"
     assert set(job["stage_ms"]) == {"stack", "edges", "fit", "repeat", "uncertainty", "overlay"}
     names = [a["name"] for a in job["artifacts"]]
-    assert names == ["planar_overlay.png", "scene.json", "scene.html"]
+    assert names == ["planar_overlay.png", "scene.npz"]
 
 
 def test_recipe_tolerance_on_an_unmeasured_feature_is_refused(client: TestClient, cell) -> None:

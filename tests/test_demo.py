@@ -26,14 +26,12 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         assert len(failed) == 1 and "edge" in failed[0]["error"]
         measured = [j for j in blocks if j["status"] == "succeeded"]
         assert len(measured) == GAUGE_PARTS + 1
-        assert all(
-            {a["name"] for a in j["artifacts"]} >= {"scene.json", "scene.html"} for j in measured
-        )
+        assert all({a["name"] for a in j["artifacts"]} >= {"scene.npz"} for j in measured)
         too_long = [j for j in measured if j["verdict"] == "fail"]
         assert [j["inputs"][0]["filename"] for j in too_long] == ["block-long.png"]
         plate, covered = by_serial["PLATE-001"], by_serial["PLATE-002"]
         assert plate["verdict"] == "pass", plate["error"]
-        assert {a["name"] for a in plate["artifacts"]} >= {"scene.json", "station0_holes.png"}
+        assert {a["name"] for a in plate["artifacts"]} >= {"scene.npz", "station0_holes.png"}
         result = {r["name"]: r for r in covered["results"]}
         assert result["station_2.holes"]["details"]["status"] == "incomplete"
         assert result["hole_06.position"]["measured"] is None

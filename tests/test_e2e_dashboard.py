@@ -212,12 +212,7 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     page.get_by_text("Connected").wait_for(timeout=30_000)
     page.wait_for_timeout(2000)
     shot(page, "viewer")
-    snapshot = next(
-        a
-        for a in api.get(f"/api/v1/jobs/{job_id}").json()["artifacts"]
-        if a["kind"] == "scene_snapshot"
-    )
-    assert "__VISER_EMBED_DATA__" in api.get(snapshot["url"]).text
+    assert "__VISER_EMBED_DATA__" in api.get(f"/viewer/{job_id}/snapshot.html").text
 
     # re-run it: the same inputs, recipe version and calibration give a second point
     page.goto(f"{url}/#/jobs/{job_id}")

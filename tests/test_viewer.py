@@ -1,4 +1,4 @@
-"""The 3D view: stored scene JSON, the viser nodes built from it, the bounded server pool."""
+"""The 3D view: the stored scene, the viser nodes built from it, the bounded server pool."""
 
 import json
 import time
@@ -19,15 +19,18 @@ from app.viewer.build import (
     exaggerated,
 )
 from app.viewer.pool import ViewerBusy, ViewerPool
-from app.viewer.scene_json import scene_from_json, scene_to_json
+from app.viewer.scene_codec import decode_scene, encode_scene
 from app.viewer.servers import snapshot_html, start_server, stop_server
 from measurement.scene import (
     Scene3D,
     SceneCamera,
     SceneCurve,
     SceneDeviation,
+    SceneFrame,
     ScenePlane,
     ScenePoints,
+    SceneSphere,
+    SceneTrajectory,
 )
 
 
@@ -50,6 +53,11 @@ def hole_scene() -> Scene3D:
         cameras=(
             SceneCamera("c1", np.diag([1.0, -1, -1]), np.array([20.0, 0, 500]), K, 1280, 960),
         ),
+        spheres=(SceneSphere("ball 1", np.array([0.0, 30, 10]), 6.35, "h1_position"),),
+        frames=(SceneFrame("target", np.eye(3), np.array([0.0, 30, 10]), 15.0),),
+        trajectories=(
+            SceneTrajectory("ball 1 path", rim[:5] + np.array([0, 30, 10]), np.arange(5) * 0.01),
+        ),
     )
 
 
@@ -66,17 +74,60 @@ def colour(handle) -> tuple[int, ...]:  # type: ignore[no-untyped-def]
     return tuple(int(v) for v in np.asarray(handle.colors).reshape(-1, 3)[0])
 
 
-def test_scene_json_round_trips_exactly() -> None:
+def test_the_scene_codec_round_trips_exactly_with_binary_arrays() -> None:
     scene = hole_scene()
-    back = scene_from_json(json.loads(json.dumps(scene_to_json(scene))))
+    data = encode_scene(scene)
+    back = decode_scene(data)
     assert back.frame == "part"
     assert np.array_equal(back.curves[1].points, scene.curves[1].points)
     assert np.array_equal(back.deviations[0].measured, [40.1, 0, 0])
     assert np.array_equal(back.cameras[0].camera_matrix, scene.cameras[0].camera_matrix)
     assert back.planes[0].size == (80.0, 30.0)
     assert back.points[0].feature == "h1_position"
+    assert back.spheres[0].radius == 6.35 and back.frames[0].axis_mm == 15.0
+    assert np.array_equal(back.trajectories[0].times_s, scene.trajectories[0].times_s)
+    # a large coloured cloud travels as binary: about its own bytes, not ten times them
+    rng = np.random.default_rng(1)
+    cloud = ScenePoints("cloud", rng.normal(size=(500_000, 3)).astype(np.float32))
+    colours = rng.integers(0, 255, (500_000, 3), dtype=np.uint8)
+    big = Scene3D(
+        "part", points=(cloud, ScenePoints("rgb", cloud.points[:1000], None, colours[:1000]))
+    )
+    data = encode_scene(big)
+    assert len(data) < 1.05 * 500_000 * 3 * 4  # its float32 bytes, not a JSON text
+    back = decode_scene(data)
+    assert back.points[0].points.dtype == np.float32
+    assert np.array_equal(back.points[0].points, big.points[0].points)
+    assert back.points[1].colours.dtype == np.uint8
+    assert np.array_equal(back.points[1].colours, colours[:1000])
+
+
+def test_scenes_stored_as_json_before_the_binary_codec_still_open() -> None:
+    legacy = {
+        "format": 1,
+        "frame": "reference plane",
+        "points": [{"name": "left", "feature": "length", "points": [[0, 0, 0], [1, 2, 3]]}],
+        "curves": [],
+        "planes": [
+            {"name": "p", "feature": None, "centre": [0, 0, 0], "normal": [0, 0, 1], "size": [4, 5]}
+        ],
+        "deviations": [],
+        "cameras": [],
+    }
+    back = decode_scene(json.dumps(legacy).encode())
+    assert back.points[0].points.shape == (2, 3) and back.planes[0].size == (4.0, 5.0)
     with pytest.raises(ValueError, match="format"):
-        scene_from_json({"format": 99})
+        decode_scene(json.dumps({"format": 99}).encode())
+
+
+def test_scene_arrays_are_checked_and_read_only() -> None:
+    with pytest.raises(ValueError, match="shape"):
+        ScenePoints("bad", np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="colours"):
+        ScenePoints("bad", np.zeros((4, 3)), colours=np.zeros((3, 3)))
+    points = ScenePoints("p", np.zeros((4, 3)))
+    with pytest.raises(ValueError):
+        points.points[0, 0] = 1.0
 
 
 def test_scene_nodes_keep_millimetres_and_colour_by_verdict() -> None:
@@ -94,6 +145,9 @@ def test_scene_nodes_keep_millimetres_and_colour_by_verdict() -> None:
         assert node("/job/3/cameras/c1/frustum") is not None
         assert np.allclose(node("/job/3/cameras/c1").position, [20, 0, 500])
         assert "h2_position = 0.1000 mm FAIL" in node("/job/3/labels/h2_position").text
+        assert node("/job/3/spheres/ball 1").radius == pytest.approx(6.35)
+        assert np.allclose(node("/job/3/frames/target").position, [0, 30, 10])
+        assert node("/job/3/trajectories/ball 1 path").points.shape == (4, 2, 3)
         # a feature without geometry is listed beside the scene
         assert "flatness = 0.0040 mm" in node("/job/3/labels/other features").text
         # the deviation of 0.1 mm drawn 100 x: the measured marker 10 mm from nominal

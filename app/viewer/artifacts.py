@@ -1,23 +1,20 @@
-"""A measurement's scene as job artifacts: scene.json (the Scene3D, for the live 3D view) and
-scene.html (a self-contained viser page, for reports)."""
+"""A measurement's scene as a job artifact: scene.npz (the Scene3D, for the 3D view and its
+HTML snapshot, which the web process builds when asked: no viser server runs in a worker)."""
 
-import json
 from collections.abc import Iterable
 from typing import Protocol
 
 from app.blobs import BlobStore
 from app.services.artifacts import ArtifactFile, stored
-from app.viewer.build import FeatureMark, SceneView
-from app.viewer.scene_json import scene_to_json
-from app.viewer.servers import snapshot_html
+from app.viewer.build import FeatureMark
+from app.viewer.scene_codec import MEDIA_TYPE, encode_scene
 from measurement.scene import Scene3D
 
-SCENE_JSON = "scene.json"
-SCENE_HTML = "scene.html"
+SCENE_FILE = "scene.npz"
 
 
 class FeatureLike(Protocol):
-    """A stored or about-to-be-stored feature result (FeatureResult rows)."""
+    """A stored feature result (FeatureResult rows)."""
 
     name: str
     measured: float | None
@@ -29,12 +26,5 @@ def feature_marks(results: Iterable[FeatureLike]) -> dict[str, FeatureMark]:
     return {r.name: FeatureMark(r.name, r.measured, r.unit, r.passed) for r in results}
 
 
-def scene_artifacts(
-    blobs: BlobStore, job_id: int, scene: Scene3D, results: Iterable[FeatureLike]
-) -> list[ArtifactFile]:
-    data = json.dumps(scene_to_json(scene)).encode()
-    html = snapshot_html(SceneView(job_id, scene, feature_marks(results))).encode()
-    return [
-        stored(blobs, "scene", SCENE_JSON, "application/json", data),
-        stored(blobs, "scene_snapshot", SCENE_HTML, "text/html", html),
-    ]
+def scene_artifact(blobs: BlobStore, scene: Scene3D) -> ArtifactFile:
+    return stored(blobs, "scene", SCENE_FILE, MEDIA_TYPE, encode_scene(scene))

@@ -2,7 +2,8 @@
 
 The scene is drawn in millimetres, as measured (node positions are the stored values); the
 initial camera's clipping planes are set for that size. Node paths: /job/{id}/points/{name},
-.../curves/{name}, .../planes/{name}, .../cameras/{role}/frustum, .../labels/{feature},
+.../curves/{name}, .../planes/{name}, .../spheres/{name}, .../frames/{name},
+.../trajectories/{name}, .../cameras/{role}/frustum, .../labels/{feature},
 .../deviations/{name}/{nominal,measured,arrow}.
 """
 
@@ -72,7 +73,7 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
         scene.add_point_cloud(
             f"{root}/points/{p.name}",
             np.asarray(p.points, dtype=np.float32),
-            view.colour(p.feature),
+            view.colour(p.feature) if p.colours is None else p.colours,
             point_size=extent / 250,
             precision="float32",  # float16 rounds 512.3 mm to 512.5 mm
             point_shape="circle",
@@ -96,6 +97,33 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
             view,
             plane.feature,
         )
+    for sphere in s.spheres:
+        scene.add_icosphere(
+            f"{root}/spheres/{sphere.name}",
+            radius=float(sphere.radius),
+            color=view.colour(sphere.feature),
+            position=sphere.centre,
+            opacity=0.8,
+        )
+    for frame in s.frames:
+        scene.add_frame(
+            f"{root}/frames/{frame.name}",
+            wxyz=vtf.SO3.from_matrix(frame.R_scene_frame).wxyz,
+            position=frame.t_scene_frame,
+            axes_length=frame.axis_mm,
+            axes_radius=frame.axis_mm / 25,
+        )
+        scene.add_label(f"{root}/frames/{frame.name}/label", frame.name, font_screen_scale=0.7)
+    for path in s.trajectories:
+        pts = np.asarray(path.points, dtype=np.float64)
+        if len(pts) >= 2:
+            scene.add_line_segments(
+                f"{root}/trajectories/{path.name}",
+                np.stack([pts[:-1], pts[1:]], axis=1),
+                view.colour(path.feature),
+                thickness=2.0,
+                thickness_units="screen",
+            )
     for cam in s.cameras:
         fy, cy = cam.camera_matrix[1, 1], cam.height / 2
         distance = float(np.linalg.norm(cam.t_scene_cam - _centre(view)))
@@ -251,9 +279,11 @@ def _feature_points(view: SceneView) -> Iterable[tuple[str, np.ndarray]]:
 def _all_points(view: SceneView) -> np.ndarray:
     s = view.scene
     drawn: list[ScenePoints | SceneCurve] = [*s.points, *s.curves]
-    parts = [np.asarray(p.points).reshape(-1, 3) for p in drawn]
+    parts = [np.asarray(p.points).reshape(-1, 3) for p in [*drawn, *s.trajectories]]
     parts += [np.vstack([d.nominal, d.measured]) for d in s.deviations]
     parts += [np.asarray(p.centre).reshape(1, 3) for p in s.planes]
+    parts += [np.asarray(p.centre).reshape(1, 3) for p in s.spheres]
+    parts += [f.t_scene_frame.reshape(1, 3) for f in s.frames]
     return np.vstack(parts) if parts else np.zeros((1, 3))
 
 

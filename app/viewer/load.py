@@ -1,13 +1,11 @@
 """A job's SceneView from the database and the blob store (for the live 3D view)."""
 
-import json
-
 from app.context import Context
 from app.errors import Conflict
 from app.services.jobs import get_job
 from app.viewer.artifacts import feature_marks
 from app.viewer.build import SceneView
-from app.viewer.scene_json import scene_from_json
+from app.viewer.scene_codec import decode_scene
 
 
 def load_view(ctx: Context, job_id: int) -> SceneView:
@@ -22,5 +20,4 @@ def load_view(ctx: Context, job_id: int) -> SceneView:
                 "no_scene",
             )
         sha, marks = art.blob_sha256, feature_marks(job.results)
-    data = json.loads(ctx.blobs.path(sha).read_bytes())
-    return SceneView(job_id, scene_from_json(data), marks)
+    return SceneView(job_id, decode_scene(ctx.blobs.path(sha).read_bytes()), marks)

@@ -9,13 +9,14 @@ import viser
 import websockets
 from fastapi import APIRouter, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, HTMLResponse
 from starlette.websockets import WebSocketDisconnect
 
 from app.api.deps import CtxDep
 from app.errors import ServiceError
 from app.viewer.load import load_view
 from app.viewer.pool import JobViewer, ViewerPool
+from app.viewer.servers import snapshot_html
 
 router = APIRouter(prefix="/viewer", tags=["3D view"])
 # The installed package's own client: its version must match the server's (subprotocol).
@@ -30,9 +31,18 @@ def pool(request: Request | WebSocket) -> ViewerPool:
 @router.get("/{job_id}/", response_class=FileResponse)
 def viewer_page(job_id: int, ctx: CtxDep) -> FileResponse:
     """The job's interactive 3D scene (viser). 404 for an unknown job, 409 for one without a
-    scene; the self-contained snapshot is the job's ``scene.html`` artifact."""
+    scene; ``snapshot.html`` is the same scene as one self-contained page."""
     load_view(ctx, job_id)
     return FileResponse(CLIENT, media_type="text/html", headers={"Cache-Control": "no-store"})
+
+
+@router.get("/{job_id}/snapshot.html", response_class=HTMLResponse)
+def snapshot(job_id: int, ctx: CtxDep) -> HTMLResponse:
+    """The job's 3D scene as a self-contained HTML page, for reports (built here, when asked:
+    a few hundred milliseconds, no worker time)."""
+    html = snapshot_html(load_view(ctx, job_id))
+    disposition = f'attachment; filename="job-{job_id}-scene.html"'
+    return HTMLResponse(html, headers={"Content-Disposition": disposition})
 
 
 @router.websocket("/{job_id}")

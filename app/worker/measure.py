@@ -16,7 +16,7 @@ from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.recipes import validate_params
 from app.services.results import feature_row, vector_row, verdict
-from app.viewer.artifacts import scene_artifacts
+from app.viewer.artifacts import scene_artifact
 from app.worker.outcome import Outcome
 from measurement.errors import MeasurementError
 from measurement.pipelines import get_pipeline
@@ -59,7 +59,7 @@ def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
     vectors = [vector_row(v) for v in result.vectors]
     files = result_files(ctx.blobs, result)
     if result.scene is not None:
-        files += scene_artifacts(ctx.blobs, claim.job_id, result.scene, features)
+        files.append(scene_artifact(ctx.blobs, result.scene))
 
     def write(s: Session) -> None:
         record_artifacts(s, claim.job_id, files)

@@ -26,7 +26,6 @@ export async function render(main, { id }) {
 
 function draw(main, job) {
   const scene = job.artifacts.find((a) => a.kind === "scene");
-  const snapshot = job.artifacts.find((a) => a.kind === "scene_snapshot");
   const overlays = job.artifacts.filter((a) => a.kind === "overlay");
   const files = job.artifacts.filter((a) => a.kind === "file");
   fill(main, 
@@ -49,7 +48,7 @@ function draw(main, job) {
     scene ? [h("h2", {}, "3D view"),
       h("p", { class: "actions" },
         h("a", { class: "button secondary", href: `/viewer/${job.id}/`, target: "_blank" }, "Open the 3D view in a new tab"),
-        snapshot ? h("a", { class: "button secondary", href: snapshot.url, download: `job-${job.id}-scene.html` }, "Download the 3D snapshot (HTML)") : null,
+        h("a", { class: "button secondary", href: `/viewer/${job.id}/snapshot.html`, download: `job-${job.id}-scene.html` }, "Download the 3D snapshot (HTML)"),
         h("span", { class: "muted" }, "Colours: green pass, red fail, blue no tolerance. Drag to turn, scroll to zoom.")),
       h("iframe", { class: "viewer", src: `/viewer/${job.id}/`, title: `3D view of job ${job.id}`, loading: "lazy" })] : null,
     h("h2", {}, "Inputs"), inputs(job),
