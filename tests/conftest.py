@@ -54,19 +54,29 @@ def make_settings(data_dir: Path, **overrides: object) -> Settings:
     return Settings(**(values | overrides))
 
 
-@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
-def client(
-    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
-) -> Iterator[TestClient]:
-    """The app on each database, one per test module: spawning workers costs a second."""
+def app_client(database: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """The app with its worker pool on "sqlite" or "postgresql" (a fresh database)."""
     data_dir = tmp_path_factory.mktemp("cellgauge")
-    if request.param == "sqlite":
+    if database == "sqlite":
         with TestClient(create_app(make_settings(data_dir))) as c:
             yield c
         return
     for url in postgres_database():
         with TestClient(create_app(make_settings(data_dir, database_url=url))) as c:
             yield c
+
+
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def client(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[TestClient]:
+    """The app on each database, one per test module (spawning workers costs a second). A
+    module whose checks do not depend on the database overrides it with ``sqlite_only``."""
+    yield from app_client(request.param, tmp_path_factory)
+
+
+def sqlite_only(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    yield from app_client("sqlite", tmp_path_factory)
 
 
 def png(pixels: np.ndarray) -> bytes:

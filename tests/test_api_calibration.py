@@ -10,7 +10,10 @@ from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
-from tests.conftest import png, wait_for
+from tests.conftest import png, sqlite_only, wait_for
+
+# calibration sessions over HTTP: what is checked here does not depend on the database (SQLite only)
+client = pytest.fixture(scope="module", name="client")(sqlite_only)
 
 TARGET = {"kind": "chessboard", "cols": 9, "rows": 6, "pitch_mm": 25.0}
 

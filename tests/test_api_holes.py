@@ -14,7 +14,10 @@ from measurement.pipelines.base import InputImage
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
-from tests.conftest import counts, import_calibration, png, wait_for
+from tests.conftest import counts, import_calibration, png, sqlite_only, wait_for
+
+# the stereo pipeline over HTTP: what is checked here does not depend on the database (SQLite only)
+client = pytest.fixture(scope="module", name="client")(sqlite_only)
 
 SCALE = 0.25
 SENSOR = SensorModel(noise_sigma_dn=2.0)

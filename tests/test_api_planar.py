@@ -18,7 +18,10 @@ from measurement.pipelines.planar_gauge import PlanarGaugeParams
 from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.targets import _project, random_board_pose
-from tests.conftest import import_calibration, png, wait_for
+from tests.conftest import import_calibration, png, sqlite_only, wait_for
+
+# the planar pipeline over HTTP: what is checked here does not depend on the database (SQLite only)
+client = pytest.fixture(scope="module", name="client")(sqlite_only)
 
 BLOCK = gauging.GaugeBlock(60.0, 2.0, -4.0, 0.6, 2.9)
 
