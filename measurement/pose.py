@@ -45,15 +45,11 @@ class Pose:
     covariance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        R, t = checked_rotation(self.R, self.t, "a pose")
+        R, t = (a.copy() for a in checked_rotation(self.R, self.t, "a pose"))  # not the caller's
         R.flags.writeable = False
         t.flags.writeable = False
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)
-
-    @classmethod
-    def identity(cls) -> "Pose":
-        return cls(np.eye(3), np.zeros(3))
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Points (N, 3) or (3,) of frame b in frame a."""
@@ -64,7 +60,7 @@ class Pose:
         return Pose(self.R.T, camera_centre(self.R, self.t))
 
     def compose(self, other: "Pose") -> "Pose":
-        """``self`` (b in a) after ``other`` (c in b): c in a."""
+        """``self`` (b in a) after ``other`` (c in b): c in a (no covariance, as inverse)."""
         return Pose(self.R @ other.R, self.R @ other.t + self.t)
 
     @property

@@ -182,7 +182,7 @@ def test_images_without_their_stations_are_refused(client: TestClient, cell) -> 
     )
     assert r.status_code == 422
     body = r.json()
-    assert body["code"] == "duplicate_group_image"
+    assert body["code"] == "duplicate_station_image"
     assert "'s0_left.png' and 's1_left.png' are both camera 'left' at station 0" in body["detail"]
     r = client.post(
         "/api/v1/jobs/upload",

@@ -132,6 +132,10 @@ def test_scene_artifacts_and_the_proxied_3d_view(client: TestClient, planar_job:
     snapshot = client.get(f"/viewer/{job['id']}/snapshot.html")
     assert snapshot.status_code == 200 and snapshot.text.count("__VISER_EMBED_DATA__") == 1
     assert "attachment" in snapshot.headers["content-disposition"]
+    kept = client.get(f"/api/v1/jobs/{job['id']}").json()["artifacts"]
+    (page,) = [a for a in kept if a["kind"] == "scene_snapshot"]  # built once, then kept
+    assert client.get(f"/viewer/{job['id']}/snapshot.html").content == snapshot.content
+    assert client.get(page["url"]).content == snapshot.content
 
     page = client.get(f"/viewer/{job['id']}/")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")

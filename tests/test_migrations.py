@@ -88,6 +88,13 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
             ),
             {"j": job_id},
         )
+        c.execute(  # not measured and without a tolerance: no decision
+            text(
+                "INSERT INTO feature_results (job_id, name, unit, measured, details) "
+                "VALUES (:j, 'hole_06.y', 'mm', NULL, '{\"not_measured\": \"covered\"}')"
+            ),
+            {"j": job_id},
+        )
     upgrade(database_url)
     upgrade(database_url)  # every start runs it again
     with engine.connect() as c:
@@ -100,13 +107,18 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
             == 16.01
         )
         if previous == "0003":  # the not-measured reason moves from details to its column
-            reason, details = c.execute(
-                text("SELECT not_measured, details FROM feature_results WHERE measured IS NULL")
-            ).one()
-            assert reason == "covered"
-            assert (json.loads(details) if isinstance(details, str) else details) == {
-                "datum": "best_fit"
-            }
+            rows = c.execute(
+                text(
+                    "SELECT name, not_measured, details FROM feature_results "
+                    "WHERE measured IS NULL ORDER BY name"
+                )
+            ).all()
+            assert [(name, reason) for name, reason, _ in rows] == [
+                ("hole_06.x", "covered"),
+                ("hole_06.y", "covered"),
+            ]
+            details = [json.loads(d) if isinstance(d, str) else d for _, _, d in rows]
+            assert details == [{"datum": "best_fit"}, {}]
     engine.dispose()
 
 

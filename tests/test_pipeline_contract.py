@@ -20,6 +20,7 @@ from app.worker.measure import job_images
 from measurement.errors import MeasurementError
 from measurement.pipelines import base
 from measurement.pipelines.base import (
+    DataFile,
     MeasuredFeature,
     MeasuredVector,
     ResultSection,
@@ -56,6 +57,15 @@ def test_a_vector_checks_its_shapes() -> None:
         MeasuredVector("p", ("x",), ("mm",), np.array([np.inf]), None, "part")
     with pytest.raises(ValueError, match="group for its key"):
         ResultSection("t", "T", "table", r"^station_\d+$")
+
+
+def test_result_files_a_browser_would_run_are_refused() -> None:
+    assert DataFile("track.csv", "text/csv", b"").media_type == "text/csv"
+    for media_type in ("text/html", "image/svg+xml", "application/xhtml+xml", "text/csv; x"):
+        with pytest.raises(ValueError, match="media type"):
+            DataFile("f.bin", media_type, b"")
+    with pytest.raises(ValueError, match="name"):
+        DataFile("../etc/passwd", "text/plain", b"")
 
 
 def test_job_images_are_decoded_only_when_asked(tmp_path: Path) -> None:
@@ -177,6 +187,9 @@ def test_a_sequence_pipeline_runs_end_to_end_over_http(
     assert (traj["name"], traj["media_type"]) == ("trajectory.csv", "text/csv")
     body = client.get(traj["url"])
     assert body.status_code == 200 and body.headers["content-type"].startswith("text/csv")
+    blob = client.get(f"/api/v1/blobs/{traj['blob_sha256']}")  # a download, not a page
+    assert blob.content == body.content and "attachment" in blob.headers["content-disposition"]
+    assert blob.headers["x-content-type-options"] == "nosniff"
     rows = list(csv.DictReader(io.StringIO(body.text)))
     assert [float(row["x_px"]) for row in rows] == pytest.approx(xs, abs=0.05)
     # the page is told how to show it, without knowing the pipeline's name
@@ -213,4 +226,15 @@ def test_two_images_of_one_frame_are_refused(client: TestClient, tracker: dict[s
         files=[("images", (f"t{k}.png", frame, "image/png")) for k in range(2)],
     )
     assert r.status_code == 422, r.text
-    assert r.json()["code"] == "duplicate_group_image" and "frame 0" in r.json()["detail"]
+    assert r.json()["code"] == "duplicate_frame_image" and "frame 0" in r.json()["detail"]
+    r = client.post(
+        "/api/v1/jobs/upload",
+        data={
+            "recipe_id": tracker["recipe"],
+            "rig_id": tracker["rig"],
+            "groups": [0, 1],
+            "stations": [0, 1],
+        },
+        files=[("images", (f"t{k}.png", frame, "image/png")) for k in range(2)],
+    )
+    assert r.status_code == 422 and r.json()["code"] == "groups_twice"

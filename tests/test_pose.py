@@ -40,9 +40,12 @@ def test_essential_matrix_satisfies_the_epipolar_constraint() -> None:
 
 
 def test_a_pose_is_read_only_and_checked() -> None:
-    pose = random_pose()
+    R = cv2.Rodrigues(np.array([0.1, 0.2, 0.3]))[0]
+    pose = Pose(R, np.zeros(3))
     with pytest.raises(ValueError):
         pose.R[0, 0] = 2.0
+    R[0, 0] = 0.5  # the caller's array is its own, still writable, and not the pose's
+    assert pose.R[0, 0] != 0.5
     with pytest.raises(InvalidInput, match="proper rotation"):
         Pose(np.diag([1.0, 1.0, -1.0]), np.zeros(3))
     with pytest.raises(InvalidInput, match="3x3 rotation"):

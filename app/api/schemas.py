@@ -3,7 +3,15 @@
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, HttpUrl, field_validator
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    ConfigDict,
+    Field,
+    HttpUrl,
+    computed_field,
+    field_validator,
+)
 
 from app.services.trends import Capability, TrendPoint
 from measurement.pipelines.base import ResultSection
@@ -277,6 +285,11 @@ class JobInputOut(BaseModel):
     group: int | None
     timestamp_s: float | None
     blob_sha256: str
+
+    @computed_field(deprecated="use group", description="the former name of group")  # type: ignore[prop-decorator]
+    @property
+    def station(self) -> int | None:
+        return self.group
 
 
 class FeatureResultOut(BaseModel):

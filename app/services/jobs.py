@@ -98,7 +98,7 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     for ref in inputs:
         if ref.group is not None and ref.group < 0:
             raise Unprocessable(
-                f"'{ref.filename}' has {word} {ref.group}: {word}s count from 0", "bad_group"
+                f"'{ref.filename}' has {word} {ref.group}: {word}s count from 0", f"bad_{word}"
             )
         if ref.timestamp_s is not None and not math.isfinite(ref.timestamp_s):
             raise Unprocessable(f"'{ref.filename}' has no finite timestamp", "bad_timestamp")
@@ -195,7 +195,7 @@ def _check_one_image_per_group(inputs: tuple[InputRef, ...], word: str) -> None:
                 f"'{seen[key]}' and '{ref.filename}' are both camera '{ref.role}' at {word} "
                 f"{key[1]}: give each image its {word} (form field 'groups', or "
                 "inputs[].group)",
-                "duplicate_group_image",
+                f"duplicate_{word}_image",
             )
         seen[key] = ref.filename
 
@@ -208,6 +208,7 @@ def get_job(session: Session, job_id: int) -> Job:
             selectinload(Job.inputs),
             selectinload(Job.results),
             selectinload(Job.artifacts),
+            selectinload(Job.vectors),
             selectinload(Job.recipe),
         ],
     )

@@ -1,5 +1,5 @@
 """A measurement's scene as a job artifact: scene.npz (the Scene3D, for the 3D view and its
-HTML snapshot, which the web process builds when asked: no viser server runs in a worker)."""
+HTML snapshot, app.viewer.snapshots: no viser server runs in a worker)."""
 
 from collections.abc import Iterable
 from typing import Protocol

@@ -16,7 +16,7 @@ from app.api.deps import CtxDep
 from app.errors import ServiceError
 from app.viewer.load import load_view
 from app.viewer.pool import JobViewer, ViewerPool
-from app.viewer.servers import snapshot_html
+from app.viewer.snapshots import snapshot_page
 
 router = APIRouter(prefix="/viewer", tags=["3D view"])
 # The installed package's own client: its version must match the server's (subprotocol).
@@ -38,11 +38,10 @@ def viewer_page(job_id: int, ctx: CtxDep) -> FileResponse:
 
 @router.get("/{job_id}/snapshot.html", response_class=HTMLResponse)
 def snapshot(job_id: int, ctx: CtxDep) -> HTMLResponse:
-    """The job's 3D scene as a self-contained HTML page, for reports (built here, when asked:
-    a few hundred milliseconds, no worker time)."""
-    html = snapshot_html(load_view(ctx, job_id))
+    """The job's 3D scene as a self-contained HTML page, for reports (built here the first
+    time it is asked for, then kept as the job's ``scene_snapshot`` artifact)."""
     disposition = f'attachment; filename="job-{job_id}-scene.html"'
-    return HTMLResponse(html, headers={"Content-Disposition": disposition})
+    return HTMLResponse(snapshot_page(ctx, job_id), headers={"Content-Disposition": disposition})
 
 
 @router.websocket("/{job_id}")

@@ -11,6 +11,7 @@ import io
 import json
 import types
 import typing
+import zipfile
 from dataclasses import fields, is_dataclass
 from typing import Any
 
@@ -28,7 +29,10 @@ def encode_scene(scene: Scene3D) -> bytes:
     structure = {"format": SCENE_FORMAT, "scene": _encode(scene, arrays)}
     arrays[HEADER] = np.frombuffer(json.dumps(structure).encode(), dtype=np.uint8)
     out = io.BytesIO()
-    np.savez_compressed(out, allow_pickle=False, **arrays)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:  # np.load reads it
+        for key, array in arrays.items():
+            with archive.open(f"{key}.npy", "w") as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(array), allow_pickle=False)
     return out.getvalue()
 
 
@@ -41,6 +45,8 @@ def decode_scene(data: bytes) -> Scene3D:
         return _decode(Scene3D, legacy, {})
     with np.load(io.BytesIO(data), allow_pickle=False) as archive:
         arrays = {k: archive[k] for k in archive.files}
+    if HEADER not in arrays:
+        raise ValueError("not a stored scene: the archive has no header")
     structure = json.loads(arrays.pop(HEADER).tobytes())
     if structure.get("format") != SCENE_FORMAT:
         raise ValueError(f"scene format {structure.get('format')!r} is not {SCENE_FORMAT}")

@@ -2,6 +2,7 @@
 
 import contextlib
 import io
+import threading
 from collections.abc import Iterator
 
 import viser
@@ -14,13 +15,15 @@ from app.viewer.build import (
     initial_camera,
 )
 
+_QUIET = threading.Lock()
+
 
 @contextlib.contextmanager
 def _quiet() -> Iterator[None]:
     # viser's banner and stop notice go through rich to sys.stdout whatever ``verbose`` says;
     # they name the internal port, which people must not use (the app proxies it). Logging
     # handlers keep the stream they were given, so no log line is lost meanwhile.
-    with contextlib.redirect_stdout(io.StringIO()):
+    with _QUIET, contextlib.redirect_stdout(io.StringIO()):  # sys.stdout is process-wide
         yield
 
 

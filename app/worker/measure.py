@@ -50,7 +50,7 @@ def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         if job.calibration_id is not None:
             calibration = to_measurement(get_calibration(s, job.calibration_id).result or {})
         images = job_images(ctx.blobs, job.inputs)
-    progress(0.0, "loaded")
+    progress(0.0, "started")
     result = pipeline.run(images, calibration, params, progress)
     features = [feature_row(f, specs.get(f.name)) for f in result.features]
     missing = set(specs) - {r.name for r in features}

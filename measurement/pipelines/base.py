@@ -103,6 +103,12 @@ class MeasuredVector:
     frame: str
 
     def __post_init__(self) -> None:
+        for name in ("values", "covariance"):
+            value = getattr(self, name)
+            if value is not None:
+                a = np.array(value, dtype=np.float64)
+                a.flags.writeable = False
+                object.__setattr__(self, name, a)
         n = len(self.components)
         if len(self.units) != n or self.values.shape != (n,):
             raise ValueError(f"vector {self.name!r}: {n} components, units and values")
@@ -123,14 +129,25 @@ class Overlay:
     image: np.ndarray
 
 
+MEDIA_TYPE = re.compile(r"^[a-z]+/[a-z0-9][a-z0-9.+-]{0,80}$")
+FILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+ACTIVE_TYPES = ("html", "xml", "svg", "javascript", "ecmascript")  # a browser would run them
+
+
 @dataclass(frozen=True)
 class DataFile:
-    """A result file of any media type, stored as given: a point cloud (PLY), a disparity
-    map (TIFF), a trajectory (CSV)."""
+    """A result file, stored as given: a point cloud (PLY), a disparity map (TIFF), a
+    trajectory (CSV). Any media type but those a browser runs (HTML, SVG, XML, scripts)."""
 
     name: str
     media_type: str
     content: bytes
+
+    def __post_init__(self) -> None:
+        if not FILE_NAME.match(self.name):
+            raise ValueError(f"result file name {self.name!r}: letters, digits, . _ - only")
+        if not MEDIA_TYPE.match(self.media_type) or any(a in self.media_type for a in ACTIVE_TYPES):
+            raise ValueError(f"result file {self.name!r}: media type {self.media_type!r} refused")
 
 
 @dataclass(frozen=True)
@@ -147,11 +164,12 @@ class PipelineResult:
 class Column:
     """A column of a result table: the first of ``keys`` a row has ("measured": the
     feature's value; any other: that key of its details), shown as a number with
-    ``digits``, as text, or as a status badge (ok, incomplete, failed)."""
+    ``digits`` (text where the row has text), as text, as a status badge (ok, incomplete,
+    failed) or as a problem (text marked as an error)."""
 
     label: str
     keys: tuple[str, ...]
-    show: Literal["number", "text", "status"] = "text"
+    show: Literal["number", "text", "status", "problem"] = "text"
     digits: int = 4
 
 
@@ -170,6 +188,9 @@ class ResultSection:
     columns: tuple[Column, ...] = ()
 
     def __post_init__(self) -> None:
+        # the page runs it as a JavaScript RegExp: no Python-only syntax
+        if re.search(r"\(\?P|\(\?[aiLmsux]|\\[AZ]", self.match):
+            raise ValueError(f"section {self.id!r}: match must also be a JavaScript RegExp")
         if re.compile(self.match).groups < (1 if self.kind == "table" else 0):
             raise ValueError(f"section {self.id!r}: a table's match needs a group for its key")
 

@@ -227,7 +227,7 @@ class StationReport:
 
 def measure_station(
     station: int,
-    frames: Mapping[str, np.ndarray],
+    images: Mapping[str, InputImage],
     params: HoleArrayParams,
     cameras: tuple[PosedCamera, ...],
     limits: RegionLimits,
@@ -240,11 +240,12 @@ def measure_station(
     prior = next((p for p in params.stations if p.station == station), None)
     if prior is None:
         raise InvalidInput(f"no prior for station {station}: add it to the recipe's stations")
-    missing_roles = [r for r in params.roles if r not in frames]
+    missing_roles = [r for r in params.roles if r not in images]
     if missing_roles:
         raise InvalidInput(f"station {station} has no frame of camera {', '.join(missing_roles)}")
     # the two frames in parallel: OpenCV and most numpy kernels release the GIL
     with clock.stage(f"station{station}.extract"), ThreadPoolExecutor(max_workers=2) as pool:
+        frames = {role: images[role].pixels() for role in params.roles}  # decoded here
         found = tuple(
             pool.map(
                 lambda k: extract_holes(
@@ -447,10 +448,6 @@ def _missing(
     )
 
 
-def _decoded(group: Mapping[str, InputImage]) -> dict[str, np.ndarray]:
-    return {role: image.pixels() for role, image in group.items()}
-
-
 def run(
     images: Sequence[InputImage],
     calibration: Calibration | None,
@@ -475,7 +472,7 @@ def run(
     for station in sorted(grouped):
         try:
             reports.append(
-                measure_station(station, _decoded(grouped[station]), params, cameras, limits, clock)
+                measure_station(station, grouped[station], params, cameras, limits, clock)
             )
         except MeasurementError as exc:
             reports.append(StationReport(station, error=str(exc)))
@@ -592,7 +589,7 @@ def _features(
             details["error"] = failed[r.station]
         elif fit is not None:
             if fit.base:
-                details["stitch"] = "base: the stitched frame is this station's"
+                details["stitch"] = "base"  # the stitched frame is this station's
             else:
                 details["stitch_rms_mm"] = fit.residual_rms_mm
                 details["shared_holes"] = " ".join(sorted(fit.shared))
@@ -872,7 +869,7 @@ PIPELINE = register(
                     Column("Stitch RMS mm", ("stitch_rms_mm", "stitch"), "number"),
                     Column("Shared holes", ("shared_holes",)),
                     Column("Reprojection RMS px", ("reprojection_rms_px",), "number", 3),
-                    Column("Problem", ("error",)),
+                    Column("Problem", ("error",), "problem"),
                 ),
             ),
             ResultSection("centres", "Hole centres (part frame)", "vectors", r"^hole_.*\.centre$"),

@@ -33,9 +33,11 @@ def upgrade() -> None:
         batch_op.add_column(sa.Column("timestamp_s", sa.Double(), nullable=True))
     with op.batch_alter_table("feature_results", schema=None) as batch_op:
         batch_op.add_column(sa.Column("not_measured", sa.Text(), nullable=True))
+    # every feature stored without a value, with a tolerance or without, had its reason in
+    # details; the key is looked up here, the same on SQLite and PostgreSQL
     conn = op.get_bind()
     rows = conn.execute(
-        sa.select(features.c.id, features.c.details).where(sa.text("decision = 'not_measured'"))
+        sa.select(features.c.id, features.c.details).where(sa.text("measured IS NULL"))
     ).all()
     for row_id, details in rows:
         details = dict(details or {})
@@ -71,6 +73,18 @@ def downgrade() -> None:
     with op.batch_alter_table("vector_results", schema=None) as batch_op:
         batch_op.drop_index(batch_op.f("ix_vector_results_job_id"))
     op.drop_table("vector_results")
+    conn = op.get_bind()
+    rows = conn.execute(
+        sa.select(features.c.id, features.c.details, features.c.not_measured).where(
+            sa.text("not_measured IS NOT NULL")
+        )
+    ).all()
+    for row_id, details, reason in rows:  # the reason back where the old code reads it
+        conn.execute(
+            features.update()
+            .where(features.c.id == row_id)
+            .values(details={**(details or {}), "not_measured": reason})
+        )
     with op.batch_alter_table("feature_results", schema=None) as batch_op:
         batch_op.drop_column("not_measured")
     with op.batch_alter_table("job_inputs", schema=None) as batch_op:

@@ -126,6 +126,8 @@ def track_spot(
     times = [t for _, t, _, _ in track]
     if any(t is None for t in times):
         features.append(MeasuredFeature.missing("speed", "px/s", "the images carry no timestamps"))
+    elif max(times) == min(times):
+        features.append(MeasuredFeature.missing("speed", "px/s", "every image has the same time"))
     else:
         path = sum(float(np.linalg.norm(b[2] - a[2])) for a, b in itertools.pairwise(track))
         features.append(MeasuredFeature("speed", path / (times[-1] - times[0]), "px/s", None))

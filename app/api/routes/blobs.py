@@ -51,4 +51,12 @@ def download_blob(sha256: str, session: SessionDep, ctx: CtxDep) -> FileResponse
     blob = get_blob(session, sha256)
     if blob is None or not ctx.blobs.exists(blob.sha256):
         raise NotFound(f"no stored file with hash {sha256}", "blob_not_found")
-    return FileResponse(ctx.blobs.path(blob.sha256), media_type=blob.media_type)
+    # only pictures are shown in the page; anything else is a download, never sniffed
+    inline = blob.media_type.startswith("image/") and "svg" not in blob.media_type
+    return FileResponse(
+        ctx.blobs.path(blob.sha256),
+        media_type=blob.media_type,
+        content_disposition_type="inline" if inline else "attachment",
+        filename=None if inline else f"{blob.sha256[:16]}",
+        headers={"X-Content-Type-Options": "nosniff"},
+    )

@@ -118,6 +118,8 @@ def create_job_with_images(
     idempotency_key: IdempotencyKey = None,
 ) -> JobDetailOut:
     """A job with its images in the same multipart request."""
+    if groups is not None and stations is not None:
+        raise Unprocessable("give groups or stations (its former name), not both", "groups_twice")
     groups = groups if groups is not None else stations
     for name, given in (("roles", roles), ("groups", groups), ("timestamps", timestamps)):
         if given is not None and len(given) != len(images):

@@ -103,12 +103,22 @@ function cell(r, column) {
   const value = key === undefined ? undefined : key === "measured" ? r.measured : r.details[key];
   if (value === undefined) return h("td", { class: column.show === "number" ? "num" : "muted" }, "–");
   if (column.show === "status") return h("td", {}, badge(String(value), BADGE[value] ?? ""));
+  if (column.show === "problem") return h("td", { class: "field-error" }, String(value));
   if (column.show === "number" && typeof value === "number") return h("td", { class: "num" }, fmt(value, column.digits));
   return h("td", {}, String(value));
 }
 
+function pattern(section) {
+  try {
+    return new RegExp(section.match);
+  } catch {
+    return null; // the section is left out; its features are still in the table below
+  }
+}
+
 function resultTable(job, section) {
-  const match = new RegExp(section.match);
+  const match = pattern(section);
+  if (!match) return null;
   const rows = job.results.filter((r) => match.test(r.name));
   if (!rows.length) return null;
   return [h("h2", {}, section.title), table([section.key, ...section.columns.map((c) =>
@@ -120,7 +130,8 @@ function resultTable(job, section) {
 }
 
 function vectors(job, section) {
-  const match = new RegExp(section.match);
+  const match = pattern(section);
+  if (!match) return null;
   const rows = (job.vectors ?? []).filter((v) => match.test(v.name));
   if (!rows.length) return null;
   return [h("h2", {}, section.title), table(["Result", "Frame", "Value (± standard uncertainty)"], rows.map((v) =>
