@@ -286,7 +286,7 @@ class JobInputOut(BaseModel):
     timestamp_s: float | None
     blob_sha256: str
 
-    @computed_field(deprecated="use group", description="the former name of group")  # type: ignore[prop-decorator]
+    @computed_field(description="deprecated: the former name of group")  # type: ignore[prop-decorator]
     @property
     def station(self) -> int | None:
         return self.group
