@@ -16,7 +16,7 @@ PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4", "k5", "k6", "
 PINHOLE_DIST_ORDER = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")  # OpenCV's order
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraIntrinsics:
     """One camera's intrinsic calibration.
 
@@ -86,7 +86,7 @@ class CameraIntrinsics:
         return flat
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlanePose:
     """Pose of a measuring plane: ``x_cam = R_cam_plane @ x_plane + t_cam_plane`` (mm).
 
@@ -119,7 +119,7 @@ class PlanePose:
         return PlanePose(cv2.Rodrigues(rvec)[0], self.t_cam_plane + delta[3:])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraPose:
     """A camera's pose in the frame of the rig's reference camera ``reference`` (a role):
     ``x_cam = R_cam_ref @ x_ref + t_cam_ref`` (mm), as a stereo calibration gives it.

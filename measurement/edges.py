@@ -20,7 +20,7 @@ from measurement.errors import DegenerateFit, InvalidInput
 LOGISTIC_TO_GAUSS_SIGMA = 1.68
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EdgeFits:
     """Per-profile results, each array (M,).
 
@@ -86,7 +86,7 @@ def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("ms,ms->m", u, v)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Linearisation:
     """The logistic model at (s0, w) with a and b eliminated, each array (M,).
 
@@ -223,7 +223,7 @@ def fit_edge_profiles(
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CoarseEllipse:
     """Pixel ellipse: centre (2,), semi-axes (a, b), rotation phi (rad)."""
 
@@ -237,7 +237,7 @@ class CoarseEllipse:
         return self.a * self.b / np.hypot(self.b * np.cos(t), self.a * np.sin(t))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EdgePoints:
     """Subpixel edge points refined along given normals, in image pixels (x, y).
 

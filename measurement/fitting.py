@@ -9,7 +9,7 @@ import numpy as np
 from measurement.errors import DegenerateFit, NotConverged
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CircleFit:
     """A circle fitted to N points, in the points' own units and frame.
 
@@ -171,7 +171,7 @@ def fit_circle(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> Ci
     return CircleFit(centre=centre, radius=radius, covariance=cov, residuals=res)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LineFit:
     """A 2-D line through ``point`` (2,) along unit ``direction`` (2,) (total least squares).
 
@@ -220,7 +220,7 @@ def fit_line(points: np.ndarray) -> LineFit:
     return LineFit(c, axes[0], cov, res)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlaneFit:
     """Plane n . x + d = 0 with unit normal ``normal`` (3,), through ``centroid`` (3,);
     residuals (N,) signed distances; covariance (3, 3) of (tilt about the plane's first and
@@ -280,7 +280,7 @@ def fit_plane_ransac(
     return fit, np.abs(p @ fit.normal + fit.d) <= threshold
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SphereFit:
     """centre (3,), radius; covariance (4, 4) of (cx, cy, cz, r); residuals (N,) radial."""
 
@@ -308,7 +308,7 @@ def fit_sphere(points: np.ndarray, max_iter: int = 50, tol: float = 1e-12) -> Sp
     return SphereFit(centre, radius, cov, res)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EllipseFit:
     """An ellipse fitted to N points, in the points' own units and frame.
 
@@ -359,7 +359,7 @@ def _direct_ellipse_conic(q: np.ndarray) -> np.ndarray:
     return np.r_[quad, T @ quad]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Conic:
     """The conic A x^2 + B x y + C y^2 + D x + E y + F = 0, coefficients (6,), in the
     centred, scaled coordinates (p - origin) / scale of points p (N, 2)."""

@@ -25,7 +25,7 @@ FORM_KINDS = ("roundness", "straightness")
 OUTLIER_SIGMAS = 4.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Line:
     """Points ``point + s * direction`` (mm); ``residuals`` (N,) of the inliers it was fitted to."""
 
@@ -52,7 +52,7 @@ class Line:
         return Line(self.point + h * self.normal, self.direction, self.covariance, self.residuals)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Circle:
     centre: np.ndarray  # (2,) mm
     radius: float

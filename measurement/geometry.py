@@ -18,7 +18,7 @@ PosedCamera = tuple[CameraIntrinsics, np.ndarray, np.ndarray]
 """(intrinsics, R_cam_world (3, 3), t_cam_world (3,)): x_cam = R_cam_world @ x_world + t."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Triangulated:
     """N world points seen by K cameras.
 
@@ -193,7 +193,7 @@ def triangulate(
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RigidTransform:
     """x_target = scale * R_target_source @ x_source + t_target_source, in D = 2 or 3 dims.
 

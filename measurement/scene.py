@@ -28,7 +28,7 @@ def _frozen_arrays(item: object, shapes: dict[str, tuple[int, ...]]) -> None:
         object.__setattr__(item, f.name, a)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ScenePoints:
     """Reconstructed points (N, 3) mm in the scene frame; ``feature``: the measured feature
     they belong to (its pass/fail colours them), or None."""
@@ -42,7 +42,7 @@ class ScenePoints:
         _frozen_arrays(self, {"points": (-1, 3), "colours": (len(self.points), 3)})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneCurve:
     """A fitted line segment or circle as a polyline (K, 3) mm in the scene frame."""
 
@@ -54,7 +54,7 @@ class SceneCurve:
         _frozen_arrays(self, {"points": (-1, 3)})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ScenePlane:
     """A fitted or reference plane: centre (3,), unit normal (3,), side lengths (2,) mm, the
     first along the scene's X as it lies in the plane (Y for a plane facing X)."""
@@ -70,7 +70,7 @@ class ScenePlane:
         object.__setattr__(self, "size", (float(self.size[0]), float(self.size[1])))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneDeviation:
     """Where a feature should be (nominal (3,)) and where it was measured (measured (3,))."""
 
@@ -83,7 +83,7 @@ class SceneDeviation:
         _frozen_arrays(self, {"nominal": (3,), "measured": (3,)})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneCamera:
     """A camera of the measurement: ``x_scene = R_scene_cam @ x_cam + t_scene_cam`` (mm)."""
 
@@ -98,7 +98,7 @@ class SceneCamera:
         _frozen_arrays(self, {"R_scene_cam": (3, 3), "t_scene_cam": (3,), "camera_matrix": (3, 3)})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneSphere:
     """A fitted sphere (a tracking target's ball): centre (3,) mm, radius mm."""
 
@@ -111,7 +111,7 @@ class SceneSphere:
         _frozen_arrays(self, {"centre": (3,)})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneFrame:
     """A coordinate frame (a part's, a target's pose): ``x_scene = R_scene_frame @ x_frame +
     t_scene_frame``; axes drawn ``axis_mm`` long."""
@@ -125,7 +125,7 @@ class SceneFrame:
         _frozen_arrays(self, {"R_scene_frame": (3, 3), "t_scene_frame": (3,)})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneTrajectory:
     """A path through the scene (a tracked target's centre): points (K, 3) mm in time order,
     times_s (K,) when each was taken, or None."""

@@ -2,8 +2,9 @@
 
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import cv2
 import httpx
@@ -14,7 +15,7 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
 from app.main import create_app
-from app.services.calibrations import from_measurement
+from app.services.calibration_codec import from_measurement
 from app.settings import Settings
 from measurement.camera import Calibration
 from measurement.synthetic.plane_disk import PlaneDiskScene, demo_scene, render_plane_disk
@@ -172,16 +173,32 @@ def upload_job(
     )
 
 
+T = TypeVar("T")
+
+
+def eventually(
+    check: Callable[[], T], timeout: float = 20.0, interval: float = 0.05, what: str = ""
+) -> T:
+    """check()'s first truthy result, polled until ``timeout`` s: instead of a fixed sleep
+    before an assert (too short on a busy machine, too long on an idle one)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        result = check()
+        if result:
+            return result
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {timeout} s: {what or check}")
+        time.sleep(interval)
+
+
 def wait_for(
     client: TestClient, job_id: int, timeout: float = 60.0, statuses: set[str] = FINAL
 ) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def ended() -> dict | None:
         job = client.get(f"/api/v1/jobs/{job_id}").json()
-        if job["status"] in statuses:
-            return job
-        time.sleep(0.1)
-    raise AssertionError(f"job {job_id} still {job['status']} after {timeout} s")
+        return job if job["status"] in statuses else None
+
+    return eventually(ended, timeout, 0.1, f"job {job_id} reaching {sorted(statuses)}")
 
 
 def counts(client: TestClient) -> dict[str, int]:

@@ -7,7 +7,7 @@ import pytest
 from fastapi.testclient import TestClient
 from pydantic import TypeAdapter
 
-from app.services.calibrations import from_measurement, to_measurement
+from app.services.calibration_codec import from_measurement, to_measurement
 from app.viewer.scene_codec import decode_scene
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage

@@ -8,7 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 from pydantic import TypeAdapter
 
-from app.services.calibrations import from_measurement, to_measurement
+from app.services.calibration_codec import from_measurement, to_measurement
 from measurement.calibration.mono import View, calibrate_mono
 from measurement.calibration.reference import reference_plane
 from measurement.camera import Calibration

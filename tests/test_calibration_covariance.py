@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from app.services.calibrations import from_measurement, to_measurement
+from app.services.calibration_codec import from_measurement, to_measurement
 from measurement.calibration.mono import View, calibrate_mono
 from measurement.calibration.reference import reference_plane
 from measurement.calibration.stereo import calibrate_stereo

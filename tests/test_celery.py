@@ -23,6 +23,7 @@ from bench.workers import children, forget_queue, start_worker, stop, wait_until
 from tests.conftest import (
     create_recipe,
     create_rig,
+    eventually,
     make_settings,
     png,
     postgres_database,
@@ -134,10 +135,7 @@ def test_duplicate_messages_give_one_result_set(deployment: Deployment, rig: int
     for _ in range(3):  # both worker processes get a copy while the job is queued or running
         dispatcher.submit(job_id)
     job = wait_for(client, job_id, timeout=30)
-    deadline = time.monotonic() + 10
-    while dispatcher.in_flight() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert dispatcher.in_flight() == set(), "duplicates were not consumed"
+    eventually(lambda: not dispatcher.in_flight(), 10, what="the duplicates consumed")
     again = client.get(f"/api/v1/jobs/{job_id}").json()
     assert again["status"] == "succeeded" and again["attempts"] == 1
     assert len(again["results"]) == 1 and again["finished_at"] == job["finished_at"]
@@ -175,8 +173,11 @@ def test_sigkill_of_the_worker_mid_job_then_another_worker(
     processes = children(victim.pid)
     os.kill(victim.pid, signal.SIGKILL)
     victim.wait()
-    time.sleep(1.0)
-    assert not [p for p in processes if _alive(p)], "worker processes outlived their worker"
+    eventually(
+        lambda: not [p for p in processes if _alive(p)],
+        10,
+        what="the worker's processes ending with it",
+    )
     assert client.get(f"/api/v1/jobs/{job_id}").json()["status"] in ("running", "queued")
 
     deployment.start_worker()
@@ -186,10 +187,12 @@ def test_sigkill_of_the_worker_mid_job_then_another_worker(
     # The dead worker's unacknowledged message comes back after the visibility timeout (it
     # may have been the one that ran the job); either way none is left and nothing ran twice.
     dispatcher = client.app.state.supervisor.dispatcher  # type: ignore[attr-defined]
-    deadline = time.monotonic() + deployment.settings.visibility_timeout_seconds + 10
-    while dispatcher.in_flight() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert dispatcher.in_flight() == set(), "the dead worker's message was not redelivered"
+    eventually(
+        lambda: not dispatcher.in_flight(),
+        deployment.settings.visibility_timeout_seconds + 10,
+        0.2,
+        "the dead worker's message redelivered",
+    )
     again = client.get(f"/api/v1/jobs/{job_id}").json()
     assert again["finished_at"] == job["finished_at"] and len(again["results"]) == 1
 
@@ -213,9 +216,7 @@ def test_queue_depth_and_reoffer_without_workers(tmp_path: Path) -> None:
             assert ready["ok"] is True and ready["workers_alive"] == 0
             assert ready["queue_depth"] == 1 == r.llen(settings.celery_queue)
             r.delete(settings.celery_queue)
-            deadline = time.monotonic() + 10
-            while not r.llen(settings.celery_queue) and time.monotonic() < deadline:
-                time.sleep(0.1)
+            eventually(lambda: r.llen(settings.celery_queue), 10, what="the job offered again")
             assert c.app.state.supervisor.dispatcher.in_flight() == {job_id}  # type: ignore[attr-defined]
             assert c.post(f"/api/v1/jobs/{job_id}/cancel").json()["status"] == "cancelled"
     finally:

@@ -5,7 +5,7 @@ the neighbour pairs of a layout, and calibrations that carry camera poses."""
 import numpy as np
 import pytest
 
-from app.services.calibrations import from_measurement, to_measurement
+from app.services.calibration_codec import from_measurement, to_measurement
 from measurement.camera import Calibration, CameraIntrinsics, CameraPose
 from measurement.errors import InvalidInput
 from measurement.fitting import fit_ellipse

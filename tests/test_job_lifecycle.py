@@ -14,7 +14,15 @@ from app.context import Context
 from app.main import create_app
 from app.worker.local_pool import LocalPoolDispatcher
 from app.worker.supervisor import Supervisor
-from tests.conftest import create_recipe, create_rig, make_settings, png, upload_job, wait_for
+from tests.conftest import (
+    create_recipe,
+    create_rig,
+    eventually,
+    make_settings,
+    png,
+    upload_job,
+    wait_for,
+)
 
 GREY = png(np.full((480, 640), 77, np.uint8))
 
@@ -173,14 +181,12 @@ class HookServer:
         self._server.shutdown()
 
 
-def wait_webhook(client: TestClient, job_id: int, timeout: float = 20.0) -> str:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+def wait_webhook(client: TestClient, job_id: int) -> str:
+    def delivered() -> str | None:
         status = client.get(f"/api/v1/jobs/{job_id}").json()["webhook_status"]
-        if status != "pending":
-            return status
-        time.sleep(0.1)
-    raise AssertionError(f"webhook of job {job_id} still pending")
+        return None if status == "pending" else status
+
+    return eventually(delivered, what=f"the webhook of job {job_id} leaving 'pending'")
 
 
 def test_webhook_is_called_when_the_job_ends(client: TestClient, rig: int) -> None:

@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.conftest import TEST_PIPELINES, png
+from tests.conftest import FINAL, TEST_PIPELINES, eventually, png
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -103,32 +103,37 @@ def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
             )
             assert r.status_code == 201, r.text
             jobs[r.json()["id"]] = 10.0 * i
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            states = [httpx.get(f"{base}/jobs/{j}").json()["status"] for j in jobs]
-            if states.count("running") >= 1 and states.count("queued") >= 1:
-                break
-            time.sleep(0.1)
-        assert "running" in states and "queued" in states, states
+
+        def states() -> list[str]:
+            return [httpx.get(f"{base}/jobs/{j}").json()["status"] for j in jobs]
+
+        eventually(
+            lambda: {"running", "queued"} <= set(states()), 30, 0.1, "one job running, one queued"
+        )
         workers = pool_workers(server.pid)
         assert workers, "no worker processes found"
         os.kill(server.pid, signal.SIGKILL)
         server.wait()
-        time.sleep(1.0)
-        assert not [
-            p
-            for p in workers
-            if Path(f"/proc/{p}").exists()
-            and "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2]
-        ], "pool workers outlived the killed server"
+        eventually(
+            lambda: (
+                not [
+                    p
+                    for p in workers
+                    if Path(f"/proc/{p}").exists()
+                    and "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2]
+                ]
+            ),
+            10,
+            what="the pool workers ending with the killed server",
+        )
 
         server = start_server(data, port)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
+
+        def ended() -> list[dict]:
             done = [httpx.get(f"{base}/jobs/{j}").json() for j in jobs]
-            if all(d["status"] in ("succeeded", "failed", "cancelled") for d in done):
-                break
-            time.sleep(0.2)
+            return done if all(d["status"] in FINAL for d in done) else []
+
+        done = eventually(ended, 60, 0.2, "every job ending after the restart")
         for d in done:
             assert d["status"] == "succeeded", d
             assert len(d["results"]) == 1, "a job stored its results twice"

@@ -1,7 +1,6 @@
 """The 3D view: the stored scene, the viser nodes built from it, the bounded server pool."""
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -32,6 +31,7 @@ from measurement.scene import (
     SceneSphere,
     SceneTrajectory,
 )
+from tests.conftest import eventually
 
 
 def hole_scene() -> Scene3D:
@@ -222,7 +222,10 @@ def test_pool_shares_a_job_server_and_stays_bounded() -> None:
         loaded.append(job_id)
         return SceneView(job_id, hole_scene(), marks())
 
-    pool = ViewerPool(load, host="127.0.0.1", port=0, max_servers=2, idle_seconds=0.2)
+    now = [0.0]
+    pool = ViewerPool(
+        load, host="127.0.0.1", port=0, max_servers=2, idle_seconds=120, clock=lambda: now[0]
+    )
     try:
         a1, a2, b = pool.open(1), pool.open(1), pool.open(2)
         assert a1 is a2 and loaded == [1, 2]  # one server per job, shared
@@ -239,7 +242,9 @@ def test_pool_shares_a_job_server_and_stays_bounded() -> None:
         pool.close(a1)
         pool.close(a2)
         assert pool.reap() == []  # job 1 was left just now
-        time.sleep(0.25)
+        now[0] += 119.9
+        assert pool.reap() == []
+        now[0] += 0.1
         assert pool.reap() == [1]
     finally:
         pool.shutdown()
@@ -262,8 +267,11 @@ def test_each_viewer_has_an_own_exaggeration_slider() -> None:
         assert np.allclose(measured.position, [42.0, 0, 0])  # the default 20 x
         assert slider is not None and slider.value == 20.0
         slider.value = 100.0
-        time.sleep(0.2)  # callbacks run on viser's thread pool
-        measured = server.scene.get_handle_by_name("/job/5/deviations/h2/measured")
-        assert np.allclose(measured.position, [50.0, 0, 0])
+        eventually(  # callbacks run on viser's thread pool
+            lambda: np.allclose(
+                server.scene.get_handle_by_name("/job/5/deviations/h2/measured").position,
+                [50.0, 0, 0],
+            )
+        )
     finally:
         stop_server(server)

@@ -1,7 +1,7 @@
 """Request and response bodies of the API (a service's dataclass serves as is where it fits)."""
 
 from datetime import datetime
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 from pydantic import (
     AliasChoices,
@@ -13,6 +13,7 @@ from pydantic import (
     field_validator,
 )
 
+from app.services.calibration_codec import CalibrationResult
 from app.services.trends import Capability, TrendPoint
 from measurement.pipelines.base import ResultSection
 
@@ -54,55 +55,6 @@ class RigOut(BaseModel):
     description: str
     created_at: datetime
     cameras: list[CameraOut]
-
-
-Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-
-
-class CameraCalibration(BaseModel):
-    camera_matrix: list[Row3] = Field(min_length=3, max_length=3)
-    dist_coeffs: list[float]
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
-    model: Literal["pinhole", "fisheye"] = "pinhole"
-    covariance: list[list[float]] | None = Field(
-        None, description="covariance of the estimated parameters named by covariance_params"
-    )
-    covariance_params: list[str] = Field(
-        [], description="fx, fy, cx, cy and the distortion coefficients the covariance covers"
-    )
-
-
-class PlaneCalibration(BaseModel):
-    R_cam_plane: list[Row3] = Field(min_length=3, max_length=3)
-    t_cam_plane: list[float] = Field(min_length=3, max_length=3, description="mm")
-    covariance: list[list[float]] | None = Field(
-        None,
-        description="joint covariance of the camera's parameters, then rotation vector (rad) "
-        "and translation (mm) of the plane pose",
-    )
-
-
-class CameraPoseCalibration(BaseModel):
-    reference: str = Field(description="role of the camera whose frame the pose is given in")
-    R_cam_ref: list[Row3] = Field(min_length=3, max_length=3)
-    t_cam_ref: list[float] = Field(
-        min_length=3, max_length=3, description="mm; x_cam = R_cam_ref @ x_ref + t_cam_ref"
-    )
-    covariance: list[list[float]] | None = Field(
-        None,
-        description="joint covariance of the pose (rotation vector, rad; translation, mm), "
-        "then the reference camera's and this camera's parameters in their covariance_params "
-        "order",
-    )
-
-
-class CalibrationResult(BaseModel):
-    cameras: dict[str, CameraCalibration] = Field(min_length=1)
-    reference_planes: dict[str, PlaneCalibration] = {}
-    extrinsics: dict[str, CameraPoseCalibration] = Field(
-        {}, description="pose of each further camera of a stereo or multi-camera rig"
-    )
 
 
 CameraModelName = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]

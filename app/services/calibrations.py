@@ -4,103 +4,18 @@ import re
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import CalibrationSession, CalibrationView, Job, Rig
 from app.errors import Conflict, NotFound, Unprocessable
+from app.services.calibration_codec import from_measurement, to_measurement
 from app.services.rigs import get_rig
 from measurement.calibration.target import TargetSpec
-from measurement.camera import Calibration, CameraIntrinsics, CameraPose, PlanePose
+from measurement.camera import Calibration
 from measurement.errors import InvalidInput
 
 MIN_VIEWS_TO_RUN = 4
-
-
-def to_measurement(result: dict[str, Any]) -> Calibration:
-    """Stored result JSON -> the library's Calibration (raises ValueError on bad values)."""
-    cameras = {
-        role: CameraIntrinsics(
-            camera_matrix=np.array(c["camera_matrix"]),
-            dist_coeffs=np.array(c["dist_coeffs"]),
-            width=c["width"],
-            height=c["height"],
-            model=c["model"],
-            covariance=_matrix(c.get("covariance")),
-            covariance_params=tuple(c.get("covariance_params", ())),
-        )
-        for role, c in result["cameras"].items()
-    }
-    planes = {
-        role: PlanePose(
-            np.array(p["R_cam_plane"]), np.array(p["t_cam_plane"]), _matrix(p.get("covariance"))
-        )
-        for role, p in result.get("reference_planes", {}).items()
-    }
-    # results stored before camera poses were read carry them already, in this form
-    poses = {
-        role: CameraPose(
-            p["reference"],
-            np.array(p["R_cam_ref"]),
-            np.array(p["t_cam_ref"]),
-            _matrix(p.get("covariance")),
-        )
-        for role, p in result.get("extrinsics", {}).items()
-    }
-    return Calibration(cameras=cameras, reference_planes=planes, poses=poses)
-
-
-def _matrix(value: list[list[float]] | None) -> np.ndarray | None:
-    return None if value is None else np.array(value, dtype=np.float64)
-
-
-def _camera_json(c: CameraIntrinsics) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "camera_matrix": c.camera_matrix.tolist(),
-        "dist_coeffs": c.dist_coeffs.tolist(),
-        "width": c.width,
-        "height": c.height,
-        "model": c.model,
-    }
-    if c.covariance is not None:
-        out["covariance"] = c.covariance.tolist()
-        out["covariance_params"] = list(c.covariance_params)
-    return out
-
-
-def _pose_json(p: CameraPose) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "reference": p.reference,
-        "R_cam_ref": p.R_cam_ref.tolist(),
-        "t_cam_ref": p.t_cam_ref.tolist(),
-    }
-    if p.covariance is not None:
-        out["covariance"] = p.covariance.tolist()
-    return out
-
-
-def _plane_json(p: PlanePose) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "R_cam_plane": p.R_cam_plane.tolist(),
-        "t_cam_plane": p.t_cam_plane.tolist(),
-    }
-    if p.covariance is not None:
-        out["covariance"] = p.covariance.tolist()
-    return out
-
-
-def from_measurement(calibration: Calibration) -> dict[str, Any]:
-    """The library's Calibration -> result JSON (the inverse of :func:`to_measurement`)."""
-    out: dict[str, Any] = {
-        "cameras": {role: _camera_json(c) for role, c in calibration.cameras.items()},
-        "reference_planes": {
-            role: _plane_json(p) for role, p in calibration.reference_planes.items()
-        },
-    }
-    if calibration.poses:
-        out["extrinsics"] = {role: _pose_json(p) for role, p in calibration.poses.items()}
-    return out
 
 
 def import_calibration(

@@ -14,7 +14,8 @@ from sqlalchemy.orm import Session, selectinload
 from app.db.engine import rows_updated
 from app.db.models import Blob, Job, JobInput, Recipe, Rig
 from app.errors import Conflict, NotFound, Unprocessable
-from app.services.calibrations import resolve_for_job, to_measurement
+from app.services.calibration_codec import to_measurement
+from app.services.calibrations import resolve_for_job
 from app.services.job_lifecycle import ended, settle_calibration
 from app.services.recipes import pipeline_or_422
 from app.services.rigs import get_rig

@@ -13,7 +13,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import viser
 
@@ -36,8 +36,8 @@ class JobViewer:
     server: viser.ViserServer
     view: SceneView
     host: str
+    idle_since: float
     viewers: int = 0
-    idle_since: float = field(default_factory=time.monotonic)
 
     @property
     def url(self) -> str:
@@ -48,7 +48,7 @@ class JobViewer:
 
 class ViewerPool:
     """load(job_id) -> SceneView reads the job's scene (raising the API's errors); the pool
-    starts, shares and stops the servers."""
+    starts, shares and stops the servers. clock: seconds, monotonic (a test's own clock)."""
 
     def __init__(
         self,
@@ -58,8 +58,9 @@ class ViewerPool:
         port: int,
         max_servers: int,
         idle_seconds: float,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._load = load
+        self._load, self._clock = load, clock
         self._host, self._port = host, port
         self._max, self._idle = max_servers, idle_seconds
         self._viewers: dict[int, JobViewer] = {}
@@ -96,11 +97,11 @@ class ViewerPool:
         with self._lock:
             viewer.viewers -= 1
             if viewer.viewers == 0:
-                viewer.idle_since = time.monotonic()
+                viewer.idle_since = self._clock()
 
     def reap(self) -> list[int]:
         """Stop the servers nobody has looked at for idle_seconds; returns their job ids."""
-        now = time.monotonic()
+        now = self._clock()
         with self._lock:
             idle = [
                 v
@@ -152,7 +153,7 @@ class ViewerPool:
             stop_server(server)
             raise
         log.info("3D view of job %s on port %s", job_id, server.get_port())
-        return JobViewer(job_id, server, view, self._host)
+        return JobViewer(job_id, server, view, self._host, idle_since=self._clock())
 
     def _drop(self, viewer: JobViewer) -> None:
         del self._viewers[viewer.job_id]

@@ -9,7 +9,8 @@ from sqlalchemy.orm import Session
 from app.context import Context
 from app.db.models import CalibrationSession
 from app.images import load_pixels
-from app.services.calibrations import from_measurement, get_calibration, view_key
+from app.services.calibration_codec import from_measurement
+from app.services.calibrations import get_calibration, view_key
 from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig

@@ -11,7 +11,8 @@ from app.context import Context
 from app.db.models import JobInput
 from app.images import load_pixels
 from app.services.artifacts import record_artifacts, result_files
-from app.services.calibrations import get_calibration, to_measurement
+from app.services.calibration_codec import to_measurement
+from app.services.calibrations import get_calibration
 from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.recipes import validate_params

@@ -16,7 +16,7 @@ BORDER_PX = 4.0
 MIN_CHARUCO_CORNERS = 6
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Detection:
     """points: (N, 2) float64 pixels in the order of ``TargetSpec.object_points``;
     sharpness: a focus measure of the target region (larger is sharper)."""

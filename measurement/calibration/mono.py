@@ -24,7 +24,7 @@ CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class View:
     """One usable observation: image points (N, 2) px of object points (N, 3) mm; ids (N,):
     which target points they are, where a view may show part of the target (ChArUco)."""
@@ -42,7 +42,7 @@ class RejectedView:
     detail: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MonoCalibration:
     """intrinsics; per kept view: rms (px), residuals (N, 2) px (detected - reprojected),
     pose R_cam_board (3, 3) and t_cam_board (3,) mm; std: standard deviations of the

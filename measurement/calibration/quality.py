@@ -24,7 +24,7 @@ REGIONS = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Quality:
     verdict: str  # good | usable | poor
     rule: str

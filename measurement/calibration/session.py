@@ -32,7 +32,7 @@ LOOP_USABLE_DEG, LOOP_USABLE_MM = 0.1, 1.0
 VERDICTS = ("good", "usable", "poor")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Shot:
     """One image of one camera; shots with the same ``key`` across cameras were taken
     together (a stereo pair)."""

@@ -16,7 +16,7 @@ PAIR_OUTLIER_FACTOR = 4.0
 PAIR_OUTLIER_FLOOR_PX = 1.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StereoCalibration:
     """R, t: the second camera's pose in the first one's frame as x2 = R @ x1 + t (mm), i.e.
     R_c2_c1, t_c2_c1. Rectification R1, R2, P1, P2, Q as OpenCV's stereoRectify gives them.

@@ -36,7 +36,7 @@ THRESHOLD_SIGMA_PX = 0.04
 KMEDOIDS_SAMPLE = 2000
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BaselineHole:
     """A hole from a baseline detector: its circle as an ellipse (ideal pixels) and no rim."""
 

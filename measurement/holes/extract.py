@@ -123,7 +123,7 @@ class EdgeEnhancement:
     max_rim_points: Annotated[int, Interval(ge=MIN_RIM_POINTS, le=5000)] = 360
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Region:
     """A region that passed stage 4: its window (x, y, w, h) in frame pixels, its mask F0
     in that window (uint8 0/255) and its properties."""
@@ -137,7 +137,7 @@ class Region:
     extent: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HoleImage:
     """One hole in one image.
 
@@ -191,7 +191,7 @@ def roi_window(shape: tuple[int, int], settings: EdgeEnhancement) -> tuple[int, 
     return x, y, min(rw, w - x), min(rh, h - y)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Binarised:
     """Stage 3 on the search window decimated by ``factor`` (area averaging, which also
     averages the noise down so that the threshold's fringes leave fewer specks to label):
@@ -392,7 +392,7 @@ def _ellipse_or_circle(points: np.ndarray) -> EllipseFit:
         return EllipseFit(c.centre, c.radius, c.radius, 0.0, cov, c.residuals)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Rim:
     """A hole's coarse ellipse (centre (2,), semi-axes a, b) from its outline pixels, and
     its edge-profile starts (K, 2) px with their outward normals (K, 2)."""

@@ -26,7 +26,7 @@ def neighbour_pairs(layout: Layout) -> tuple[tuple[str, str], ...]:
     return tuple((layout.ids[a], layout.ids[b]) for a, b in zip(i, j, strict=True))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ArrayFeatures:
     """Feature values by name (mm), as functions of the stitched centres, with their joint
     covariance, standard uncertainties and the calibration's share of them (zero without a

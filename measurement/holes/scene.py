@@ -24,7 +24,7 @@ RIM_SEGMENTS = 72
 PLANE_MARGIN_MM = 10.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StationCamera:
     """A camera of a stitched station, posed in the part frame:
     x_part = R_part_cam @ x_cam + t_part_cam (mm)."""

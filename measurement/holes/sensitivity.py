@@ -22,7 +22,7 @@ from measurement.holes.stitch import StationHoles, Stitched, stitch
 PosedCameras = tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StationImages:
     """A station's holes as both cameras imaged them: the frame pixels (2, N, 2) of each
     hole's corrected ellipse centre in each camera, rows in ``holes.ids`` order."""

@@ -103,7 +103,7 @@ def midpoints(pair: StereoPair, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return 0.5 * (origins[0] + s[:, None] * d1 + origins[1] + u[:, None] * d2)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Matches:
     """pairs: (P, 2) indices (first view, second view) of matched holes; epipolar_px: (P,)
     their epipolar distances; unmatched: per view, the indices left over."""
@@ -218,7 +218,7 @@ def circle_centre_offset(
     return ellipse_centre - image_of_centre
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StereoHoles:
     """Matched holes in 3-D.
 

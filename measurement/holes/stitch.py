@@ -22,7 +22,7 @@ from measurement.pose import skew
 MIN_SHARED = 3
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Layout:
     """The nominal holes in the part frame: ids (N,), positions (N, 3) mm, diameters (N,) mm."""
 
@@ -107,7 +107,7 @@ def identify(
     return index, pose
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StationHoles:
     """One station's identified holes: ids (M,), in its ref frame centres (M, 3) mm with
     covariances (M, 3, 3), and diameters (M,) with standard deviations (M,) mm."""
@@ -138,7 +138,7 @@ class StationFit:
     dof: int = 0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Stitched:
     """Holes of all stitched stations in the stitched frame: ids (K,), centres (K, 3) mm and
     covariances (K, 3, 3), each the inverse-covariance weighted mean over the stations that

@@ -54,7 +54,7 @@ class HoleSection:
     chamfer_mm: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HoleIn3D:
     """A hole's estimate in the reference frame: its top rim's centre (3,) mm and radius
     mm, and the plate's unit normal (3,) towards the cameras."""
@@ -64,7 +64,7 @@ class HoleIn3D:
     normal: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Profiles:
     """Edge profiles about one hole's predicted top rim in one view.
 
@@ -156,7 +156,7 @@ def predict_profiles(
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StepFits:
     """Per profile (M,): the top rim's position (px along the profile), its standard
     deviation, the blur sigma w (px) and whether the fit holds."""

@@ -16,7 +16,7 @@ from measurement.progress import Progress
 from measurement.scene import Scene3D
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class InputImage:
     """One input frame, decoded on demand: ``pixels()`` reads it each time it is called, so a
     pipeline walking a long sequence holds one frame at a time (keep the array where it is
@@ -121,7 +121,7 @@ class MeasuredVector:
             raise MeasurementError(f"the pipeline produced a non-finite vector {self.name!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Overlay:
     """An annotated picture for people: (H, W, 3) uint8 BGR."""
 

@@ -55,6 +55,7 @@ from measurement.holes.stereo import (
 from measurement.holes.stitch import (
     Datum,
     Layout,
+    StationFit,
     StationHoles,
     Stitched,
     best_fit_datum,
@@ -207,7 +208,7 @@ def features_of(params: HoleArrayParams) -> Mapping[str, FeatureSpec]:
     return out
 
 
-@dataclass
+@dataclass(eq=False)
 class StationReport:
     """What became of one station: its measured holes (None if it failed), the reason it
     failed or the holes it missed, and what to draw."""
@@ -564,6 +565,36 @@ def _stitch_check(stitched: Stitched) -> Consistency | None:
     return Consistency(JOINS, sum(f.chi2 for f in joined), sum(f.dof for f in joined))
 
 
+def _station_feature(
+    r: StationReport, fit: StationFit | None, error: str | None
+) -> MeasuredFeature:
+    """What a station gave: its hole count (0: it failed, with the error), its status and
+    how it was stitched, its residuals and their checks."""
+    details: dict[str, float | str] = {"status": "failed" if error else "ok"}
+    if error:
+        details["error"] = error
+    elif fit is not None and fit.base:
+        details["stitch"] = "base"  # the stitched frame is this station's
+    elif fit is not None:
+        details["stitch_rms_mm"] = fit.residual_rms_mm
+        details["shared_holes"] = " ".join(sorted(fit.shared))
+        if fit.dof > 0:
+            details["stitch_birge_ratio"] = Consistency(JOINS, fit.chi2, fit.dof).birge_ratio
+    if r.missing and not error:
+        details["status"] = "incomplete"
+        details["error"] = (
+            f"hole(s) {', '.join(r.missing)} lie in view of both cameras but were not "
+            "found: occluded, damaged or dirty?"
+        )
+    if r.stereo is not None:
+        details["reprojection_rms_px"] = float(np.sqrt(np.mean(r.stereo.residual_px**2)))
+    for key, check in (("reprojection", r.rays), ("radius", r.radii)):
+        if check is not None and check.dof > 0:
+            details[f"{key}_birge_ratio"] = check.birge_ratio
+    count = 0 if error or r.holes is None else len(r.holes.ids)
+    return MeasuredFeature(f"station_{r.station}.holes", float(count), "count", None, details)
+
+
 def _features(
     params: HoleArrayParams,
     layout: Layout,
@@ -580,37 +611,7 @@ def _features(
     for s, f in fits.items():
         if f.error:
             failed[s] = f"not stitched: {f.error}"
-    out = []
-    for r in reports:
-        fit = fits.get(r.station)
-        details: dict[str, float | str] = {"status": "failed" if r.station in failed else "ok"}
-        count = 0 if r.station in failed or r.holes is None else len(r.holes.ids)
-        if r.station in failed:
-            details["error"] = failed[r.station]
-        elif fit is not None:
-            if fit.base:
-                details["stitch"] = "base"  # the stitched frame is this station's
-            else:
-                details["stitch_rms_mm"] = fit.residual_rms_mm
-                details["shared_holes"] = " ".join(sorted(fit.shared))
-                if fit.dof > 0:
-                    details["stitch_birge_ratio"] = Consistency(
-                        JOINS, fit.chi2, fit.dof
-                    ).birge_ratio
-        if r.missing and r.station not in failed:
-            details["status"] = "incomplete"
-            details["error"] = (
-                f"hole(s) {', '.join(r.missing)} lie in view of both cameras but were not "
-                "found: occluded, damaged or dirty?"
-            )
-        if r.stereo is not None:
-            details["reprojection_rms_px"] = float(np.sqrt(np.mean(r.stereo.residual_px**2)))
-        for key, check in (("reprojection", r.rays), ("radius", r.radii)):
-            if check is not None and check.dof > 0:
-                details[f"{key}_birge_ratio"] = check.birge_ratio
-        out.append(
-            MeasuredFeature(f"station_{r.station}.holes", float(count), "count", None, details)
-        )
+    out = [_station_feature(r, fits.get(r.station), failed.get(r.station)) for r in reports]
     if stitched is None or not stitched.ids:
         reason = "no station measured any hole: " + "; ".join(
             f"station {s}: {e}" for s, e in failed.items()
@@ -673,7 +674,7 @@ def _features(
             out.append(MeasuredFeature.missing(name, spec.unit, reason))
             continue
         value, u, u_cal = values[name]
-        details = {"datum": params.datum}
+        details: dict[str, float | str] = {"datum": params.datum}
         if u_cal is not None:
             details["u_calibration"] = (
                 float(u_cal)

@@ -200,7 +200,7 @@ def features_of(params: PlanarGaugeParams) -> Mapping[str, FeatureSpec]:
     }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RegionEdge:
     """A region's subpixel edge points (N, 2) px, the inliers of its fit (N,), and the fit:
     its covariance with the stated Type B per edge (edge), and without it (random)."""

@@ -48,7 +48,7 @@ def make_intrinsics(
     return CameraIntrinsics(K, np.array(dist_coeffs, dtype=np.float64), w, h, model)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RigCamera:
     """A posed camera of a synthetic rig; psf_sigma_px: its lens's point spread function, a
     Gaussian of that sigma in pixels (diffraction and residual defocus), which the renderer

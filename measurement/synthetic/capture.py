@@ -11,7 +11,7 @@ from measurement.synthetic.render import Radiance, Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel, expose
 
 
-@dataclass
+@dataclass(eq=False)
 class Capture:
     """frames: role -> image; depth: role -> (H, W) Z in mm (dense scenes only);
     truth: JSON-ready facts (cameras, features, poses...)."""

@@ -333,7 +333,7 @@ def render(
     return Radiance(out, np.full((H, W), np.nan))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Board:
     """A printed target lying on its plane (frame of TargetSpec.object_points), as a bitmap
     with one texel per square (nearest: the squares' edges exact)."""

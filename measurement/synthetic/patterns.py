@@ -26,7 +26,7 @@ def chessboard(
     return f
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Dots:
     """Disks on a background; each disk's rim may carry burrs (radius bumps over an angle).
 

@@ -42,7 +42,7 @@ def bump_heights(bumps: tuple[Bump, ...], hole: np.ndarray, angle: np.ndarray) -
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PerforatedPlate:
     """centres (M, 2) and bore radii (M,) mm of the through holes; extent (x0, x1, y0, y1)
     of the plate; chamfer_mm: a 45 degree chamfer at each top rim, that wide and deep;

@@ -134,7 +134,7 @@ def _edge_pixels(value: np.ndarray, hit: np.ndarray) -> np.ndarray:
     return diff
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Radiance:
     """Area-integrated radiance (H, W, C) and the depth Z (H, W) at pixel centres (inf where
     no surface), in the camera frame, mm."""

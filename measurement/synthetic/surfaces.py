@@ -27,7 +27,7 @@ def constant(*value: float) -> Pattern:
     return lambda xy: np.broadcast_to(v, (len(xy), v.size))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Plane:
     """The plane z = 0 of its frame, bounded by ``extent`` (xmin, xmax, ymin, ymax) or not.
 
@@ -67,7 +67,7 @@ class Plane:
         return np.where(ok, t, np.inf), value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Box:
     """Axis-aligned box [-half, +half] in its frame. inside=True: seen from within (a room).
 
@@ -106,7 +106,7 @@ class Box:
         return np.where(ok, t, np.inf), value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Cylinder:
     """Capped cylinder of ``radius`` around its frame's z axis, from z = 0 to z = height."""
 
@@ -142,7 +142,7 @@ class Cylinder:
         return best, value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Sphere:
     """A sphere; shading mixes a Lambertian term (light from ``light_dir``) into its albedo."""
 

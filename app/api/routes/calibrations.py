@@ -12,6 +12,7 @@ from app.db.models import CalibrationSession
 from app.errors import Conflict, Unprocessable
 from app.services import calibrations
 from app.services.rigs import get_rig
+from app.services.submission import submit_calibration_run
 from app.services.uploads import record_image, store_image_file
 
 router = APIRouter(prefix="/calibrations", tags=["calibrations"])
@@ -85,11 +86,8 @@ def upload_views(
 @router.post("/{calibration_id}/run", status_code=status.HTTP_202_ACCEPTED)
 def run_calibration(calibration_id: int, ctx: CtxDep, supervisor: SupervisorDep) -> CalibrationOut:
     """Compute the session as a job; follow it in ``last_job`` (or /api/v1/jobs/{id})."""
-    with ctx.db.transaction() as s:
-        job = calibrations.start_run(s, calibrations.get_calibration(s, calibration_id))
-        job_id = job.id
-    if supervisor is not None:
-        supervisor.dispatcher.submit(job_id)
+    dispatch = supervisor.dispatcher.submit if supervisor is not None else None
+    submit_calibration_run(ctx.db, calibration_id, dispatch)
     with ctx.db.session() as s:
         return calibration_out(s, calibrations.get_calibration(s, calibration_id))
 

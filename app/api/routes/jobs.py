@@ -3,7 +3,6 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, BackgroundTasks, File, Form, Header, Query, Response, UploadFile
 from fastapi.responses import FileResponse
-from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import CtxDep, SessionDep, SupervisorDep
 from app.api.schemas import JobDetailOut, JobIn, JobMeta, JobPage
@@ -13,6 +12,7 @@ from app.errors import NotFound, Unprocessable
 from app.services import jobs
 from app.services.jobs import InputRef, JobFilter, JobRequest
 from app.services.rigs import get_rig
+from app.services.submission import submit_job
 from app.services.uploads import record_image, store_image_file
 from app.worker.supervisor import Supervisor
 from app.worker.webhooks import deliver_webhook
@@ -35,26 +35,9 @@ def _submit(
     key: str | None,
     response: Response,
 ) -> JobDetailOut:
-    """Create (or find, for a repeated Idempotency-Key) the job, commit, then dispatch."""
-    fingerprint = req.fingerprint()
-    for _ in range(2):
-        try:
-            with ctx.db.transaction() as s:
-                existing = jobs.find_idempotent(s, key, fingerprint) if key else None
-                if existing is not None:
-                    response.status_code = 200
-                    return job_detail(jobs.get_job(s, existing.id))
-                job = jobs.create_job(s, req, idempotency_key=key)
-                job_id = job.id
-            break
-        except IntegrityError:  # the same key committed by a concurrent request: look again
-            if key is None:
-                raise
-    else:
-        raise Unprocessable("could not store the job", "conflict_retry")
-    if supervisor is not None:
-        supervisor.dispatcher.submit(job_id)
-    response.status_code = 201
+    dispatch = supervisor.dispatcher.submit if supervisor is not None else None
+    job_id, created = submit_job(ctx.db, req, key, dispatch)
+    response.status_code = 201 if created else 200
     with ctx.db.session() as s:
         return job_detail(jobs.get_job(s, job_id))
 

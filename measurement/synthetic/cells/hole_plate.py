@@ -79,7 +79,7 @@ def rig(
     return stereo_pair(intr, baseline_mm, np.zeros(3), 215.0, convergence_deg, psf_sigma_px)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlateFlaws:
     """Nicks in the top rims, exit burrs hanging into the holes at the bottom rims, and dark
     stains on the top face beside the holes. Bumps are (hole, angle rad, angular width rad,

@@ -22,7 +22,7 @@ SPACINGS = tuple(225.0 + 15.0 * k for k in range(6))
 BASELINES = (528.7865, 391.4946, 507.9919)  # |c1c2|, |c1c3|, |c2c3| from the paper, mm
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Artefact:
     """Sphere centres (11, 3) mm in the artefact frame and diameters (11,) mm."""
 

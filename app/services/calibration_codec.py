@@ -1,0 +1,131 @@
+"""The stored calibration result: one pydantic model for the JSON kept on a calibration
+session and the body of its REST import, and its conversion to and from the library's
+Calibration (millimetres and radians; docs/conventions.md for the covariance orders)."""
+
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from measurement.camera import Calibration, CameraIntrinsics, CameraPose, PlanePose
+
+Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class CameraCalibration(BaseModel):
+    camera_matrix: list[Row3] = Field(min_length=3, max_length=3)
+    dist_coeffs: list[float]
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    model: Literal["pinhole", "fisheye"] = "pinhole"
+    covariance: list[list[float]] | None = Field(
+        None, description="covariance of the estimated parameters named by covariance_params"
+    )
+    covariance_params: list[str] = Field(
+        [], description="fx, fy, cx, cy and the distortion coefficients the covariance covers"
+    )
+
+
+class PlaneCalibration(BaseModel):
+    R_cam_plane: list[Row3] = Field(min_length=3, max_length=3)
+    t_cam_plane: list[float] = Field(min_length=3, max_length=3, description="mm")
+    covariance: list[list[float]] | None = Field(
+        None,
+        description="joint covariance of the camera's parameters, then rotation vector (rad) "
+        "and translation (mm) of the plane pose",
+    )
+
+
+class CameraPoseCalibration(BaseModel):
+    reference: str = Field(description="role of the camera whose frame the pose is given in")
+    R_cam_ref: list[Row3] = Field(min_length=3, max_length=3)
+    t_cam_ref: list[float] = Field(
+        min_length=3, max_length=3, description="mm; x_cam = R_cam_ref @ x_ref + t_cam_ref"
+    )
+    covariance: list[list[float]] | None = Field(
+        None,
+        description="joint covariance of the pose (rotation vector, rad; translation, mm), "
+        "then the reference camera's and this camera's parameters in their covariance_params "
+        "order",
+    )
+
+
+class CalibrationResult(BaseModel):
+    cameras: dict[str, CameraCalibration] = Field(min_length=1)
+    reference_planes: dict[str, PlaneCalibration] = {}
+    extrinsics: dict[str, CameraPoseCalibration] = Field(
+        {}, description="pose of each further camera of a stereo or multi-camera rig"
+    )
+
+
+def _matrix(value: list[list[float]] | None) -> np.ndarray | None:
+    return None if value is None else np.array(value, dtype=np.float64)
+
+
+def to_measurement(result: dict[str, Any]) -> Calibration:
+    """Stored result JSON -> the library's Calibration; ValueError (a pydantic
+    ValidationError, or InvalidInput from the library) for what is not a calibration."""
+    r = CalibrationResult.model_validate(result)
+    cameras = {
+        role: CameraIntrinsics(
+            camera_matrix=np.array(c.camera_matrix),
+            dist_coeffs=np.array(c.dist_coeffs),
+            width=c.width,
+            height=c.height,
+            model=c.model,
+            covariance=_matrix(c.covariance),
+            covariance_params=tuple(c.covariance_params),
+        )
+        for role, c in r.cameras.items()
+    }
+    planes = {
+        role: PlanePose(np.array(p.R_cam_plane), np.array(p.t_cam_plane), _matrix(p.covariance))
+        for role, p in r.reference_planes.items()
+    }
+    poses = {
+        role: CameraPose(
+            p.reference, np.array(p.R_cam_ref), np.array(p.t_cam_ref), _matrix(p.covariance)
+        )
+        for role, p in r.extrinsics.items()
+    }
+    return Calibration(cameras=cameras, reference_planes=planes, poses=poses)
+
+
+def _rows(a: np.ndarray | None) -> Any:
+    return None if a is None else a.tolist()
+
+
+def from_measurement(calibration: Calibration) -> dict[str, Any]:
+    """The library's Calibration -> result JSON (the inverse of :func:`to_measurement`)."""
+    result = CalibrationResult(
+        cameras={
+            role: CameraCalibration(
+                camera_matrix=c.camera_matrix.tolist(),
+                dist_coeffs=c.dist_coeffs.tolist(),
+                width=c.width,
+                height=c.height,
+                model=c.model,
+                covariance=_rows(c.covariance),
+                covariance_params=list(c.covariance_params) if c.covariance is not None else [],
+            )
+            for role, c in calibration.cameras.items()
+        },
+        reference_planes={
+            role: PlaneCalibration(
+                R_cam_plane=p.R_cam_plane.tolist(),
+                t_cam_plane=p.t_cam_plane.tolist(),
+                covariance=_rows(p.covariance),
+            )
+            for role, p in calibration.reference_planes.items()
+        },
+        extrinsics={
+            role: CameraPoseCalibration(
+                reference=p.reference,
+                R_cam_ref=p.R_cam_ref.tolist(),
+                t_cam_ref=p.t_cam_ref.tolist(),
+                covariance=_rows(p.covariance),
+            )
+            for role, p in calibration.poses.items()
+        },
+    )
+    return result.model_dump(mode="json", exclude_none=True)
