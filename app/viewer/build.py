@@ -318,7 +318,8 @@ def _front(view: SceneView) -> np.ndarray:
 
 
 def _set_camera_direction(scene: viser.SceneApi, view: SceneView) -> None:
-    scene.set_up_direction(tuple(float(v) for v in _up(view)))  # type: ignore[arg-type]
+    x, y, z = (float(v) for v in _up(view))
+    scene.set_up_direction((x, y, z))
 
 
 @dataclass(frozen=True)

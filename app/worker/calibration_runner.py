@@ -1,7 +1,7 @@
 """Calibration jobs: run a calibration session on its stored views and store the result and
 the quality report on the session."""
 
-from typing import Any
+from typing import Any, cast, get_args
 
 from sqlalchemy import update
 from sqlalchemy.orm import Session
@@ -15,9 +15,11 @@ from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig
 from app.worker.outcome import Outcome
-from measurement.calibration.session import SessionResult, Shot, run_session
+from measurement.calibration.mono import DistortionModel
+from measurement.calibration.session import Mode, SessionResult, Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, CameraPose
+from measurement.errors import InvalidInput
 from measurement.progress import Progress
 
 
@@ -39,7 +41,12 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
                 Shot(view_key(name, role, k), name, load_pixels(ctx.blobs.path(sha)))
                 for k, (name, sha) in enumerate(mine)
             ]
-    result = run_session(shots, target, model, mode, sizes, progress)  # type: ignore[arg-type]
+    # checked when the session was created; a row edited since is refused here
+    if model not in get_args(DistortionModel) or mode not in get_args(Mode):
+        raise InvalidInput(f"calibration {cal_id}: unknown model {model!r} or mode {mode!r}")
+    result = run_session(
+        shots, target, cast(DistortionModel, model), cast(Mode, mode), sizes, progress
+    )
     stored, quality = result_json(result), quality_json(result)
 
     def write(s: Session) -> None:
