@@ -56,7 +56,7 @@ def test_cancel_running_job(client: TestClient, rig: int) -> None:
         "id"
     ]
     running = wait_for(client, job_id, statuses={"running"})
-    assert running["stage"].startswith("step") or running["stage"] in ("starting", "loaded")
+    assert running["stage"].startswith("step") or running["stage"] in ("starting", "started")
     r = client.post(f"/api/v1/jobs/{job_id}/cancel")
     assert r.status_code == 200 and r.json()["cancel_requested"] is True
     job = wait_for(client, job_id, timeout=10)
