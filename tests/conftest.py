@@ -187,18 +187,23 @@ def eventually(
         if result:
             return result
         if time.monotonic() > deadline:
-            raise AssertionError(f"not within {timeout} s: {what or check}")
+            raise AssertionError(f"not within {timeout} s: {what or check} (last: {result!r})")
         time.sleep(interval)
 
 
 def wait_for(
     client: TestClient, job_id: int, timeout: float = 60.0, statuses: set[str] = FINAL
 ) -> dict:
-    def ended() -> dict | None:
-        job = client.get(f"/api/v1/jobs/{job_id}").json()
-        return job if job["status"] in statuses else None
+    last: dict = {}
 
-    return eventually(ended, timeout, 0.1, f"job {job_id} reaching {sorted(statuses)}")
+    def ended() -> dict | None:
+        last.update(client.get(f"/api/v1/jobs/{job_id}").json())
+        return dict(last) if last["status"] in statuses else None
+
+    try:
+        return eventually(ended, timeout, 0.1)
+    except AssertionError:
+        raise AssertionError(f"job {job_id} still {last.get('status')} after {timeout} s") from None
 
 
 def counts(client: TestClient) -> dict[str, int]:

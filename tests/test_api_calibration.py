@@ -56,7 +56,7 @@ def upload(client: TestClient, cal_id: int, files: list[tuple[str, bytes]]) -> o
     )
 
 
-def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered) -> None:  # type: ignore[no-untyped-def]
+def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered, tmp_path) -> None:  # type: ignore[no-untyped-def]
     cams, views = rendered
     r = client.post(
         "/api/v1/calibrations",
@@ -106,7 +106,7 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     assert client.post(f"/api/v1/calibrations/{cal_id}/activate").json()["is_active"] is True
     yml = client.get(f"/api/v1/calibrations/{cal_id}/export", params={"format": "yaml"})
     assert yml.status_code == 200 and "left_camera_matrix" in yml.text
-    path = "/tmp/cellgauge-export-test.yml"
+    path = str(tmp_path / "export.yml")
     with open(path, "w") as f:
         f.write(yml.text)
     fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)

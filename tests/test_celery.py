@@ -159,7 +159,7 @@ def test_time_limit_fails_the_job(deployment: Deployment, rig: int) -> None:
     took = time.monotonic() - started
     assert job["status"] == "failed" and job["error_code"] == "time_limit", job
     assert job["attempts"] == 1
-    assert SLEEPY_LIMIT_S <= took < SLEEPY_LIMIT_S + 2.0
+    assert SLEEPY_LIMIT_S <= took < SLEEPY_LIMIT_S + 5.0  # the kill comes 1 s after the limit
 
 
 def test_sigkill_of_the_worker_mid_job_then_another_worker(
@@ -198,8 +198,10 @@ def test_sigkill_of_the_worker_mid_job_then_another_worker(
 
 
 def _alive(pid: int) -> bool:
-    stat = Path(f"/proc/{pid}/stat")
-    return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:  # gone, or going while it is read
+        return False
 
 
 def test_queue_depth_and_reoffer_without_workers(tmp_path: Path) -> None:

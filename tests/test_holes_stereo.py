@@ -128,9 +128,8 @@ def test_calibration_poses_round_trip_and_old_results_still_load() -> None:
     np.testing.assert_allclose(R_back, R)
     np.testing.assert_allclose(t_back, [-94.0, 0.0, 34.2])
     np.testing.assert_allclose(back.pose("left")[0], np.eye(3))
-    # a result stored before camera poses were kept has no "extrinsics" at all
     old = from_measurement(Calibration({"left": CAM, "right": CAM}))
-    assert old.pop("extrinsics") == {}
+    assert "extrinsics" not in old
     with pytest.raises(InvalidInput, match="stereo"):
         to_measurement(old).pose("right")
     with pytest.raises(InvalidInput, match="no such camera"):

@@ -61,6 +61,8 @@ def test_a_vector_checks_its_shapes() -> None:
 
 def test_result_files_a_browser_would_run_are_refused() -> None:
     assert DataFile("track.csv", "text/csv", b"").media_type == "text/csv"
+    xlsx = "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
+    assert DataFile("report.xlsx", xlsx, b"").media_type == xlsx
     for media_type in ("text/html", "image/svg+xml", "application/xhtml+xml", "text/csv; x"):
         with pytest.raises(ValueError, match="media type"):
             DataFile("f.bin", media_type, b"")

@@ -19,6 +19,13 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
+def _alive(pid: int) -> bool:
+    try:
+        return "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except OSError:  # gone, or going while it is read
+        return False
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -115,14 +122,7 @@ def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
         os.kill(server.pid, signal.SIGKILL)
         server.wait()
         eventually(
-            lambda: (
-                not [
-                    p
-                    for p in workers
-                    if Path(f"/proc/{p}").exists()
-                    and "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2]
-                ]
-            ),
+            lambda: not [p for p in workers if _alive(p)],
             10,
             what="the pool workers ending with the killed server",
         )

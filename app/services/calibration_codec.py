@@ -128,4 +128,10 @@ def from_measurement(calibration: Calibration) -> dict[str, Any]:
             for role, p in calibration.poses.items()
         },
     )
-    return result.model_dump(mode="json", exclude_none=True)
+    out = result.model_dump(mode="json", exclude_none=True)
+    for camera in out["cameras"].values():  # the shape stored before this model existed
+        if "covariance" not in camera:
+            del camera["covariance_params"]
+    if not out["extrinsics"]:
+        del out["extrinsics"]
+    return out

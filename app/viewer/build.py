@@ -322,7 +322,7 @@ def _set_camera_direction(scene: viser.SceneApi, view: SceneView) -> None:
     scene.set_up_direction((x, y, z))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraStart:
     """Where a viewer's camera starts (mm) and its clipping planes."""
 

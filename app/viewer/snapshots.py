@@ -10,7 +10,7 @@ from app.viewer.load import load_view
 from app.viewer.servers import snapshot_html
 
 SNAPSHOT_FILE = "scene.html"
-_BUILDING = threading.Lock()  # one build at a time: each starts a viser server
+_BUILDING = threading.Lock()  # one build at a time: each starts a viser server for a moment
 
 
 def _stored(ctx: Context, job_id: int) -> str | None:
@@ -20,9 +20,13 @@ def _stored(ctx: Context, job_id: int) -> str | None:
 
 
 def snapshot_page(ctx: Context, job_id: int) -> bytes:
-    """NotFound for an unknown job, Conflict for one without a scene (as load_view)."""
+    """NotFound for an unknown job, Conflict for one without a scene (as load_view). One
+    already built is read without waiting for another job's build."""
+    sha = _stored(ctx, job_id)
+    if sha is not None:
+        return ctx.blobs.path(sha).read_bytes()
     with _BUILDING:
-        sha = _stored(ctx, job_id)
+        sha = _stored(ctx, job_id)  # built while this request waited
         if sha is None:
             html = snapshot_html(load_view(ctx, job_id)).encode()
             page = stored(ctx.blobs, "scene_snapshot", SNAPSHOT_FILE, "text/html", html)

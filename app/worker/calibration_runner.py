@@ -32,6 +32,9 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         cameras = get_rig(s, cal.rig_id).cameras
         sizes = {c.role: (c.width, c.height) for c in cameras}
         views = [(v.camera_role, v.filename, v.blob_sha256) for v in cal.views]
+    # checked when the session was created; a row edited since is refused here
+    if model not in get_args(DistortionModel) or mode not in get_args(Mode):
+        raise InvalidInput(f"calibration {cal_id}: unknown model {model!r} or mode {mode!r}")
     _set_status(ctx, cal_id, "running")
     shots: dict[str, list[Shot]] = {}
     for role in sizes:  # the rig's camera order: the first camera is the reference
@@ -41,9 +44,6 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
                 Shot(view_key(name, role, k), name, load_pixels(ctx.blobs.path(sha)))
                 for k, (name, sha) in enumerate(mine)
             ]
-    # checked when the session was created; a row edited since is refused here
-    if model not in get_args(DistortionModel) or mode not in get_args(Mode):
-        raise InvalidInput(f"calibration {cal_id}: unknown model {model!r} or mode {mode!r}")
     result = run_session(
         shots, target, cast(DistortionModel, model), cast(Mode, mode), sizes, progress
     )

@@ -131,7 +131,13 @@ class Overlay:
 
 MEDIA_TYPE = re.compile(r"^[a-z]+/[a-z0-9][a-z0-9.+-]{0,80}$")
 FILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
-ACTIVE_TYPES = ("html", "xml", "svg", "javascript", "ecmascript")  # a browser would run them
+ACTIVE_SUBTYPES = ("html", "xml", "javascript", "ecmascript")  # a browser would run them
+
+
+def _active(media_type: str) -> bool:
+    """HTML, XML (XHTML, SVG: anything +xml) and scripts: what a browser would run."""
+    subtype = media_type.split("/", 1)[1]
+    return subtype in ACTIVE_SUBTYPES or subtype.endswith("+xml")
 
 
 @dataclass(frozen=True)
@@ -146,7 +152,7 @@ class DataFile:
     def __post_init__(self) -> None:
         if not FILE_NAME.match(self.name):
             raise ValueError(f"result file name {self.name!r}: letters, digits, . _ - only")
-        if not MEDIA_TYPE.match(self.media_type) or any(a in self.media_type for a in ACTIVE_TYPES):
+        if not MEDIA_TYPE.match(self.media_type) or _active(self.media_type):
             raise ValueError(f"result file {self.name!r}: media type {self.media_type!r} refused")
 
 

@@ -1,0 +1,113 @@
+"""Calibration of the other rigs and targets against exact synthetic truth: three cameras, a
+fisheye pair, circle grids, ChArUco boards with partial views. (Apart from
+test_calibration.py so that the two files run on two cores side by side.)"""
+
+import numpy as np
+
+from measurement.calibration.detect import detect_target
+from measurement.calibration.mono import View
+from measurement.calibration.session import Shot, run_session
+from measurement.calibration.target import TargetSpec
+from measurement.synthetic.catalog import calibration_rig
+from measurement.synthetic.targets import calibration_views
+from tests.test_calibration import NOISE, SIZE, TARGET, no_progress
+
+
+def test_three_cameras_close_the_loop() -> None:
+    cams = calibration_rig(3, scale=0.5)
+    views = calibration_views(
+        TARGET, cams, 10, NOISE, np.random.default_rng(5), tilt_max_deg=40, fill=(0.45, 0.7)
+    )
+    shots = {
+        c.role: [
+            Shot(f"{k:02d}", f"{c.role}_{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
+        ]
+        for c in cams
+    }
+    res = run_session(
+        shots, TARGET, "pinhole", "multi", {c.role: (640, 480) for c in cams}, no_progress
+    )
+    deg, mm = res.loop
+    assert deg < 0.05 and mm < 0.5
+    s13 = res.stereo[("c1", "c3")]
+    assert abs(s13.baseline_mm - 120.0) < 0.5
+
+
+def test_fisheye_pair() -> None:
+    """1280 x 960 fisheye pair (measured: f 0.02 %, principal point 0.06 px, baseline
+    0.04 %, rectified rows 0.10 px; at 640 x 480 the boards get too small for this lens)."""
+    cams = calibration_rig(2, fisheye=True)
+    views = calibration_views(
+        TARGET, cams, 16, NOISE, np.random.default_rng(8), tilt_max_deg=45, fill=(0.45, 0.7)
+    )
+    shots = {
+        c.role: [
+            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
+        ]
+        for c in cams
+    }
+    res = run_session(shots, TARGET, "fisheye", "stereo", {c.role: SIZE for c in cams}, no_progress)
+    for cam in cams:
+        intr = res.cameras[cam.role].calibration.intrinsics
+        assert intr.model == "fisheye"
+        assert abs(intr.camera_matrix[0, 0] / cam.intrinsics.camera_matrix[0, 0] - 1) < 1e-3
+    s = res.stereo[("left", "right")]
+    assert abs(s.baseline_mm / 120.0 - 1) < 1e-3 and s.row_error_rms < 0.2
+
+
+def test_circle_grid_centres_are_corrected_for_perspective() -> None:
+    """Dot centres come from subpixel rims and an ellipse fit, then are moved from the
+    ellipse centre to the image of the dot's centre: 0.06 px from the truth before, under
+    0.01 px after; the principal point lands within 0.3 px."""
+    from measurement.calibration.mono import _ellipse_offsets
+
+    cam = calibration_rig(1)[0]
+    target = TargetSpec("circles", 7, 6, 20.0, dot_radius_mm=6.0)
+    views = calibration_views(
+        target, [cam], 14, NOISE, np.random.default_rng(3), tilt_max_deg=45, fill=(0.45, 0.7)
+    )
+    shots = [Shot(f"{k}", f"{k}.png", v.frames["c1"]) for k, v in enumerate(views)]
+    res = run_session({"c1": shots}, target, "pinhole", "mono", {"c1": SIZE}, no_progress)
+    cal = res.cameras["c1"].calibration
+    raw, corrected = [], []
+    for k, v in enumerate(views):
+        obs = detect_target(v.frames["c1"], target).points
+        truth = np.array(v.truth["image_points"]["c1"])
+        off = _ellipse_offsets(View(str(k), obs, target.object_points()), cal, k, 6.0)
+        raw.append(obs - truth)
+        corrected.append(obs - off - truth)
+    assert np.sqrt(np.mean(np.concatenate(raw) ** 2)) > 0.03
+    assert np.sqrt(np.mean(np.concatenate(corrected) ** 2)) < 0.01
+    K, K0 = cal.intrinsics.camera_matrix, cam.intrinsics.camera_matrix
+    assert np.hypot(K[0, 2] - K0[0, 2], K[1, 2] - K0[1, 2]) < 0.3
+    assert abs(K[0, 0] / K0[0, 0] - 1) < 2e-4
+
+
+def test_charuco_partial_views_calibrate_a_pair() -> None:
+    """ChArUco corners are identified by their markers, so views that show part of the board
+    count, and a stereo pair uses the corners both cameras saw."""
+    target = TargetSpec("charuco", 9, 6, 25.0)
+    cams = calibration_rig(2, scale=0.5)
+    views = calibration_views(
+        target, cams, 10, NOISE, np.random.default_rng(12), tilt_max_deg=40, fill=(0.45, 0.7)
+    )
+    cut = views[0].frames["left"].copy()
+    cut[:, :250] = 90  # the left part of the board hidden in one image
+    shots = {
+        c.role: [
+            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
+        ]
+        for c in cams
+    }
+    shots["left"][0] = Shot("00", "left00.png", cut)
+    partial = detect_target(cut, target)
+    assert 6 <= len(partial.ids) < 54
+    truth = np.array(views[0].truth["image_points"]["left"])[partial.ids]
+    assert np.abs(partial.points - truth).max() < 0.3
+    res = run_session(
+        shots, target, "pinhole", "stereo", {c.role: (640, 480) for c in cams}, no_progress
+    )
+    K = res.cameras["left"].calibration.intrinsics.camera_matrix
+    assert abs(K[0, 0] / cams[0].intrinsics.camera_matrix[0, 0] - 1) < 3e-3
+    assert "left00.png" in res.cameras["left"].calibration.views
+    assert abs(res.stereo[("left", "right")].baseline_mm - 120.0) < 0.5
