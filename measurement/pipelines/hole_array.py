@@ -691,7 +691,7 @@ def _features(
         MeasuredVector(
             f"hole_{h}.centre", ("x", "y", "z"), ("mm",) * 3, *computed.centre(h), "part"
         )
-        for h in ids
+        for h in sorted(ids)
     )
     return out, centres
 
