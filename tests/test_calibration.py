@@ -37,6 +37,17 @@ def no_progress(fraction: float, stage: str) -> None:
     pass
 
 
+def shots_by_role(cams: list, views: list, sep: str = "") -> dict[str, list[Shot]]:
+    """Each camera's rendered views as session shots named <role><sep><k>.png."""
+    return {
+        c.role: [
+            Shot(f"{k:02d}", f"{c.role}{sep}{k:02d}.png", v.frames[c.role])
+            for k, v in enumerate(views)
+        ]
+        for c in cams
+    }
+
+
 @pytest.fixture(scope="module")
 def stereo_views() -> tuple[list, list]:
     cams = calibration_rig(2)
@@ -49,12 +60,7 @@ def stereo_views() -> tuple[list, list]:
 @pytest.fixture(scope="module")
 def stereo_result(stereo_views) -> SessionResult:  # type: ignore[no-untyped-def]
     cams, views = stereo_views
-    shots = {
-        c.role: [
-            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
-        ]
-        for c in cams
-    }
+    shots = shots_by_role(cams, views)
     return run_session(
         shots, TARGET, "pinhole", "stereo", {c.role: SIZE for c in cams}, no_progress
     )

@@ -10,7 +10,7 @@ from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.targets import calibration_views
-from tests.test_calibration import NOISE, SIZE, TARGET, no_progress
+from tests.test_calibration import NOISE, SIZE, TARGET, no_progress, shots_by_role
 
 
 def test_three_cameras_close_the_loop() -> None:
@@ -18,12 +18,7 @@ def test_three_cameras_close_the_loop() -> None:
     views = calibration_views(
         TARGET, cams, 10, NOISE, np.random.default_rng(5), tilt_max_deg=40, fill=(0.45, 0.7)
     )
-    shots = {
-        c.role: [
-            Shot(f"{k:02d}", f"{c.role}_{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
-        ]
-        for c in cams
-    }
+    shots = shots_by_role(cams, views, sep="_")
     res = run_session(
         shots, TARGET, "pinhole", "multi", {c.role: (640, 480) for c in cams}, no_progress
     )
@@ -40,12 +35,7 @@ def test_fisheye_pair() -> None:
     views = calibration_views(
         TARGET, cams, 16, NOISE, np.random.default_rng(8), tilt_max_deg=45, fill=(0.45, 0.7)
     )
-    shots = {
-        c.role: [
-            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
-        ]
-        for c in cams
-    }
+    shots = shots_by_role(cams, views)
     res = run_session(shots, TARGET, "fisheye", "stereo", {c.role: SIZE for c in cams}, no_progress)
     for cam in cams:
         intr = res.cameras[cam.role].calibration.intrinsics
@@ -93,12 +83,7 @@ def test_charuco_partial_views_calibrate_a_pair() -> None:
     )
     cut = views[0].frames["left"].copy()
     cut[:, :250] = 90  # the left part of the board hidden in one image
-    shots = {
-        c.role: [
-            Shot(f"{k:02d}", f"{c.role}{k:02d}.png", v.frames[c.role]) for k, v in enumerate(views)
-        ]
-        for c in cams
-    }
+    shots = shots_by_role(cams, views)
     shots["left"][0] = Shot("00", "left00.png", cut)
     partial = detect_target(cut, target)
     assert 6 <= len(partial.ids) < 54

@@ -79,14 +79,7 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
             point_shape="circle",
         )
     for c in s.curves:
-        pts = np.asarray(c.points, dtype=np.float64)
-        scene.add_line_segments(
-            f"{root}/curves/{c.name}",
-            np.stack([pts[:-1], pts[1:]], axis=1),
-            view.colour(c.feature),
-            thickness=3.0,
-            thickness_units="screen",
-        )
+        _add_polyline(scene, f"{root}/curves/{c.name}", c.points, view.colour(c.feature), 3.0)
     for plane in s.planes:
         _add_plane(
             scene,
@@ -115,15 +108,8 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
         )
         scene.add_label(f"{root}/frames/{frame.name}/label", frame.name, font_screen_scale=0.7)
     for path in s.trajectories:
-        pts = np.asarray(path.points, dtype=np.float64)
-        if len(pts) >= 2:
-            scene.add_line_segments(
-                f"{root}/trajectories/{path.name}",
-                np.stack([pts[:-1], pts[1:]], axis=1),
-                view.colour(path.feature),
-                thickness=2.0,
-                thickness_units="screen",
-            )
+        colour = view.colour(path.feature)
+        _add_polyline(scene, f"{root}/trajectories/{path.name}", path.points, colour, 2.0)
     for cam in s.cameras:
         fy, cy = cam.camera_matrix[1, 1], cam.height / 2
         distance = float(np.linalg.norm(cam.t_scene_cam - _centre(view)))
@@ -147,6 +133,25 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
         scene.add_label(f"{node}/label", f"camera {cam.role}", font_screen_scale=0.8)
     _add_labels(scene, view, extent)
     _set_camera_direction(scene, view)
+
+
+def _add_polyline(
+    scene: viser.SceneApi,
+    node: str,
+    points: np.ndarray,
+    colour: tuple[int, int, int],
+    thickness_px: float,
+) -> None:
+    """Points (K, 3) joined in order; nothing for fewer than two."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) >= 2:
+        scene.add_line_segments(
+            node,
+            np.stack([pts[:-1], pts[1:]], axis=1),
+            colour,
+            thickness=thickness_px,
+            thickness_units="screen",
+        )
 
 
 def add_deviations(scene: viser.SceneApi, view: SceneView, factor: float) -> None:
