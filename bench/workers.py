@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import psutil
 import redis
 
 from app.settings import Settings
@@ -47,6 +48,14 @@ def children(pid: int) -> list[int]:
         ["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True
     ).stdout
     return [int(p) for p in out.split()]
+
+
+def alive(pid: int) -> bool:
+    """The process runs (a zombie, or one vanishing while it is looked at, does not)."""
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
 
 
 def stop(worker: subprocess.Popen[bytes]) -> None:

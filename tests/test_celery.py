@@ -19,7 +19,7 @@ from sqlalchemy import select
 from app.db.models import Job
 from app.main import create_app
 from app.settings import Settings
-from bench.workers import children, forget_queue, start_worker, stop, wait_until_alive
+from bench.workers import alive, children, forget_queue, start_worker, stop, wait_until_alive
 from tests.conftest import (
     create_recipe,
     create_rig,
@@ -174,7 +174,7 @@ def test_sigkill_of_the_worker_mid_job_then_another_worker(
     os.kill(victim.pid, signal.SIGKILL)
     victim.wait()
     eventually(
-        lambda: not [p for p in processes if _alive(p)],
+        lambda: not [p for p in processes if alive(p)],
         10,
         what="the worker's processes ending with it",
     )
@@ -195,13 +195,6 @@ def test_sigkill_of_the_worker_mid_job_then_another_worker(
     )
     again = client.get(f"/api/v1/jobs/{job_id}").json()
     assert again["finished_at"] == job["finished_at"] and len(again["results"]) == 1
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:  # gone, or going while it is read
-        return False
 
 
 def test_queue_depth_and_reoffer_without_workers(tmp_path: Path) -> None:

@@ -13,17 +13,11 @@ import httpx
 import numpy as np
 import pytest
 
+from bench.workers import alive, children
 from tests.conftest import FINAL, TEST_PIPELINES, eventually, png
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]
-    except OSError:  # gone, or going while it is read
-        return False
 
 
 def free_port() -> int:
@@ -71,13 +65,6 @@ def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
     raise AssertionError("server did not become ready")
 
 
-def pool_workers(server_pid: int) -> list[int]:
-    out = subprocess.run(
-        ["ps", "-o", "pid=", "--ppid", str(server_pid)], capture_output=True, text=True
-    ).stdout
-    return [int(p) for p in out.split()]
-
-
 def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
     data = tmp_path / "data"
     data.mkdir()
@@ -117,12 +104,12 @@ def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
         eventually(
             lambda: {"running", "queued"} <= set(states()), 30, 0.1, "one job running, one queued"
         )
-        workers = pool_workers(server.pid)
+        workers = children(server.pid)
         assert workers, "no worker processes found"
         os.kill(server.pid, signal.SIGKILL)
         server.wait()
         eventually(
-            lambda: not [p for p in workers if _alive(p)],
+            lambda: not [p for p in workers if alive(p)],
             10,
             what="the pool workers ending with the killed server",
         )
