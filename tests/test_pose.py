@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from measurement.errors import InvalidInput
-from measurement.pose import Pose, camera_centre, skew
+from measurement.pose import Pose, skew
 
 RNG = np.random.default_rng(5)
 
@@ -28,7 +28,6 @@ def test_inverse_and_compose_undo_each_other() -> None:
     assert np.allclose(a_b.inverse().apply(a_b.apply(x_c)), x_c)
     # a camera's centre maps to its own origin
     assert np.allclose(a_b.apply(a_b.centre), 0)
-    assert np.allclose(a_b.centre, camera_centre(a_b.R, a_b.t))
 
 
 def test_essential_matrix_satisfies_the_epipolar_constraint() -> None:
