@@ -10,6 +10,7 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
+from app.api.job_feed import JobFeed
 from app.api.limits import BodySizeLimit
 from app.api.routes import blobs, calibrations, events, health, jobs, recipes, rigs, trends
 from app.context import Context
@@ -71,9 +72,11 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
             idle_seconds=settings.viewer_idle_seconds,
         )
         viewers.start()
+        app.state.job_feed = feed = JobFeed(ctx)
         try:
             yield
         finally:
+            await feed.stop()
             viewers.shutdown()
             if supervisor is not None:
                 supervisor.stop()

@@ -61,6 +61,8 @@ def test_one_job_stream_reports_progress_then_ends(client: TestClient) -> None:
     assert any(j["status"] == "running" and 0 < j["progress"] < 1 for j in jobs)
     states = [(j["status"], j["progress"], j["stage"]) for j in jobs]
     assert len(states) == len(set(states))  # only changes are sent
+    again = events(client, job_id=job["id"])  # an ended job: its state, then the end
+    assert [kind for kind, _ in again] == ["job", "end"] and again[0][1]["status"] == "succeeded"
     r = client.get("/api/v1/jobs/events", params={"job_id": 10_000})
     assert r.status_code == 404 and r.json()["code"] == "job_not_found"
 

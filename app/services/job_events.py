@@ -9,6 +9,7 @@ from app.db.models import Job
 
 ACTIVE = ("queued", "running")
 FINAL = ("succeeded", "failed", "cancelled")
+JobState = tuple[str, float, str]  # status, progress, stage
 
 
 def watched_jobs(session: Session, *, job_id: int | None, also: Iterable[int]) -> list[Job]:
@@ -22,6 +23,6 @@ def watched_jobs(session: Session, *, job_id: int | None, also: Iterable[int]) -
     return list(session.scalars(q))
 
 
-def state(job: Job) -> tuple[str, float, str]:
+def state(job: Job) -> JobState:
     """The fields whose change is an event."""
     return job.status, job.progress, job.stage

@@ -5,47 +5,34 @@ import time
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import StreamingResponse
+from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from app.api.deps import CtxDep
-from app.api.serializers import job_out
+from app.api.job_feed import JobFeed, JobSnapshot
 from app.context import Context
 from app.errors import NotFound
-from app.services.job_events import FINAL, state, watched_jobs
+from app.services.job_events import watched_jobs
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
-POLL_S = 0.3
-KEEPALIVE_S = 10.0
 # A stream ends after this long and the browser's EventSource reconnects: a server shutdown
 # waits for open responses, so none may stay open for ever.
 STREAM_S = 20.0
 
 
-@router.get(
-    "/events",
-    response_class=StreamingResponse,
-    responses={200: {"content": {"text/event-stream": {}}, "description": "An event stream"}},
-)
-async def job_events(
+def get_feed(request: Request) -> JobFeed:
+    return request.app.state.job_feed
+
+
+async def followed_job(
     ctx: CtxDep,
     job_id: Annotated[int | None, Query(description="Follow this job only")] = None,
-) -> StreamingResponse:
-    """Server-sent events. Each `job` event's data is a job summary (as in ``GET /jobs``),
-    sent when the job's status, progress or stage changed (first: the current state).
-
-    Without ``job_id``: every queued or running job, and each once more when it ends. With
-    ``job_id``: that job; after its final state an `end` event closes the stream. Streams
-    close after about 20 s; EventSource reconnects by itself (``retry`` is 1 s).
-    """
+) -> int | None:
+    """The job to follow, checked before the stream starts (an unknown one is a 404)."""
     if job_id is not None:
         await run_in_threadpool(_require, ctx, job_id)
-    return StreamingResponse(
-        _stream(ctx, job_id),
-        media_type="text/event-stream",
-        headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
-    )
+    return job_id
 
 
 def _require(ctx: Context, job_id: int) -> None:
@@ -54,30 +41,34 @@ def _require(ctx: Context, job_id: int) -> None:
             raise NotFound(f"job {job_id} does not exist", "job_not_found")
 
 
-def _poll(ctx: Context, job_id: int | None, also: set[int]) -> list[tuple[int, tuple, str]]:
-    with ctx.db.session() as s:
-        return [
-            (j.id, state(j), job_out(j).model_dump_json())
-            for j in watched_jobs(s, job_id=job_id, also=also)
-        ]
+@router.get("/events", response_class=EventSourceResponse)
+async def job_events(
+    feed: Annotated[JobFeed, Depends(get_feed)],
+    job_id: Annotated[int | None, Depends(followed_job)],
+) -> AsyncIterator[ServerSentEvent]:
+    """Server-sent events. Each `job` event's data is a job summary (as in ``GET /jobs``),
+    sent when the job's status, progress or stage changed (first: the current state).
 
-
-async def _stream(ctx: Context, job_id: int | None) -> AsyncIterator[str]:
-    yield "retry: 1000\n\n"
-    seen: dict[int, tuple] = {}
-    active: set[int] = set()
-    start = last_sent = time.monotonic()
-    while time.monotonic() - start < STREAM_S:
-        for jid, st, body in await run_in_threadpool(_poll, ctx, job_id, active):
-            if seen.get(jid) != st:
-                seen[jid] = st
-                last_sent = time.monotonic()
-                yield f"event: job\ndata: {body}\n\n"
-            (active.discard if st[0] in FINAL else active.add)(jid)
-            if job_id is not None and st[0] in FINAL:
-                yield "event: end\ndata: {}\n\n"
+    Without ``job_id``: every queued or running job, and each once more when it ends. With
+    ``job_id``: that job; after its final state an `end` event closes the stream. Streams
+    close after about 20 s; EventSource reconnects by itself (``retry`` is 1 s).
+    """
+    yield ServerSentEvent(retry=1000)
+    seen: dict[int, JobSnapshot] = {}
+    generation = 0
+    deadline = time.monotonic() + STREAM_S
+    async with feed.listening(job_id):
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                generation, jobs = await asyncio.wait_for(feed.after(generation), left)
+            except TimeoutError:
                 return
-        if time.monotonic() - last_sent > KEEPALIVE_S:
-            last_sent = time.monotonic()
-            yield ": keep-alive\n\n"
-        await asyncio.sleep(POLL_S)
+            if job_id is not None:
+                jobs = {job_id: jobs[job_id]} if job_id in jobs else {}
+            for jid, snap in jobs.items():
+                if seen.get(jid) is None or seen[jid].state != snap.state:
+                    seen[jid] = snap
+                    yield ServerSentEvent(event="job", raw_data=snap.summary_json)
+                if job_id is not None and snap.final:
+                    yield ServerSentEvent(event="end", data={})
+                    return

@@ -1,0 +1,108 @@
+"""One database poll shared by every open job event stream.
+
+Each open stream used to poll the database on its own (ten dashboards: ten polls every 0.3 s).
+The feed polls once for all of them while at least one listens, and stops when the last one
+leaves; each stream waits on it and sends what changed since the snapshot it saw last.
+"""
+
+import asyncio
+import logging
+import time
+from collections import Counter
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager, suppress
+from dataclasses import dataclass
+
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.exc import SQLAlchemyError
+
+from app.api.serializers import job_out
+from app.context import Context
+from app.services.job_events import FINAL, JobState, state, watched_jobs
+
+# A job that ended stays in the snapshot this long, so that a stream that missed a poll
+# (or reconnected just then) still reports its final state.
+RETAIN_S = 5.0
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class JobSnapshot:
+    state: JobState
+    summary_json: str  # as in GET /jobs
+
+    @property
+    def final(self) -> bool:
+        return self.state[0] in FINAL
+
+
+class JobFeed:
+    """The latest state of every queued or running job (and of jobs a stream follows),
+    numbered by generation; one poll every ``interval_s`` while anyone listens."""
+
+    def __init__(self, ctx: Context, interval_s: float = 0.3) -> None:
+        self._ctx = ctx
+        self.interval_s = interval_s
+        self._jobs: dict[int, JobSnapshot] = {}
+        self._generation = 0
+        self._changed = asyncio.Condition()
+        self._followed: Counter[int] = Counter()  # job ids single-job streams follow
+        self._last_active: dict[int, float] = {}
+        self._listeners = 0
+        self._task: asyncio.Task[None] | None = None
+
+    @asynccontextmanager
+    async def listening(self, job_id: int | None = None) -> AsyncIterator[None]:
+        """While inside, the feed polls (and includes ``job_id`` whatever its status)."""
+        self._listeners += 1
+        if job_id is not None:
+            self._followed[job_id] += 1
+        if self._task is None:
+            self._task = asyncio.create_task(self._run())
+        try:
+            yield
+        finally:
+            self._listeners -= 1
+            if job_id is not None:
+                self._followed[job_id] -= 1
+                if self._followed[job_id] <= 0:
+                    del self._followed[job_id]
+            if self._listeners == 0:
+                await self.stop()
+
+    async def after(self, generation: int) -> tuple[int, dict[int, JobSnapshot]]:
+        """The first snapshot newer than ``generation`` (waits for it), with its number."""
+        async with self._changed:
+            await self._changed.wait_for(lambda: self._generation > generation)
+            return self._generation, self._jobs
+
+    async def stop(self) -> None:
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            with suppress(asyncio.CancelledError):
+                await task
+
+    async def _run(self) -> None:
+        while True:
+            now = time.monotonic()
+            recent = {j for j, t in self._last_active.items() if now - t < RETAIN_S}
+            try:
+                jobs = await run_in_threadpool(self._poll, recent | set(self._followed))
+            except SQLAlchemyError:  # the database is away for a moment: streams wait
+                log.warning("job feed: the poll failed", exc_info=True)
+                await asyncio.sleep(self.interval_s)
+                continue
+            self._last_active = {j: t for j, t in self._last_active.items() if j in recent}
+            self._last_active.update({j: now for j, snap in jobs.items() if not snap.final})
+            async with self._changed:
+                self._jobs, self._generation = jobs, self._generation + 1
+                self._changed.notify_all()
+            await asyncio.sleep(self.interval_s)
+
+    def _poll(self, also: set[int]) -> dict[int, JobSnapshot]:
+        with self._ctx.db.session() as s:
+            return {
+                j.id: JobSnapshot(state(j), job_out(j).model_dump_json())
+                for j in watched_jobs(s, job_id=None, also=also)
+            }
