@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import TypeAdapter
 
 from measurement.camera import Calibration
-from measurement.pipelines.planar_gauge import PlanarGaugeParams
+from measurement.planar.recipe import PlanarGaugeParams
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.render import Scene, render_radiance

@@ -17,13 +17,8 @@ from measurement.calibration.session import Shot, run_session
 from measurement.camera import Calibration
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage, PipelineResult
-from measurement.pipelines.planar_gauge import (
-    EDGE_SYSTEMATIC_PX,
-    Measurement,
-    PlanarGaugeParams,
-    Region,
-    locate_edges,
-)
+from measurement.planar.edges import EDGE_SYSTEMATIC_PX, locate_edges
+from measurement.planar.recipe import AnnulusRegion, Measurement, PlanarGaugeParams
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.render import Radiance, Scene, render_radiance
@@ -194,7 +189,7 @@ def cylinder_table(cell: Cell, cal: Calibration, poses: int, rng: np.random.Gene
         rad = _cached(gauging.cylinder_scene(centre_mm=centre), cell.cam)
         c = gauging.plane_frame_mm(cell.reference_truth, np.array([[*centre, 14.41]]))[0]
         params = PlanarGaugeParams(
-            regions=(Region("rim", "annulus", tuple(c), radius_mm=18.0, band_mm=2.0),),
+            regions=(AnnulusRegion("rim", tuple(c), radius_mm=18.0, band_mm=2.0),),
             measurements=(Measurement("radius", "radius", ("rim",)),),
             part_height_mm=14.41,
         )

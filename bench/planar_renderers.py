@@ -20,7 +20,7 @@ from measurement.calibration.session import Shot, run_session
 from measurement.camera import Calibration
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
-from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
+from measurement.planar.recipe import AnnulusRegion, Measurement, PlanarGaugeParams
 from measurement.synthetic import pathtraced
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import gauging
@@ -200,7 +200,7 @@ def evaluate(r: Renderer, views: int, poses: int, seed: int) -> Figures:
         c = (float(rng.uniform(-10, 10)), float(rng.uniform(-10, 10)))
         centre = gauging.plane_frame_mm(truth, np.array([[*c, 14.41]]))[0]
         params = PlanarGaugeParams(
-            regions=(Region("rim", "annulus", tuple(centre), radius_mm=18.0, band_mm=2.0),),
+            regions=(AnnulusRegion("rim", tuple(centre), radius_mm=18.0, band_mm=2.0),),
             measurements=(
                 Measurement("radius", "radius", ("rim",)),
                 Measurement("roundness", "roundness", ("rim",)),

@@ -107,10 +107,14 @@ class PlanePose:
         if self.covariance is not None:
             object.__setattr__(self, "covariance", np.asarray(self.covariance, dtype=np.float64))
 
+    @property
+    def camera_centre(self) -> np.ndarray:
+        """The camera's centre (3,) mm in the plane frame."""
+        return camera_centre(self.R_cam_plane, self.t_cam_plane)
+
     def raised(self, height_mm: float) -> "PlanePose":
         """The parallel plane ``height_mm`` nearer the camera, same X, Y axes (no covariance)."""
-        camera_z = camera_centre(self.R_cam_plane, self.t_cam_plane)[2]
-        shift = np.array([0.0, 0.0, np.sign(camera_z) * height_mm])
+        shift = np.array([0.0, 0.0, np.sign(self.camera_centre[2]) * height_mm])
         return PlanePose(self.R_cam_plane, self.t_cam_plane + self.R_cam_plane @ shift)
 
     def perturbed(self, delta: np.ndarray) -> "PlanePose":

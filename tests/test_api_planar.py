@@ -14,7 +14,7 @@ from measurement.calibration.reference import reference_plane
 from measurement.camera import Calibration
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
-from measurement.pipelines.planar_gauge import PlanarGaugeParams
+from measurement.planar.recipe import PlanarGaugeParams
 from measurement.synthetic.capture import shoot
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.targets import _project, random_board_pose

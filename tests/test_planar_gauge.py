@@ -4,16 +4,13 @@ import cv2
 import numpy as np
 import pytest
 
+from app.services.recipes import InvalidParams, validate_params
 from bench.planar import build_cell, coverage_runs
 from measurement.errors import InvalidInput, PatternNotFound
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
-from measurement.pipelines.planar_gauge import (
-    EDGE_SYSTEMATIC_PX,
-    Measurement,
-    PlanarGaugeParams,
-    Region,
-)
+from measurement.planar.edges import EDGE_SYSTEMATIC_PX
+from measurement.planar.recipe import AnnulusRegion, Measurement, PlanarGaugeParams, RectangleRegion
 from measurement.synthetic.capture import exposure, shoot
 from measurement.synthetic.cells import gauging
 from measurement.synthetic.render import render_radiance
@@ -116,7 +113,7 @@ def test_cylinder_diameter(cell) -> None:
     frames, _ = shoot(gauging.cylinder_scene(centre_mm=(5.0, -4.0)), [cam], SENSOR, rng)
     centre = gauging.plane_frame_mm(ref_truth, np.array([[5.0, -4.0, 14.41]]))[0]
     params = PlanarGaugeParams(
-        regions=(Region("rim", "annulus", tuple(centre), radius_mm=18.0, band_mm=2.0),),
+        regions=(AnnulusRegion("rim", tuple(centre), radius_mm=18.0, band_mm=2.0),),
         measurements=(
             Measurement("diameter", "diameter", ("rim",)),
             Measurement("roundness", "roundness", ("rim",)),
@@ -142,7 +139,7 @@ def test_a_cylinder_off_the_axis_warns_of_its_side_wall(cell) -> None:
     )
     centre = gauging.plane_frame_mm(ref_truth, np.array([[30.0, 0.0, 14.41]]))[0]
     params = PlanarGaugeParams(
-        regions=(Region("rim", "annulus", tuple(centre), radius_mm=18.0, band_mm=2.0),),
+        regions=(AnnulusRegion("rim", tuple(centre), radius_mm=18.0, band_mm=2.0),),
         measurements=(Measurement("diameter", "diameter", ("rim",)),),
         part_height_mm=14.41,
     )
@@ -171,7 +168,7 @@ def test_regions_without_an_edge_and_bad_recipes(cell) -> None:
     block = gauging.GaugeBlock(50.0)
     params = gauging.block_recipe(block, ref_truth)
     moved = PlanarGaugeParams(
-        regions=(*params.regions[:2], Region("side", "rectangle", (500.0, 500.0), (5.0, 2.0))),
+        regions=(*params.regions[:2], RectangleRegion("side", (500.0, 500.0), (5.0, 2.0))),
         measurements=params.measurements,
         part_height_mm=9.0,
     )
@@ -185,13 +182,34 @@ def test_regions_without_an_edge_and_bad_recipes(cell) -> None:
     with pytest.raises(InvalidInput, match="angle needs"):
         PlanarGaugeParams(
             regions=(
-                Region("c", "annulus", (0.0, 0.0), radius_mm=5.0, band_mm=1.0),
+                AnnulusRegion("c", (0.0, 0.0), radius_mm=5.0, band_mm=1.0),
                 *params.regions,
             ),
             measurements=(Measurement("x", "angle", ("c", "left")),),
         )
-    with pytest.raises(InvalidInput, match="needs size_mm"):
-        Region("r", "rectangle", (0.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    ("region", "says"),
+    [
+        ({"shape": "rectangle"}, "regions.0.size_mm: Field required"),
+        ({"shape": "annulus", "radius_mm": 5}, "regions.0.band_mm: Field required"),
+        ({"shape": "blob"}, "regions.0.shape: Input should be 'rectangle' or 'annulus'"),
+        (
+            {"shape": "annulus", "radius_mm": 5, "band_mm": 6},
+            "band_mm must be below radius_mm",
+        ),
+    ],
+)
+def test_a_bad_region_is_told_for_the_shape_it_names(region: dict, says: str) -> None:
+    params = {
+        "regions": [{"name": "r", "centre_mm": [0, 0], **region}],
+        "measurements": [{"feature": "d", "kind": "diameter", "regions": ["r"]}],
+    }
+    with pytest.raises(InvalidParams) as err:
+        validate_params(PIPE, params)
+    assert says in str(err.value)
+    assert "RectangleRegion" not in str(err.value) and "at least 1 item" not in str(err.value)
 
 
 def test_stated_uncertainty_covers_the_error() -> None:
@@ -201,3 +219,19 @@ def test_stated_uncertainty_covers_the_error() -> None:
     assert 0.5 < np.sqrt(np.mean(z**2)) < 2.5, z
     assert np.mean(np.abs(z) <= 2) >= 0.75, z
     assert np.sort(np.abs(z))[-4] < 3, z
+
+
+def test_a_recipe_stored_before_regions_were_a_union_still_loads() -> None:
+    """Regions used to be one type with every field, the unused ones null."""
+    stored = {
+        "regions": [
+            {"name": "r", "shape": "rectangle", "centre_mm": [0, 0], "size_mm": [5, 2],
+             "angle_deg": 10.0, "radius_mm": None, "band_mm": None},
+            {"name": "c", "shape": "annulus", "centre_mm": [1, 2], "size_mm": None,
+             "angle_deg": 0.0, "radius_mm": 5, "band_mm": 1},
+        ],
+        "measurements": [{"feature": "d", "kind": "diameter", "regions": ["c"]}],
+    }  # fmt: skip
+    rect, ring = validate_params(PIPE, stored).regions
+    assert rect == RectangleRegion("r", (0.0, 0.0), (5.0, 2.0), 10.0)
+    assert ring == AnnulusRegion("c", (1.0, 2.0), radius_mm=5.0, band_mm=1.0)

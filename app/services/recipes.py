@@ -8,6 +8,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.db.models import Recipe, RecipeFeature
 from app.errors import NotFound, Unprocessable
+from app.services.param_errors import field_errors
 from measurement.errors import InvalidInput
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import Pipeline
@@ -34,10 +35,7 @@ def validate_params(pipeline: Pipeline, params: dict[str, Any]) -> Any:
     try:
         return adapter.validate_python(params, strict=False)
     except ValidationError as exc:
-        fields = [
-            {"field": ".".join(str(p) for p in e["loc"]) or "params", "message": e["msg"]}
-            for e in exc.errors(include_url=False)
-        ]
+        fields = field_errors(exc)
         summary = "; ".join(f"{f['field']}: {f['message']}" for f in fields)
         raise InvalidParams(f"invalid parameters for {pipeline.name}: {summary}", fields) from exc
 

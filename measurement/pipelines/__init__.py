@@ -1,16 +1,33 @@
-"""Measurement pipelines; importing this package registers the built-in ones and those that
-installed packages offer under the ``cellgauge.pipelines`` entry-point group."""
+"""Measurement pipelines: the contract (base) and the built-in ones.
 
-from measurement.pipelines import circle_gauge, hole_array, planar_gauge
-from measurement.pipelines.base import all_pipelines, discover, get_pipeline
+get_pipeline and all_pipelines register the built-in pipelines, and those that installed
+packages offer under the ``cellgauge.pipelines`` entry-point group, on first use rather than
+on import: the stage packages (measurement.planar, measurement.holes) import the contract
+from base, and importing the contract must not import them back.
+"""
 
-discover()
+import importlib
+from functools import cache
+from typing import Any
 
-__all__ = [
-    "all_pipelines",
-    "circle_gauge",
-    "discover",
-    "get_pipeline",
-    "hole_array",
-    "planar_gauge",
-]
+from measurement.pipelines import base
+
+BUILT_IN = ("circle_gauge", "hole_array", "planar_gauge")
+
+
+@cache
+def load() -> None:
+    """Register the built-in pipelines and the installed plug-ins (once)."""
+    for name in BUILT_IN:
+        importlib.import_module(f"measurement.pipelines.{name}")
+    base.discover()
+
+
+def get_pipeline(name: str) -> base.Pipeline[Any]:
+    load()
+    return base.get_pipeline(name)
+
+
+def all_pipelines() -> list[base.Pipeline[Any]]:
+    load()
+    return base.all_pipelines()

@@ -10,7 +10,7 @@ import numpy as np
 
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, PlanePose
-from measurement.pipelines.planar_gauge import Measurement, PlanarGaugeParams, Region
+from measurement.planar.recipe import Measurement, PlanarGaugeParams, RectangleRegion
 from measurement.synthetic.cameras import IMX178, RigCamera, look_at, make_intrinsics
 from measurement.synthetic.capture import Capture, camera_truth, shoot
 from measurement.synthetic.render import Scene
@@ -99,9 +99,9 @@ def block_recipe(block: GaugeBlock, reference_truth: dict) -> PlanarGaugeParams:
     half_l, half_w = block.length_mm / 2, GAUGE_BLOCK_SECTION[0] / 2
     return PlanarGaugeParams(
         regions=(
-            Region("left", "rectangle", tuple(centre - half_l * axis), (20.0, 3.0), end_deg),
-            Region("right", "rectangle", tuple(centre + half_l * axis), (20.0, 3.0), end_deg),
-            Region("side", "rectangle", tuple(centre + half_w * across), (20.0, 3.0), side_deg),
+            RectangleRegion("left", tuple(centre - half_l * axis), (20.0, 3.0), end_deg),
+            RectangleRegion("right", tuple(centre + half_l * axis), (20.0, 3.0), end_deg),
+            RectangleRegion("side", tuple(centre + half_w * across), (20.0, 3.0), side_deg),
         ),
         measurements=(
             Measurement("length", "distance", ("left", "right")),
