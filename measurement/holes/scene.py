@@ -9,8 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from measurement.camera import CameraIntrinsics
-from measurement.errors import DegenerateFit
+from measurement.errors import DegenerateFit, MeasurementError
 from measurement.fitting import fit_plane
+from measurement.holes.recipe import HoleArrayParams
+from measurement.holes.stitch import Layout, Stitched
+from measurement.pipelines.inputs import PosedCamera
+from measurement.pose import camera_centre
 from measurement.scene import (
     Scene3D,
     SceneCamera,
@@ -90,4 +94,40 @@ def hole_scene(
             )
             for c in cameras
         ),
+    )
+
+
+def job_scene(
+    layout: Layout,
+    params: HoleArrayParams,
+    stitched: Stitched | None,
+    cameras: tuple[PosedCamera, ...],
+) -> Scene3D | None:
+    """The 3D view in the part frame: the stitched holes against nominal, their plane, and
+    each stitched station's cameras; None where no part frame could be set."""
+    if stitched is None:
+        return None
+    usable = stitched.usable()
+    ids = tuple(stitched.ids[k] for k in usable)
+    centres = stitched.centres[usable]
+    try:
+        to_part = params.part_datum(ids)(centres)
+    except MeasurementError:
+        return None
+    posed = []
+    for fit in stitched.stations:
+        if fit.transform is None:
+            continue
+        for role, (cam, R_cam_ref, t_cam_ref) in zip(params.roles, cameras, strict=True):
+            R = to_part.R_target_source @ fit.transform.R_target_source @ R_cam_ref.T
+            centre = to_part.apply(fit.transform.apply(camera_centre(R_cam_ref, t_cam_ref)[None]))[
+                0
+            ]
+            posed.append(StationCamera(f"station {fit.station} {role}", R, centre, cam))
+    return hole_scene(
+        ids,
+        to_part.apply(centres),
+        stitched.diameters[usable],
+        layout.positions[layout.index(ids)],
+        posed,
     )

@@ -152,6 +152,12 @@ class Stitched:
     seen_in: tuple[tuple[int, ...], ...]
     stations: tuple[StationFit, ...]
 
+    def usable(self) -> list[int]:
+        """Indices of the holes seen by a station that was stitched (holes only stations
+        left out saw are out)."""
+        keep = {s.station for s in self.stations if s.transform is not None}
+        return [k for k, seen in enumerate(self.seen_in) if keep.intersection(seen)]
+
 
 def _fit_station(
     station: StationHoles,
