@@ -152,7 +152,10 @@ def test_health_and_docs(client: TestClient) -> None:
     assert client.get("/healthz").json() == {"status": "ok"}
     ready = client.get("/readyz").json()
     assert ready["ready"] is True and ready["checks"]["workers"]["workers"] == 2
-    assert "/api/v1/jobs/upload" in client.get("/openapi.json").json()["paths"]
+    spec = client.get("/openapi.json").json()
+    assert "/api/v1/jobs/upload" in spec["paths"]
+    statuses = spec["components"]["schemas"]["JobOut"]["properties"]["status"]["enum"]
+    assert set(statuses) == {"queued", "running", "succeeded", "failed", "cancelled"}
     docs = client.get("/docs").text
     assert "/static-offline-docs/swagger-ui-bundle.js" in docs  # no CDN: cells are offline
     assert client.get("/static-offline-docs/swagger-ui-bundle.js").status_code == 200

@@ -18,7 +18,8 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from app.api.serializers import job_out
 from app.context import Context
-from app.services.job_events import FINAL, JobState, state, watched_jobs
+from app.db.models import FINAL
+from app.services.job_events import JobState, state, watched_jobs
 
 # A job that ended stays in the snapshot this long, so that a stream that missed a poll
 # (or reconnected just then) still reports its final state.

@@ -13,6 +13,7 @@ from pydantic import (
     field_validator,
 )
 
+from app.db.models import CalibrationStatus, CalibrationVerdict, JobKind, JobStatus, JobVerdict
 from app.services.calibration_codec import CalibrationResult
 from app.services.trends import Capability, TrendPoint
 from measurement.pipelines.base import ResultSection
@@ -108,8 +109,8 @@ class CalibrationOut(BaseModel):
     camera_model: str
     target: dict[str, Any]
     source: str
-    status: str
-    verdict: str | None
+    status: CalibrationStatus
+    verdict: CalibrationVerdict | None
     is_active: bool
     created_at: datetime
     result: dict[str, Any] | None
@@ -286,12 +287,12 @@ class ArtifactOut(BaseModel):
 class JobOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
-    kind: str
-    status: str
+    kind: JobKind
+    status: JobStatus
     progress: float
     stage: str
     attempts: int
-    verdict: str | None
+    verdict: JobVerdict | None
     error: str | None
     error_code: str | None
     recipe_id: int | None

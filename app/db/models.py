@@ -6,7 +6,7 @@ results and artifacts. Blobs are content-addressed files; the table holds their 
 """
 
 from datetime import UTC, datetime
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from sqlalchemy import (
     JSON,
@@ -25,6 +25,16 @@ from sqlalchemy import (
     text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+# What the status and verdict columns hold: strings in the database, checked by mypy here and
+# stated as enumerations in the API's schema.
+JobKind = Literal["measurement", "calibration"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+ACTIVE: tuple[JobStatus, ...] = ("queued", "running")
+FINAL: tuple[JobStatus, ...] = ("succeeded", "failed", "cancelled")
+CalibrationStatus = Literal["draft", "queued", "running", "succeeded", "failed"]
+JobVerdict = Literal["pass", "fail"]
+CalibrationVerdict = Literal["good", "usable", "poor"]
 
 NAMING = {
     "ix": "ix_%(column_0_label)s",
@@ -128,10 +138,10 @@ class CalibrationSession(Base):
     camera_model: Mapped[str] = mapped_column(String(32))  # pinhole | rational | fisheye
     target: Mapped[dict[str, Any]] = mapped_column(default=dict)
     source: Mapped[str] = mapped_column(String(16))  # computed | imported
-    status: Mapped[str] = mapped_column(String(16))
+    status: Mapped[CalibrationStatus] = mapped_column(String(16))
     result: Mapped[dict[str, Any] | None]
     quality: Mapped[dict[str, Any] | None]
-    verdict: Mapped[str | None] = mapped_column(String(16))
+    verdict: Mapped[CalibrationVerdict | None] = mapped_column(String(16))
     is_active: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     views: Mapped[list["CalibrationView"]] = relationship(
@@ -198,7 +208,7 @@ class Job(Base):
         Index("ix_jobs_created_at", "created_at"),
     )
     id: Mapped[int] = mapped_column(primary_key=True)
-    kind: Mapped[str] = mapped_column(String(16), default="measurement")  # | calibration
+    kind: Mapped[JobKind] = mapped_column(String(16), default="measurement")
     # measurement jobs run a recipe; calibration jobs compute the session in calibration_id
     recipe_id: Mapped[int | None] = mapped_column(
         ForeignKey("recipes.id", ondelete="RESTRICT"), index=True
@@ -207,7 +217,7 @@ class Job(Base):
     calibration_id: Mapped[int | None] = mapped_column(
         ForeignKey("calibration_sessions.id", ondelete="RESTRICT")
     )
-    status: Mapped[str] = mapped_column(String(16), default="queued")
+    status: Mapped[JobStatus] = mapped_column(String(16), default="queued")
     progress: Mapped[float] = mapped_column(Float, default=0.0)
     stage: Mapped[str] = mapped_column(String(64), default="")
     attempts: Mapped[int] = mapped_column(Integer, default=0)
@@ -217,7 +227,7 @@ class Job(Base):
     heartbeat_at: Mapped[datetime | None]
     error: Mapped[str | None] = mapped_column(Text)
     error_code: Mapped[str | None] = mapped_column(String(64))
-    verdict: Mapped[str | None] = mapped_column(String(16))  # pass | fail
+    verdict: Mapped[JobVerdict | None] = mapped_column(String(16))
     pipeline_version: Mapped[str | None] = mapped_column(String(32))
     stage_ms: Mapped[dict[str, Any] | None]
     requester: Mapped[str] = mapped_column(String(200), default="")

@@ -5,11 +5,9 @@ from collections.abc import Iterable
 from sqlalchemy import or_, select
 from sqlalchemy.orm import Session, selectinload
 
-from app.db.models import Job
+from app.db.models import ACTIVE, Job, JobStatus
 
-ACTIVE = ("queued", "running")
-FINAL = ("succeeded", "failed", "cancelled")
-JobState = tuple[str, float, str]  # status, progress, stage
+JobState = tuple[JobStatus, float, str]  # status, progress, stage
 
 
 def watched_jobs(session: Session, *, job_id: int | None, also: Iterable[int]) -> list[Job]:

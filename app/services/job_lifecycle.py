@@ -20,7 +20,7 @@ from sqlalchemy import ColumnElement, case, select, true, update
 from sqlalchemy.orm import Session
 
 from app.db.engine import Database, rows_updated
-from app.db.models import CalibrationSession, Job, utcnow
+from app.db.models import CalibrationSession, Job, JobStatus, utcnow
 
 # psutil derives a start time from the boot time, which moves with clock steps (NTP): a
 # pid whose start time is within this of the recorded one is the same process
@@ -50,7 +50,7 @@ def worker_name(pid: int | None = None) -> str:
     return f"{socket.gethostname()}:{pid}:{'?' if start is None else f'{start:.2f}'}"
 
 
-def ended(status: str, **values: Any) -> dict[str, Any]:
+def ended(status: JobStatus, **values: Any) -> dict[str, Any]:
     """Values for a final transition; queues the webhook where the job has one."""
     return {
         "status": status,
@@ -118,7 +118,7 @@ def heartbeat(db: Database, c: Claim) -> None:
         )
 
 
-def settle_calibration(s: Session, job_ids: Any, job_status: str) -> None:
+def settle_calibration(s: Session, job_ids: Any, job_status: JobStatus) -> None:
     """A calibration job that ended without a result hands its session back: cancelled ->
     draft (run it again), failed -> failed (fix the views, run again). Same transaction."""
     s.execute(
@@ -133,7 +133,7 @@ def settle_calibration(s: Session, job_ids: Any, job_status: str) -> None:
     )
 
 
-def end_claimed(db: Database, c: Claim, status: str, error: str, code: str) -> bool:
+def end_claimed(db: Database, c: Claim, status: JobStatus, error: str, code: str) -> bool:
     """Mark the claimed job failed or cancelled; False if the claim was lost meanwhile."""
     with db.transaction() as s:
         done = rows_updated(

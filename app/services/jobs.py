@@ -12,7 +12,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, selectinload
 
 from app.db.engine import rows_updated
-from app.db.models import Blob, Job, JobInput, Recipe, Rig
+from app.db.models import Blob, Job, JobInput, JobStatus, Recipe, Rig
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibration_codec import to_measurement
 from app.services.calibrations import resolve_for_job
@@ -220,7 +220,7 @@ def get_job(session: Session, job_id: int) -> Job:
 
 @dataclass(frozen=True)
 class JobFilter:
-    status: str | None = None
+    status: JobStatus | None = None
     recipe_id: int | None = None
     recipe_name: str | None = None
     part_serial: str | None = None

@@ -4,7 +4,7 @@ each vector with its covariance, and the job's verdict."""
 import math
 from collections.abc import Sequence
 
-from app.db.models import FeatureResult, RecipeFeature, VectorResult
+from app.db.models import FeatureResult, JobVerdict, RecipeFeature, VectorResult
 from measurement.pipelines.base import MeasuredFeature, MeasuredVector
 from measurement.tolerance import Tolerance, judge
 
@@ -50,7 +50,7 @@ def vector_row(v: MeasuredVector) -> VectorResult:
     )
 
 
-def verdict(rows: Sequence[FeatureResult]) -> str | None:
+def verdict(rows: Sequence[FeatureResult]) -> JobVerdict | None:
     """pass when every toleranced feature passed, fail when one did; None: none toleranced."""
     toleranced = [r.passed for r in rows if r.passed is not None]
     return None if not toleranced else ("pass" if all(toleranced) else "fail")

@@ -7,7 +7,7 @@ from sqlalchemy import update
 from sqlalchemy.orm import Session
 
 from app.context import Context
-from app.db.models import CalibrationSession
+from app.db.models import CalibrationSession, CalibrationStatus
 from app.images import load_pixels
 from app.services.calibration_codec import from_measurement
 from app.services.calibrations import get_calibration, view_key
@@ -59,7 +59,7 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
     return Outcome({}, write)
 
 
-def _set_status(ctx: Context, cal_id: int, status: str) -> None:
+def _set_status(ctx: Context, cal_id: int, status: CalibrationStatus) -> None:
     with ctx.db.transaction() as s:
         s.execute(
             update(CalibrationSession).where(CalibrationSession.id == cal_id).values(status=status)

@@ -1,5 +1,5 @@
 from datetime import datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, BackgroundTasks, File, Form, Header, Query, Response, UploadFile
 from fastapi.responses import FileResponse
@@ -8,6 +8,7 @@ from app.api.deps import CtxDep, SessionDep, SupervisorDep
 from app.api.schemas import JobDetailOut, JobIn, JobMeta, JobPage
 from app.api.serializers import job_detail, job_out
 from app.context import Context
+from app.db.models import JobStatus
 from app.errors import NotFound, Unprocessable
 from app.services import jobs
 from app.services.jobs import InputRef, JobFilter, JobRequest
@@ -18,7 +19,6 @@ from app.worker.supervisor import Supervisor
 from app.worker.webhooks import deliver_webhook
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
-JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 IdempotencyKey = Annotated[
     str | None,
     Header(
