@@ -18,7 +18,6 @@ from datetime import timedelta
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 from app.context import Context
 from app.db.models import Job, Rig
@@ -33,7 +32,8 @@ from app.gauge_cell import (
     png,
 )
 from app.services import calibrations, recipes, rigs
-from app.services.jobs import InputRef, JobRequest, create_job
+from app.services.jobs import InputRef, JobRequest
+from app.services.submission import Dispatch, submit_calibration_run, submit_job
 from app.services.uploads import StoredImage, record_image, store_image_file
 from measurement.camera import Calibration
 from measurement.synthetic.capture import exposure
@@ -55,15 +55,20 @@ CALIBRATION_VIEWS = 6
 HOLES = (("hole-a.png", 16.00), ("hole-b.png", 16.02), ("hole-c.png", 16.30))
 
 
-def seed_demo(ctx: Context) -> list[int]:
-    """Create the demo data unless the rig exists already; returns the new job ids."""
+def seed_demo(ctx: Context, dispatch: Dispatch | None) -> list[int]:
+    """Create the demo data unless the rig exists already, its jobs submitted as the API
+    submits them; returns the new job ids."""
     with ctx.db.session() as s:
         if s.scalar(select(Rig.id).where(Rig.name == RIG)) is not None:
             return []
-    return _seed_holes(ctx) + _seed_gauge_cell(ctx) + _seed_weld_plate(ctx)
+    return (
+        _seed_holes(ctx, dispatch)
+        + _seed_gauge_cell(ctx, dispatch)
+        + _seed_weld_plate(ctx, dispatch)
+    )
 
 
-def _seed_holes(ctx: Context) -> list[int]:
+def _seed_holes(ctx: Context, dispatch: Dispatch | None) -> list[int]:
     scene = demo_scene()
     cam = scene.camera
     stored = []
@@ -104,21 +109,28 @@ def _seed_holes(ctx: Context) -> list[int]:
             ],
             description="A 16 mm hole, diameter to +-0.05 mm",
         )
-        job_ids = []
-        for i, img in enumerate(stored):
+        for img in stored:
             record_image(s, img)
-            inputs = (InputRef(img.sha256, "c1", img.filename),)
-            job = _demo_job(s, recipe.id, rig.id, cal.id, inputs, f"DEMO-{i + 1:03d}")
-            job_ids.append(job.id)
+        requests = [
+            _demo_job(
+                recipe.id,
+                rig.id,
+                cal.id,
+                (InputRef(img.sha256, "c1", img.filename),),
+                f"DEMO-{i + 1:03d}",
+            )
+            for i, img in enumerate(stored)
+        ]
+    job_ids = _submit(ctx, requests, dispatch)
     log.info("demo data created: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids
 
 
 def _demo_job(
-    s: Session, recipe: int, rig: int, calibration: int, inputs: tuple[InputRef, ...], serial: str
-) -> Job:
-    """A queued demo job of the lot "demo"."""
-    request = JobRequest(
+    recipe: int, rig: int, calibration: int, inputs: tuple[InputRef, ...], serial: str
+) -> JobRequest:
+    """A demo job of the lot "demo"."""
+    return JobRequest(
         recipe_id=recipe,
         rig_id=rig,
         calibration_id=calibration,
@@ -127,14 +139,34 @@ def _demo_job(
         part_serial=serial,
         lot="demo",
     )
-    return create_job(s, request, idempotency_key=None)
+
+
+def _submit(
+    ctx: Context,
+    requests: list[JobRequest],
+    dispatch: Dispatch | None,
+    history_step: timedelta | None = None,
+) -> list[int]:
+    """Submit the jobs; with history_step, the k-th of n is dated (n - k) steps back, a
+    history to chart, before any is dispatched."""
+    job_ids = [submit_job(ctx.db, r, None, None)[0] for r in requests]
+    if history_step is not None:
+        with ctx.db.transaction() as s:
+            for k, job in enumerate(
+                s.scalars(select(Job).where(Job.id.in_(job_ids)).order_by(Job.id))
+            ):
+                job.created_at -= history_step * (len(job_ids) - k)
+    if dispatch is not None:
+        for job_id in job_ids:
+            dispatch(job_id)
+    return job_ids
 
 
 def _store(ctx: Context, name: str, pixels: np.ndarray) -> StoredImage:
     return store_image_file(ctx.blobs, ctx.settings, io.BytesIO(png(pixels)), name)
 
 
-def _seed_gauge_cell(ctx: Context) -> list[int]:
+def _seed_gauge_cell(ctx: Context, dispatch: Dispatch | None) -> list[int]:
     cell = gauge_cell()
     frames = block_frames(cell, BLOCK, list(range(GAUGE_PARTS)))
     parts = [(f"block-{k + 1:02d}.png", f) for k, f in enumerate(frames)]
@@ -167,7 +199,6 @@ def _seed_gauge_cell(ctx: Context) -> list[int]:
             target=spec["target"],
         )
         calibrations.add_views(s, session, [(v.filename, v.sha256) for v in views], None)
-        calibration_job = calibrations.start_run(s, session)
         recipe = recipes.create_recipe(
             s,
             name="gauge-block-60",
@@ -176,12 +207,18 @@ def _seed_gauge_cell(ctx: Context) -> list[int]:
             features=[dict(f) for f in FEATURES],
             description="A 60 mm gauge block: length to +-0.01 mm, squareness, end flatness",
         )
-        job_ids = [calibration_job.id]
-        for k, img in enumerate(images):
-            inputs = (InputRef(img.sha256, "c1", img.filename),)
-            job = _demo_job(s, recipe.id, rig.id, truth.id, inputs, f"GB-{k + 1:03d}")
-            job.created_at -= timedelta(minutes=90 * (len(images) - k))  # a history to chart
-            job_ids.append(job.id)
+        requests = [
+            _demo_job(
+                recipe.id,
+                rig.id,
+                truth.id,
+                (InputRef(img.sha256, "c1", img.filename),),
+                f"GB-{k + 1:03d}",
+            )
+            for k, img in enumerate(images)
+        ]
+    job_ids = [submit_calibration_run(ctx.db, session.id, dispatch)]
+    job_ids += _submit(ctx, requests, dispatch, history_step=timedelta(minutes=90))
     log.info("demo gauge cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids
 
@@ -202,7 +239,7 @@ def _plate_features() -> list[dict[str, object]]:
     )
 
 
-def _seed_weld_plate(ctx: Context) -> list[int]:
+def _seed_weld_plate(ctx: Context, dispatch: Dispatch | None) -> list[int]:
     cams = hole_plate.rig(PLATE_SCALE)
     flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
     rng = np.random.default_rng(21)
@@ -260,10 +297,16 @@ def _seed_weld_plate(ctx: Context) -> list[int]:
             description="12 electrode holes from three stations: true position 0.2 mm, "
             "diameter, pitch, flatness",
         )
-        job_ids = []
-        for n, part in enumerate(parts):
-            inputs = tuple(InputRef(img.sha256, role, img.filename, k) for k, role, img in part)
-            job = _demo_job(s, recipe.id, rig.id, truth.id, inputs, f"PLATE-{n + 1:03d}")
-            job_ids.append(job.id)
+        requests = [
+            _demo_job(
+                recipe.id,
+                rig.id,
+                truth.id,
+                tuple(InputRef(img.sha256, role, img.filename, k) for k, role, img in part),
+                f"PLATE-{n + 1:03d}",
+            )
+            for n, part in enumerate(parts)
+        ]
+    job_ids = _submit(ctx, requests, dispatch)
     log.info("demo weld-plate cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids

@@ -59,10 +59,7 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
         if demo:
             from app.demo import seed_demo  # the renderer and its cells: only for the demo
 
-            job_ids = seed_demo(ctx)
-            if supervisor is not None:
-                for job_id in job_ids:
-                    supervisor.dispatcher.submit(job_id)
+            seed_demo(ctx, supervisor.dispatcher.submit if supervisor is not None else None)
         app.state.ctx, app.state.supervisor = ctx, supervisor
         app.state.viewers = viewers = ViewerPool(
             lambda job_id: load_view(ctx, job_id),

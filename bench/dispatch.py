@@ -29,7 +29,8 @@ from app.context import Context
 from app.db.migrate import upgrade
 from app.db.models import Job
 from app.services import calibrations, recipes, rigs
-from app.services.jobs import InputRef, JobRequest, create_job
+from app.services.jobs import InputRef, JobRequest
+from app.services.submission import submit_job
 from app.services.uploads import record_image, store_image_file
 from app.settings import Settings
 from app.worker.dispatch import Dispatcher
@@ -119,10 +120,7 @@ class Backend:
     run_ms: list[float] = field(default_factory=list)
 
     def submit(self) -> int:
-        with self.ctx.db.transaction() as s:
-            job_id = create_job(s, self.job, idempotency_key=None).id
-        self.dispatcher.submit(job_id)
-        return job_id
+        return submit_job(self.ctx.db, self.job, None, self.dispatcher.submit)[0]
 
     def rows(self, job_ids: list[int]) -> dict[int, Job]:
         with self.ctx.db.session() as s:
