@@ -4,10 +4,11 @@ import json
 from collections.abc import Iterator
 
 import pytest
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import create_engine, text
+from sqlalchemy import Connection, create_engine, inspect, text
 
 from app.db.migrate import alembic_config, current_revision, head_revision, upgrade
 from app.db.models import Base
@@ -41,38 +42,7 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
     upgrade(database_url, previous)
     engine = create_engine(database_url)
     with engine.begin() as c:
-        c.execute(
-            text(
-                "INSERT INTO rigs (name, description, created_at) "
-                "VALUES ('kept', '', CURRENT_TIMESTAMP)"
-            )
-        )
-        rig_id = c.execute(text("SELECT id FROM rigs WHERE name = 'kept'")).scalar_one()
-        c.execute(
-            text(
-                "INSERT INTO cameras (rig_id, role, model, serial, width, height) "
-                "VALUES (:r, 'c1', '', '', 640, 480)"
-            ),
-            {"r": rig_id},
-        )
-        c.execute(
-            text(
-                "INSERT INTO recipes (name, version, description, pipeline, pipeline_version, "
-                "params, created_at) VALUES ('r', 1, '', 'circle_gauge', '1.0', '{}', "
-                "CURRENT_TIMESTAMP)"
-            )
-        )
-        recipe_id = c.execute(text("SELECT id FROM recipes")).scalar_one()
-        c.execute(
-            text(
-                "INSERT INTO jobs (kind, recipe_id, rig_id, status, progress, stage, attempts, "
-                "cancel_requested, requester, webhook_attempts, created_at) VALUES "
-                "('measurement', :rec, :rig, 'succeeded', 1.0, 'done', 1, false, 'mes', 0, "
-                "CURRENT_TIMESTAMP)"
-            ),
-            {"rec": recipe_id, "rig": rig_id},
-        )
-        job_id = c.execute(text("SELECT id FROM jobs")).scalar_one()
+        job_id = _a_job(c)
         c.execute(
             text(
                 "INSERT INTO feature_results (job_id, name, unit, measured, details) "
@@ -119,6 +89,93 @@ def test_upgrade_keeps_existing_rows(database_url: str) -> None:
             ]
             details = [json.loads(d) if isinstance(d, str) else d for _, _, d in rows]
             assert details == [{"datum": "best_fit"}, {}]
+    engine.dispose()
+
+
+def _a_job(c: Connection) -> int:
+    """A rig with a camera, a recipe and a succeeded job on it; returns the job's id."""
+    c.execute(
+        text(
+            "INSERT INTO rigs (name, description, created_at) "
+            "VALUES ('kept', '', CURRENT_TIMESTAMP)"
+        )
+    )
+    rig_id = c.execute(text("SELECT id FROM rigs WHERE name = 'kept'")).scalar_one()
+    c.execute(
+        text(
+            "INSERT INTO cameras (rig_id, role, model, serial, width, height) "
+            "VALUES (:r, 'c1', '', '', 640, 480)"
+        ),
+        {"r": rig_id},
+    )
+    c.execute(
+        text(
+            "INSERT INTO recipes (name, version, description, pipeline, pipeline_version, "
+            "params, created_at) VALUES ('r', 1, '', 'circle_gauge', '1.0', '{}', "
+            "CURRENT_TIMESTAMP)"
+        )
+    )
+    recipe_id = c.execute(text("SELECT id FROM recipes")).scalar_one()
+    c.execute(
+        text(
+            "INSERT INTO jobs (kind, recipe_id, rig_id, status, progress, stage, attempts, "
+            "cancel_requested, requester, webhook_attempts, created_at) VALUES "
+            "('measurement', :rec, :rig, 'succeeded', 1.0, 'done', 1, false, 'mes', 0, "
+            "CURRENT_TIMESTAMP)"
+        ),
+        {"rec": recipe_id, "rig": rig_id},
+    )
+    return int(c.execute(text("SELECT id FROM jobs")).scalar_one())
+
+
+def test_downgrade_to_0003_puts_back_what_the_old_code_reads(database_url: str) -> None:
+    """0004's downgrade: not-measured reasons back into details, the group index back as
+    station, vector results dropped; upgrading again restores the reasons' column."""
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    with engine.begin() as c:
+        job_id = _a_job(c)
+        c.execute(
+            text(
+                "INSERT INTO blobs (sha256, size, media_type, created_at) VALUES "
+                "('ab', 1, 'image/png', CURRENT_TIMESTAMP)"
+            )
+        )
+        c.execute(
+            text(
+                'INSERT INTO job_inputs (job_id, "index", camera_role, filename, group_index, '
+                "timestamp_s, blob_sha256) VALUES (:j, 0, 'left', 'a.png', 2, 0.5, 'ab')"
+            ),
+            {"j": job_id},
+        )
+        c.execute(
+            text(
+                "INSERT INTO feature_results (job_id, name, unit, measured, not_measured, "
+                "details) VALUES (:j, 'hole_06.x', 'mm', NULL, 'covered', '{\"datum\": \"holes\"}')"
+            ),
+            {"j": job_id},
+        )
+        c.execute(
+            text(
+                "INSERT INTO vector_results (job_id, name, frame, components, units, "
+                "\"values\") VALUES (:j, 'hole_01.centre', 'part', '[]', '[]', '[]')"
+            ),
+            {"j": job_id},
+        )
+    command.downgrade(alembic_config(database_url), "0003")
+    with engine.connect() as c:
+        assert c.execute(text("SELECT station FROM job_inputs")).scalar() == 2
+        details = c.execute(text("SELECT details FROM feature_results")).scalar()
+        details = json.loads(details) if isinstance(details, str) else details
+        assert details == {"datum": "holes", "not_measured": "covered"}
+        tables = set(inspect(c).get_table_names())
+        assert "vector_results" not in tables
+    upgrade(database_url)
+    with engine.connect() as c:
+        row = c.execute(text("SELECT not_measured, details FROM feature_results")).one()
+        assert row[0] == "covered"
+        assert (json.loads(row[1]) if isinstance(row[1], str) else row[1]) == {"datum": "holes"}
+        assert c.execute(text("SELECT group_index FROM job_inputs")).scalar() == 2
     engine.dispose()
 
 
