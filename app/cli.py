@@ -20,7 +20,8 @@ def serve(args: argparse.Namespace) -> None:
 
     settings = _settings(args)
     app = create_app(settings, demo=args.demo)
-    print(f"CellGauge on http://{settings.host}:{settings.port}/  (API docs: /docs)", flush=True)
+    port = settings.port or "<the port uvicorn reports below>"
+    print(f"CellGauge on http://{settings.host}:{port}/  (API docs: /docs)", flush=True)
     uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
 
 

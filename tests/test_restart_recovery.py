@@ -2,8 +2,8 @@
 
 import json
 import os
+import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,13 +20,14 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+LISTENING = re.compile(rb"Uvicorn running on http://127\.0\.0\.1:(\d+)")
 
 
-def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
+def start_server(data_dir: Path) -> tuple[subprocess.Popen[bytes], str]:
+    """The server on a port the system picks (no other test can take it first) and its API's
+    base URL, read from the server's log once it is ready."""
+    log = data_dir / "server.log"
+    seen = log.stat().st_size if log.exists() else 0
     env = os.environ | {
         "CELLGAUGE_PIPELINE_MODULES": json.dumps(TEST_PIPELINES),
         "CELLGAUGE_SWEEP_SECONDS": "0.5",
@@ -42,25 +43,27 @@ def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
             str(data_dir),
             "serve",
             "--port",
-            str(port),
+            "0",
             "--workers",
             "2",
         ],
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
-        stderr=(data_dir / "server.log").open("ab"),
+        stderr=log.open("ab"),
         start_new_session=True,
     )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=1).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            pass
+        if (found := LISTENING.search(log.read_bytes()[seen:])) is not None:
+            url = f"http://127.0.0.1:{int(found.group(1))}"
+            try:
+                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
+                    return proc, f"{url}/api/v1"
+            except httpx.HTTPError:
+                pass
         if proc.poll() is not None:
-            raise AssertionError((data_dir / "server.log").read_text())
+            raise AssertionError(log.read_text())
         time.sleep(0.2)
     raise AssertionError("server did not become ready")
 
@@ -68,9 +71,7 @@ def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
 def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
     data = tmp_path / "data"
     data.mkdir()
-    port = free_port()
-    base = f"http://127.0.0.1:{port}/api/v1"
-    server = start_server(data, port)
+    server, base = start_server(data)
     try:
         rig = httpx.post(
             f"{base}/rigs",
@@ -114,7 +115,7 @@ def test_kill_9_mid_job_then_restart(tmp_path: Path) -> None:
             what="the pool workers ending with the killed server",
         )
 
-        server = start_server(data, port)
+        server, base = start_server(data)
 
         def ended() -> list[dict]:
             done = [httpx.get(f"{base}/jobs/{j}").json() for j in jobs]
