@@ -268,6 +268,24 @@ def _three_point_normal(points: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n)
 
 
+def rays_on_plane(
+    camera: PosedCamera, ideal_px: np.ndarray, point: np.ndarray, normal: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the camera's rays through ideal pixels (N, 2) meet the plane through ``point``
+    (3,) with unit ``normal``, both in the reference frame: (N, 2) mm coordinates about
+    ``point`` along the plane's axes u and v (3,), returned with them."""
+    cam, R, t = camera
+    rays = np.column_stack([ideal_px, np.ones(len(ideal_px))]) @ np.linalg.inv(cam.camera_matrix).T
+    rays = rays @ R  # ref directions from the camera centre
+    origin = camera_centre(R, t)
+    depth = ((point - origin) @ normal) / (rays @ normal)
+    on_plane = origin + depth[:, None] * rays - point
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    return np.column_stack([on_plane @ u, on_plane @ v]), u, v
+
+
 def _radii_on_plane(
     pair: StereoPair,
     views: tuple[Sequence[HoleView], Sequence[HoleView]],
@@ -290,17 +308,9 @@ def _radii_on_plane(
             rim = hole.rim_ideal
             if len(rim) < MIN_DIAMETER_POINTS:
                 continue
-            rays = np.column_stack([rim, np.ones(len(rim))]) @ np.linalg.inv(cam.camera_matrix).T
-            rays = rays @ R  # ref directions from the camera centre
-            origin = camera_centre(R, t)
-            s = ((c - origin) @ normal) / (rays @ normal)
-            on_plane = origin + s[:, None] * rays - c
-            u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-            u /= np.linalg.norm(u)
+            on_plane, _, _ = rays_on_plane((cam, R, t), rim, c, normal)
             # 1e-9 of the radius is far below any use; 1e-12 can stall on rounding
-            fit = fit_circle(
-                np.column_stack([on_plane @ u, on_plane @ np.cross(normal, u)]), tol=1e-9
-            )
+            fit = fit_circle(on_plane, tol=1e-9)
             r.append(fit.radius)
             var.append(fit.covariance[2, 2] * correlation_factor(fit.residuals))
         if r:

@@ -33,8 +33,7 @@ from measurement.fitting import EllipseFit, ellipse_from_conic, fit_circle, fit_
 from measurement.geometry import PosedCamera
 from measurement.holes.extract import MIN_RIM_POINTS, OUTLIER_SIGMAS, HoleImage, ideal_pixels
 from measurement.holes.sensitivity import frame_pixels
-from measurement.holes.stereo import circle_images
-from measurement.pose import camera_centre
+from measurement.holes.stereo import circle_images, rays_on_plane
 
 SEARCH_PX = 4.0  # the top rim is searched this far either side of its predicted image
 MAX_ITERATIONS = 8
@@ -424,19 +423,8 @@ def circle_on_plane(
     points about the camera, and the circle's centre stays on the same ray. The returned
     ellipse is the fitted circle's image; its centre's covariance comes from the circle's.
     """
-    cam, R, t = camera
-    origin = camera_centre(R, t)
-    rays = (
-        np.column_stack([rim_ideal, np.ones(len(rim_ideal))]) @ np.linalg.inv(cam.camera_matrix).T
-    )
-    rays = rays @ R  # to the reference frame
     n = hole.normal
-    depth = ((hole.centre - origin) @ n) / (rays @ n)
-    on_plane = origin + depth[:, None] * rays - hole.centre
-    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    q = np.column_stack([on_plane @ u, on_plane @ v])
+    q, u, v = rays_on_plane(camera, rim_ideal, hole.centre, n)
     # the rounds that sort out outliers need no more than 1e-7 of the radius; the last fit more
     _, inliers = fit_rejecting_outliers(
         q,
