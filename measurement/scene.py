@@ -4,13 +4,17 @@ frames, trajectories and the cameras, in one frame (mm). Arrays are stored read-
 float32 or float64 (colours as uint8)."""
 
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
-def _frozen_arrays(item: object, shapes: dict[str, tuple[int, ...]]) -> None:
+
+def _frozen_arrays(item: "DataclassInstance", shapes: dict[str, tuple[int, ...]]) -> None:
     """Each array field of ``item`` as a read-only array of the given shape (-1: any)."""
-    for f in fields(item):  # type: ignore[arg-type]
+    for f in fields(item):
         value = getattr(item, f.name)
         if not isinstance(value, np.ndarray) and f.name not in shapes:
             continue

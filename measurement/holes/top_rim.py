@@ -198,8 +198,8 @@ def _design(
         by_w[:, :, col] = -slope * z
         if with_s:
             by_s[:, :, col] = -slope
-        else:
-            by_sb[:, :, col] = -slope  # type: ignore[index]
+        elif by_sb is not None:  # the bottom's step moves with sb alone
+            by_sb[:, :, col] = -slope
         if k == 0:
             A[:, :, 2] = x[None, :] * g
             by_s[:, :, 2] = -x[None, :] * slope
