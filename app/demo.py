@@ -111,16 +111,7 @@ def _seed_holes(ctx: Context, dispatch: Dispatch | None) -> list[int]:
         )
         for img in stored:
             record_image(s, img)
-        requests = [
-            _demo_job(
-                recipe.id,
-                rig.id,
-                cal.id,
-                (InputRef(img.sha256, "c1", img.filename),),
-                f"DEMO-{i + 1:03d}",
-            )
-            for i, img in enumerate(stored)
-        ]
+        requests = _one_camera_jobs(recipe.id, rig.id, cal.id, stored, "DEMO")
     job_ids = _submit(ctx, requests, dispatch)
     log.info("demo data created: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids
@@ -139,6 +130,22 @@ def _demo_job(
         part_serial=serial,
         lot="demo",
     )
+
+
+def _one_camera_jobs(
+    recipe: int, rig: int, calibration: int, images: list[StoredImage], serial: str
+) -> list[JobRequest]:
+    """A job per image of camera c1, the parts numbered <serial>-001, -002, ..."""
+    return [
+        _demo_job(
+            recipe,
+            rig,
+            calibration,
+            (InputRef(img.sha256, "c1", img.filename),),
+            f"{serial}-{k + 1:03d}",
+        )
+        for k, img in enumerate(images)
+    ]
 
 
 def _submit(
@@ -207,16 +214,7 @@ def _seed_gauge_cell(ctx: Context, dispatch: Dispatch | None) -> list[int]:
             features=[dict(f) for f in FEATURES],
             description="A 60 mm gauge block: length to +-0.01 mm, squareness, end flatness",
         )
-        requests = [
-            _demo_job(
-                recipe.id,
-                rig.id,
-                truth.id,
-                (InputRef(img.sha256, "c1", img.filename),),
-                f"GB-{k + 1:03d}",
-            )
-            for k, img in enumerate(images)
-        ]
+        requests = _one_camera_jobs(recipe.id, rig.id, truth.id, images, "GB")
     job_ids = [submit_calibration_run(ctx.db, session.id, dispatch)]
     job_ids += _submit(ctx, requests, dispatch, history_step=timedelta(minutes=90))
     log.info("demo gauge cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
