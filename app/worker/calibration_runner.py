@@ -127,6 +127,7 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
             "rejected": [
                 {"view": v.name, "reason": v.reason, "detail": v.detail} for v in s.rejected
             ],
+            "reordered": list(s.reordered),
         }
         for (a, b), s in r.stereo.items()
     }

@@ -196,7 +196,10 @@ def run_session(
             pairs = [common_points(used_a[k], used_b[k]) for k in keys]
             pairs = [p for p in pairs if len(p[0].image_points) >= 6]
             stereo[(a, b)] = calibrate_stereo(
-                pairs, result_cams[a].calibration, result_cams[b].calibration
+                pairs,
+                result_cams[a].calibration,
+                result_cams[b].calibration,
+                target.centrosymmetric,
             )
     loop = None
     if len(roles) >= 3 and mode == "multi":

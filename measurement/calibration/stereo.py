@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from measurement.calibration.board_order import order_pairs
 from measurement.calibration.covariance import stereo_pose_covariance
 from measurement.calibration.mono import CRITERIA, MonoCalibration, RejectedView, View
 from measurement.camera import CameraIntrinsics, rectify_points, undistort_points
@@ -22,7 +23,9 @@ class StereoCalibration:
     R_c2_c1, t_c2_c1. Rectification R1, R2, P1, P2, Q as OpenCV's stereoRectify gives them.
     row_error_rms: RMS of y_left - y_right of the calibration points after rectification.
     pose_covariance: the joint covariance of (R, t) and both cameras' estimated parameters
-    (measurement.calibration.covariance.stereo_pose_covariance); None for fisheye lenses."""
+    (measurement.calibration.covariance.stereo_pose_covariance); None for fisheye lenses.
+    reordered: the pairs of a centrosymmetric board whose second view's points were counted
+    from the other end (measurement.calibration.board_order)."""
 
     R: np.ndarray
     t: np.ndarray
@@ -37,6 +40,7 @@ class StereoCalibration:
     pair_rms: dict[str, float]
     rejected: tuple[RejectedView, ...]
     pose_covariance: np.ndarray | None = None
+    reordered: tuple[str, ...] = ()  # pairs whose second view was counted from the other end
 
     @property
     def baseline_std_mm(self) -> float | None:
@@ -146,16 +150,21 @@ def _rectify(
 
 
 def calibrate_stereo(
-    pairs: Sequence[tuple[View, View]], cal1: MonoCalibration, cal2: MonoCalibration
+    pairs: Sequence[tuple[View, View]],
+    cal1: MonoCalibration,
+    cal2: MonoCalibration,
+    centrosymmetric: bool = False,
 ) -> StereoCalibration:
     """Extrinsics between two calibrated cameras from views of the target seen by both.
 
-    Intrinsics stay fixed (each camera's own calibration is better conditioned). Pairs whose
-    epipolar error is far above the others' (a mixed-up image order, a moved target) are
-    rejected with the reason and the pair solved again.
+    Intrinsics stay fixed (each camera's own calibration is better conditioned). A
+    centrosymmetric board's pairs are first counted alike (board_order.order_pairs). Pairs
+    whose epipolar error is far above the others' (a mixed-up image order, a moved target)
+    are rejected with the reason and the pair solved again.
     """
-    kept = list(pairs)
-    rejected: list[RejectedView] = []
+    ordered = order_pairs(pairs, cal1, cal2) if centrosymmetric else None
+    kept = list(ordered.pairs if ordered is not None else pairs)
+    rejected: list[RejectedView] = list(ordered.rejected if ordered is not None else ())
     i1, i2 = cal1.intrinsics, cal2.intrinsics
     while True:
         if len(kept) < 3:
@@ -205,6 +214,7 @@ def calibrate_stereo(
             R,
             t,
         ),
+        ordered.reordered if ordered is not None else (),
     )
 
 

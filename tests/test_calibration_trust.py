@@ -1,0 +1,61 @@
+"""Calibration must not fail silently (issue 15): a centrosymmetric board counted from
+opposite ends in a pair, a false detection in a larger board, a wrong pattern size."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from measurement.calibration import session
+from measurement.calibration.session import run_session
+from measurement.calibration.target import TargetSpec
+from measurement.synthetic.catalog import calibration_rig
+from measurement.synthetic.sensor import SensorModel
+from measurement.synthetic.targets import calibration_views
+from tests.test_calibration import no_progress, shots_by_role
+
+NOISE = SensorModel(noise_sigma_dn=2.0)
+ODD = TargetSpec(cols=7, rows=5, pitch_mm=30.0)  # odd x odd corners: the same turned 180 deg
+
+
+@pytest.fixture(scope="module")
+def odd_pair() -> tuple[list, list]:
+    cams = calibration_rig(2, scale=0.5)
+    return cams, calibration_views(ODD, cams, 8, NOISE, np.random.default_rng(5), fill=(0.4, 0.6))
+
+
+def test_a_pair_counted_from_opposite_ends_is_recounted(
+    odd_pair: tuple[list, list], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cams, views = odd_pair
+    shots = shots_by_role(cams, views)
+    flipped = shots["right"][3].pixels
+    detect = session.detect_target
+
+    def counted_from_the_other_end(pixels: np.ndarray, target: TargetSpec):  # type: ignore[no-untyped-def]
+        found = detect(pixels, target)
+        return replace(found, points=found.points[::-1].copy()) if pixels is flipped else found
+
+    monkeypatch.setattr(session, "detect_target", counted_from_the_other_end)
+    size = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
+    res = run_session(shots, ODD, "pinhole", "stereo", size, no_progress)
+    pair = res.stereo[("left", "right")]
+    assert pair.reordered == ("left03.png+right03.png",)
+    assert abs(pair.baseline_mm / 120.0 - 1) < 2e-3, pair.baseline_mm
+    assert pair.row_error_rms < 0.2 and pair.rejected == ()
+
+
+def test_pairs_of_different_board_poses_are_left_out(odd_pair: tuple[list, list]) -> None:
+    cams, views = odd_pair
+    shots = shots_by_role(cams, views)
+    right = shots["right"]
+    right[5], right[6] = replace(right[5], pixels=right[6].pixels), replace(
+        right[6], pixels=right[5].pixels
+    )
+    size = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
+    pair = run_session(shots, ODD, "pinhole", "stereo", size, no_progress).stereo[
+        ("left", "right")
+    ]
+    assert {r.name for r in pair.rejected} == {"left05.png+right05.png", "left06.png+right06.png"}
+    assert all(r.reason == "pair_mismatch" for r in pair.rejected)
+    assert abs(pair.baseline_mm / 120.0 - 1) < 2e-3
