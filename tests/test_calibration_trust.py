@@ -3,10 +3,12 @@ opposite ends in a pair, a false detection in a larger board, a wrong pattern si
 
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 
 from measurement.calibration import session
+from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.session import run_session
 from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
@@ -49,13 +51,47 @@ def test_pairs_of_different_board_poses_are_left_out(odd_pair: tuple[list, list]
     cams, views = odd_pair
     shots = shots_by_role(cams, views)
     right = shots["right"]
-    right[5], right[6] = replace(right[5], pixels=right[6].pixels), replace(
-        right[6], pixels=right[5].pixels
+    right[5], right[6] = (
+        replace(right[5], pixels=right[6].pixels),
+        replace(right[6], pixels=right[5].pixels),
     )
     size = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
-    pair = run_session(shots, ODD, "pinhole", "stereo", size, no_progress).stereo[
-        ("left", "right")
-    ]
+    pair = run_session(shots, ODD, "pinhole", "stereo", size, no_progress).stereo[("left", "right")]
     assert {r.name for r in pair.rejected} == {"left05.png+right05.png", "left06.png+right06.png"}
     assert all(r.reason == "pair_mismatch" for r in pair.rejected)
     assert abs(pair.baseline_mm / 120.0 - 1) < 2e-3
+
+
+@pytest.fixture(scope="module")
+def board_views() -> list:
+    """Four rendered views of the 9 x 6 board, half scale."""
+    cams = calibration_rig(1, scale=0.5)
+    return calibration_views(
+        TargetSpec(), cams, 4, NOISE, np.random.default_rng(3), fill=(0.5, 0.8)
+    )
+
+
+def test_a_grid_of_every_other_corner_is_not_taken_for_the_board(board_views: list) -> None:
+    frame = board_views[1].frames["c1"]
+    assert detect_target(frame, TargetSpec()).points.shape == (54, 2)
+    # declared 5 x 4, OpenCV's sector detector finds a grid there: every other corner
+    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    ok, corners = cv2.findChessboardCornersSB(frame, (5, 4), flags=flags)
+    spacing = np.median(np.linalg.norm(np.diff(corners.reshape(4, 5, 2), axis=1), axis=2))
+    true = np.asarray(board_views[1].truth["image_points"]["c1"]).reshape(6, 9, 2)
+    assert ok and spacing > 1.8 * np.median(np.linalg.norm(np.diff(true, axis=1), axis=2))
+    with pytest.raises(TargetRejected, match="alternating colour") as err:
+        detect_target(frame, TargetSpec(cols=5, rows=4))
+    assert err.value.reason == "not_found"
+
+
+def test_a_block_of_a_larger_board_is_refused(board_views: list) -> None:
+    """Only 7 x 5 of the board's 9 x 6 corners in view; 6 x 4 declared."""
+    frame = board_views[0].frames["c1"]
+    corners = np.asarray(board_views[0].truth["image_points"]["c1"]).reshape(6, 9, 2)
+    x0, y0 = np.maximum(corners[:, 0, 0].min() - 40, 0), np.maximum(corners[0, :, 1].min() - 40, 0)
+    x1, y1 = corners[:, 6, 0].max() + 5, corners[4, :, 1].max() + 5
+    part = np.ascontiguousarray(frame[int(y0) : int(y1), int(x0) : int(x1)])
+    with pytest.raises(TargetRejected, match="more corners than declared") as err:
+        detect_target(part, TargetSpec(cols=6, rows=4))
+    assert err.value.reason == "larger_pattern"

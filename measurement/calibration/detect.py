@@ -14,6 +14,13 @@ from measurement.images import to_grey
 
 BORDER_PX = 4.0
 MIN_CHARUCO_CORNERS = 6
+# squares beyond the corners found alternate by at least this fraction of the board's own
+# contrast where the pattern goes on (a plain margin: near 0)
+CONTINUES_FRACTION = 0.6
+# a chessboard's dark and light cells differ by at least this many grey levels, and by this
+# many times their spread within each colour (uneven light, noise)
+MIN_SQUARE_CONTRAST = 20.0
+SQUARES_APART = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,7 +34,8 @@ class Detection:
 
 
 class TargetRejected(PatternNotFound):
-    """The target was not usable in this image; reason is one of not_found, partial."""
+    """The target was not usable in this image; reason is one of not_found, partial,
+    larger_pattern."""
 
     code = "target_rejected"
 
@@ -61,6 +69,67 @@ def _orient_chessboard(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) ->
     if _square_level(grey, pts, cols, 0) > _square_level(grey, pts, cols, 1):
         return pts[::-1].copy()
     return pts
+
+
+def _check_squares(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) -> None:
+    """TargetRejected unless the chessboard corners found enclose squares of alternating
+    colour and the squares end beyond them as a board's do.
+
+    A detector can report a grid that is not the board: corners two squares apart (then the
+    cells between them are not alternately dark and light), or a block of a larger board, or
+    of a board with more corners than declared (then one square past the outermost squares,
+    where a board has its plain margin, more squares alternate). Cells are placed from the
+    corners next to them (their mean inside; extrapolated along the grid outside), which
+    holds under lens distortion where one homography would not; a side whose cells leave the
+    image is not judged, so a larger board cut off by the image's edge goes unnoticed."""
+    cols, rows = target.cols, target.rows
+    g = pts.reshape(rows, cols, 2)
+    h, w = grey.shape
+
+    def levels(px: np.ndarray) -> np.ndarray | None:
+        px = px.reshape(-1, 2)
+        if (px < 2).any() or (px[:, 0] > w - 3).any() or (px[:, 1] > h - 3).any():
+            return None
+        return np.array(
+            [cv2.getRectSubPix(grey, (3, 3), (float(x), float(y))).mean() for x, y in px]
+        )
+
+    cells = levels((g[:-1, :-1] + g[1:, :-1] + g[:-1, 1:] + g[1:, 1:]) / 4)
+    assert cells is not None  # inside the corners found, which are inside the image
+    dark = (np.add.outer(np.arange(rows - 1), np.arange(cols - 1)) % 2 == 0).ravel()
+    contrast = abs(float(cells[dark].mean() - cells[~dark].mean()))
+    spread = float(np.sqrt(0.5 * (cells[dark].var() + cells[~dark].var())))
+    if contrast < MIN_SQUARE_CONTRAST or contrast < SQUARES_APART * spread:
+        raise TargetRejected(
+            "not_found",
+            f"the {cols} x {rows} corners found do not enclose squares of alternating colour "
+            "(a grid of every other corner, or not a chessboard): check the pattern size",
+        )
+    sides = {
+        "top": g,
+        "bottom": g[::-1],
+        "left": g.transpose(1, 0, 2),
+        "right": g[:, ::-1].transpose(1, 0, 2),
+    }
+    for side, grid in sides.items():
+        outer, inner = grid[0], grid[1]
+        # one square past the outermost squares, or a quarter nearer (still past a board's
+        # edge) where the image ends before that
+        for d in (1.5, 1.25):
+            line = outer + d * (outer - inner)  # the grid's line d squares out, at each corner
+            ends = [line[0] + 0.5 * (line[0] - line[1]), line[-1] + 0.5 * (line[-1] - line[-2])]
+            values = levels(np.vstack([ends[0], (line[:-1] + line[1:]) / 2, ends[1]]))
+            if values is not None:
+                break
+        if values is None:
+            continue
+        if abs(float(values[0::2].mean() - values[1::2].mean())) > CONTINUES_FRACTION * contrast:
+            raise TargetRejected(
+                "larger_pattern",
+                f"the squares go on beyond the {cols} x {rows} corners found (at the "
+                f"pattern's {side}): the board has more corners than declared (check cols "
+                "and rows: inner corners, not squares), or a larger board is partly in view",
+            )
 
 
 def _refine_corners(grey: np.ndarray, pts: np.ndarray, target: TargetSpec) -> np.ndarray:
@@ -200,6 +269,7 @@ def detect_target(pixels: np.ndarray, target: TargetSpec) -> Detection:
     ):
         raise TargetRejected("partial", "the target touches the image border")
     if target.kind == "chessboard":
+        _check_squares(grey, pts, target)
         pts = _orient_chessboard(grey, _refine_corners(grey, pts, target), target)
         grid = refine_chessboard_corners(grey, pts.reshape(target.rows, target.cols, 2))
         pts = grid.reshape(-1, 2)
