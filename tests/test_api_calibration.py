@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from app.db.models import CalibrationSession
 from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
-from tests.conftest import png, sqlite_only, wait_for
+from tests.conftest import calibration_body, create_rig, png, sqlite_only, wait_for
 
 # calibration sessions over HTTP: what is checked here does not depend on the database (SQLite only)
 client = pytest.fixture(scope="module", name="client")(sqlite_only)
@@ -225,8 +226,18 @@ def test_targets_and_views_are_checked(client: TestClient, stereo_rig: int) -> N
         "/api/v1/calibrations", json={"rig_id": stereo_rig, "name": "dups"}
     ).json()["id"]
     image = png(np.zeros((480, 640), np.uint8))
-    r = upload(client, cal_id, [("left_01.png", image), ("left-01.png", image)])
+    other = png(np.full((480, 640), 9, np.uint8))
+    r = upload(client, cal_id, [("left_01.png", image), ("left-01.png", other)])
     assert r.status_code == 422 and r.json()["code"] == "duplicate_view"
+    # the same content twice counts once: refused, in one upload or across two
+    r = upload(client, cal_id, [("left_01.png", image), ("left_02.png", image)])
+    assert r.status_code == 422 and r.json()["code"] == "duplicate_image"
+    assert "'left_02.png' is the same image as 'left_01.png'" in r.json()["detail"]
+    assert upload(client, cal_id, [("left_01.png", image)]).status_code == 201
+    r = upload(client, cal_id, [("left_07.png", other), ("left_08.png", image)])
+    assert r.status_code == 422 and r.json()["code"] == "duplicate_image"
+    views = client.get(f"/api/v1/calibrations/{cal_id}").json()["views"]
+    assert [v["filename"] for v in views] == ["left_01.png"]  # nothing of a refused upload
     r = client.post(
         "/api/v1/calibrations/import-yaml",
         data={"rig_id": stereo_rig, "name": "y"},
@@ -243,3 +254,31 @@ def test_targets_and_views_are_checked(client: TestClient, stereo_rig: int) -> N
         },
     )
     assert r.status_code == 422 and "left_t_cam_plane" in r.json()["detail"]
+
+
+def test_a_poor_calibration_is_activated_only_with_a_recorded_reason(client: TestClient) -> None:
+    rig = create_rig(client, "verdicts", calibrated=False)
+    ids = []
+    for verdict in ("poor", "usable"):
+        r = client.post("/api/v1/calibrations/import", json=calibration_body(rig, False))
+        assert r.status_code == 201, r.text
+        ids.append(r.json()["id"])
+        with client.app.state.ctx.db.transaction() as s:  # as a computed session rates it
+            cal = s.get(CalibrationSession, ids[-1])
+            cal.verdict, cal.quality = verdict, {"rule": f"c1: {verdict} (coverage 31 %)"}
+    poor, usable = ids
+    r = client.post(f"/api/v1/calibrations/{poor}/activate")
+    assert r.status_code == 409 and r.json()["code"] == "calibration_poor"
+    assert "coverage 31 %" in r.json()["detail"] and "accept_poor" in r.json()["detail"]
+    assert not client.get(f"/api/v1/calibrations/{poor}").json()["is_active"]
+    r = client.post(f"/api/v1/calibrations/{poor}/activate", json={"accept_poor": "  "})
+    assert r.status_code == 409
+    r = client.post(
+        f"/api/v1/calibrations/{poor}/activate", json={"accept_poor": "line stop until Monday"}
+    )
+    assert r.status_code == 200, r.text
+    got = client.get(f"/api/v1/calibrations/{poor}").json()
+    assert got["is_active"] and got["activated_at"]
+    assert got["activation_note"] == "rated poor, activated because: line stop until Monday"
+    got = client.post(f"/api/v1/calibrations/{usable}/activate").json()
+    assert got["is_active"] and got["activation_note"] == "rated usable: c1: usable (coverage 31 %)"

@@ -35,10 +35,14 @@ def test_migrations_match_the_models(database_url: str) -> None:
     engine.dispose()
 
 
-def test_upgrade_keeps_existing_rows(database_url: str) -> None:
-    """Rows written at the previous revision survive the upgrade to head (and a re-run)."""
-    revisions = list(ScriptDirectory.from_config(alembic_config(database_url)).walk_revisions())
-    previous = revisions[1].revision if len(revisions) > 1 else revisions[0].revision
+@pytest.mark.parametrize("previous", ["0003", "0004"])
+def test_upgrade_keeps_existing_rows(database_url: str, previous: str) -> None:
+    """Rows written at an earlier revision survive the upgrade to head (and a re-run)."""
+    revisions = [
+        r.revision
+        for r in ScriptDirectory.from_config(alembic_config(database_url)).walk_revisions()
+    ]
+    assert previous in revisions[1:]
     upgrade(database_url, previous)
     engine = create_engine(database_url)
     with engine.begin() as c:

@@ -113,10 +113,26 @@ class CalibrationOut(BaseModel):
     verdict: CalibrationVerdict | None
     is_active: bool
     created_at: datetime
+    activated_at: datetime | None = None
+    activation_note: str | None = Field(
+        None,
+        description="Recorded when it was made active: the reason given for one rated poor, "
+        "or the rule of one rated usable",
+    )
     result: dict[str, Any] | None
     quality: dict[str, Any] | None
     views: list[CalibrationViewOut] = []
     last_job: dict[str, Any] | None = None
+
+
+class ActivateIn(BaseModel):
+    accept_poor: str | None = Field(
+        None,
+        min_length=1,
+        max_length=500,
+        description="Needed to activate a calibration rated poor: why it is used all the same "
+        "(recorded as the activation note)",
+    )
 
 
 class FeatureIn(BaseModel):

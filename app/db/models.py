@@ -144,6 +144,10 @@ class CalibrationSession(Base):
     verdict: Mapped[CalibrationVerdict | None] = mapped_column(String(16))
     is_active: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # when it was last made active, with the reason given for a poor one (or the warning a
+    # usable one was activated with)
+    activated_at: Mapped[datetime | None]
+    activation_note: Mapped[str | None] = mapped_column(Text)
     views: Mapped[list["CalibrationView"]] = relationship(
         order_by="CalibrationView.index", cascade="all, delete-orphan"
     )

@@ -7,7 +7,7 @@ from typing import Any
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from app.db.models import CalibrationSession, CalibrationView, Job, Rig
+from app.db.models import CalibrationSession, CalibrationView, Job, Rig, utcnow
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibration_codec import from_measurement, to_measurement
 from app.services.rigs import get_rig
@@ -107,7 +107,12 @@ def list_calibrations(session: Session, rig_id: int | None = None) -> list[Calib
     return list(session.scalars(q))
 
 
-def activate_calibration(session: Session, calibration_id: int) -> CalibrationSession:
+def activate_calibration(
+    session: Session, calibration_id: int, *, accept_poor: str | None = None
+) -> CalibrationSession:
+    """Make the calibration its rig's active one. One rated poor needs ``accept_poor``, the
+    reason to use it all the same, which is recorded; one rated usable is activated with its
+    rule recorded as the warning."""
     cal = get_calibration(session, calibration_id)
     # Serialise activations per rig (SQLite: the transaction already holds the write lock).
     session.execute(select(Rig.id).where(Rig.id == cal.rig_id).with_for_update())
@@ -116,6 +121,19 @@ def activate_calibration(session: Session, calibration_id: int) -> CalibrationSe
             f"calibration {cal.id} is {cal.status}; only a finished calibration can be active",
             "calibration_not_ready",
         )
+    rule = (cal.quality or {}).get("rule", "")
+    note = None
+    reason = (accept_poor or "").strip()
+    if cal.verdict == "poor":
+        if not reason:
+            raise Conflict(
+                f"calibration {cal.id} is rated poor ({rule}): measurements would rest on it; "
+                "recalibrate, or activate it with accept_poor giving the reason (recorded)",
+                "calibration_poor",
+            )
+        note = f"rated poor, activated because: {reason}"
+    elif cal.verdict == "usable":
+        note = f"rated usable: {rule}"
     session.execute(
         update(CalibrationSession)
         .where(CalibrationSession.rig_id == cal.rig_id, CalibrationSession.id != cal.id)
@@ -123,6 +141,8 @@ def activate_calibration(session: Session, calibration_id: int) -> CalibrationSe
     )
     session.flush()
     cal.is_active = True
+    cal.activated_at = utcnow()
+    cal.activation_note = note
     session.flush()
     return cal
 
@@ -244,7 +264,16 @@ def add_views(
         raise Unprocessable(f"got {len(roles)} roles for {len(images)} images", "roles_mismatch")
     start = len(cal.views)
     added = []
+    seen = {v.blob_sha256: v.filename for v in cal.views}
     for k, (filename, sha) in enumerate(images):
+        if sha in seen:
+            raise Unprocessable(
+                f"'{filename}' is the same image as '{seen[sha]}' (identical content): a view "
+                "counted twice makes the calibration look surer than it is; upload each view "
+                "once (nothing of this upload was stored)",
+                "duplicate_image",
+            )
+        seen[sha] = filename
         role = (
             roles[k]
             if roles is not None

@@ -6,7 +6,7 @@ from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep, SupervisorDep
-from app.api.schemas import CalibrationImport, CalibrationIn, CalibrationOut
+from app.api.schemas import ActivateIn, CalibrationImport, CalibrationIn, CalibrationOut
 from app.calibration_files import from_yaml, to_yaml
 from app.db.models import CalibrationSession
 from app.errors import Conflict, Unprocessable
@@ -168,8 +168,16 @@ def export_calibration(
     )
 
 
-@router.post("/{calibration_id}/activate")
-def activate_calibration(calibration_id: int, ctx: CtxDep) -> CalibrationOut:
-    """Make this the rig's active calibration: jobs use it unless they name another."""
+@router.post("/{calibration_id}/activate", responses={409: {"description": "Rated poor"}})
+def activate_calibration(
+    calibration_id: int, ctx: CtxDep, body: ActivateIn | None = None
+) -> CalibrationOut:
+    """Make this the rig's active calibration: jobs use it unless they name another.
+
+    One rated poor is refused (409, code ``calibration_poor``) unless ``accept_poor`` gives
+    the reason to use it all the same; the reason, or for one rated usable its rule, is
+    recorded as ``activation_note``."""
+    accept = body.accept_poor if body is not None else None
     with ctx.db.transaction() as s:
-        return calibration_out(s, calibrations.activate_calibration(s, calibration_id))
+        cal = calibrations.activate_calibration(s, calibration_id, accept_poor=accept)
+        return calibration_out(s, cal)

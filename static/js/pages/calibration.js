@@ -36,7 +36,9 @@ function draw(main, cal, rig, refresh) {
       cal.result ? h("a", { class: "button secondary", href: `/api/v1/calibrations/${cal.id}/export?format=yaml` }, "Export YAML") : null),
     h("dl", { class: "kv card" },
       [["Rig", rig.name], ["Mode", cal.mode], ["Camera model", cal.camera_model], ["Source", cal.source],
-        ["Target", targetText(cal.target)], ["Created", when(cal.created_at)], ["Views", cal.views.length]]
+        ["Target", targetText(cal.target)], ["Created", when(cal.created_at)], ["Views", cal.views.length],
+        ...(cal.activated_at ? [["Activated", when(cal.activated_at)]] : []),
+        ...(cal.activation_note ? [["Activation note", cal.activation_note]] : [])]
         .map(([k, v]) => [h("dt", {}, k), h("dd", {}, v)])),
     job && !FINAL.has(job.status) ? h("p", { id: "run-status" }, "Calibrating: ", badge(job.status), " ", progressBar(job)) : null,
     job?.status === "failed" ? h("div", { class: "banner fail", role: "alert" }, "The calibration failed",
@@ -116,9 +118,17 @@ function report(cal, rig) {
 const stat = (label, value) => h("div", {}, h("span", { class: "muted" }, label), h("b", {}, value));
 const figure = (caption, chart) => h("figure", {}, chart, h("figcaption", {}, caption));
 
+// A calibration rated poor is activated only with a reason, which the server records.
 async function activate(cal, refresh) {
+  let json;
+  if (cal.verdict === "poor") {
+    const reason = window.prompt(`Calibration #${cal.id} is rated poor (${cal.quality?.rule ?? ""}). `
+      + "Measurements would rest on it. Why activate it all the same? (recorded)");
+    if (!reason?.trim()) return;
+    json = { accept_poor: reason.trim() };
+  }
   try {
-    await api(`/calibrations/${cal.id}/activate`, { method: "POST" });
+    await api(`/calibrations/${cal.id}/activate`, { method: "POST", json });
     showInfo(`Calibration #${cal.id} is now the rig's active calibration.`);
     await refresh();
   } catch (err) {
