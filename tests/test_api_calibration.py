@@ -75,8 +75,8 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     files = [
         (f"{c.role}{k:02d}.png", png(v.frames[c.role])) for k, v in enumerate(views) for c in cams
     ]
-    blank = png(np.full((480, 640), 140, np.uint8))
-    files += [("left99.png", blank), ("right99.png", blank)]
+    blank = [png(np.full((480, 640), grey, np.uint8)) for grey in (140, 141)]  # not one file
+    files += [("left99.png", blank[0]), ("right99.png", blank[1])]
     r = upload(client, cal_id, files)
     assert r.status_code == 201, r.text
     assert {v["camera_role"] for v in r.json()["views"]} == {"left", "right"}

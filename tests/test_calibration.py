@@ -79,6 +79,9 @@ def test_mono_intrinsics_match_the_truth_within_their_stated_uncertainty(
             err = K[i, j] - K0[i, j]
             assert abs(err) < 3.5 * cal.std[name], (name, err, cal.std[name])
         assert cal.std["cx"] < 1.0 and cal.rms < 0.08 and cal.rejected == ()
+        # rendered corners err independently: leaving one view out moves the result about
+        # as far as the formal sigma says (the real views in test_calibration_trust do not)
+        assert cal.jackknife is not None and 0.6 < cal.jackknife.ratio < 1.6
         assert stereo_result.cameras[cam.role].quality.verdict != "poor"
 
 

@@ -36,7 +36,8 @@ def _repeated_calibrations(trials: int) -> tuple[np.ndarray, np.ndarray, dict, t
         views = [
             View(f"v{k}", c + rng.normal(0, SIGMA_PX, c.shape), obj) for k, c in enumerate(clean)
         ]
-        cal = calibrate_mono(views, size, "pinhole", reject_outliers=False)
+        # the formal covariance itself (the cross-check may raise it by chance)
+        cal = calibrate_mono(views, size, "pinhole", reject_outliers=False, cross_check=False)
         ref = View("ref", ref_clean + rng.normal(0, SIGMA_PX, ref_clean.shape), ref_obj)
         plane, _ = reference_plane(ref, cal.intrinsics, 2.0)
         intr = cal.intrinsics
@@ -103,7 +104,7 @@ def test_stereo_pose_covariance_matches_the_scatter_of_repeated_stereo_calibrati
                 px = _project(c, R, t, obj)[0]
                 views[c.role].append(View(f"v{k}", px + rng.normal(0, 0.1, px.shape), obj))
         mono = {
-            r: calibrate_mono(v, size, "pinhole_k3", reject_outliers=False)
+            r: calibrate_mono(v, size, "pinhole_k3", reject_outliers=False, cross_check=False)
             for r, v in views.items()
         }
         pair = calibrate_stereo(

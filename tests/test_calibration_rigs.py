@@ -4,6 +4,7 @@ test_calibration.py so that the two files run on two cores side by side.)"""
 
 import numpy as np
 
+from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import detect_target
 from measurement.calibration.mono import View
 from measurement.calibration.session import Shot, run_session
@@ -38,9 +39,17 @@ def test_fisheye_pair() -> None:
     shots = shots_by_role(cams, views)
     res = run_session(shots, TARGET, "fisheye", "stereo", {c.role: SIZE for c in cams}, no_progress)
     for cam in cams:
-        intr = res.cameras[cam.role].calibration.intrinsics
+        cal = res.cameras[cam.role].calibration
+        intr = cal.intrinsics
         assert intr.model == "fisheye"
         assert abs(intr.camera_matrix[0, 0] / cam.intrinsics.camera_matrix[0, 0] - 1) < 1e-3
+        # no formal covariance for this model: the leave-one-view-out one is stated (0.03 to
+        # 0.06 px here; the focal length's remaining 0.02 % error is a bias all the views
+        # share, which no spread over them shows: `python -m bench calibration` reports it)
+        assert intr.covariance is not None and intr.covariance_params[:4] == CORE
+        for name in CORE:
+            assert 0.005 < cal.std[name] < 0.5, (name, cal.std[name])
+        assert "0.000 %" not in res.cameras[cam.role].quality.rule
     s = res.stereo[("left", "right")]
     assert abs(s.baseline_mm / 120.0 - 1) < 1e-3 and s.row_error_rms < 0.2
 

@@ -8,13 +8,17 @@ import numpy as np
 import pytest
 
 from measurement.calibration import session
+from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import TargetRejected, detect_target
+from measurement.calibration.mono import View, calibrate_mono
+from measurement.calibration.quality import assess
 from measurement.calibration.session import run_session
 from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
+from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
-from measurement.synthetic.targets import calibration_views
-from tests.test_calibration import no_progress, shots_by_role
+from measurement.synthetic.targets import _project, calibration_views, random_board_pose
+from tests.test_calibration import REAL, no_progress, shots_by_role
 
 NOISE = SensorModel(noise_sigma_dn=2.0)
 ODD = TargetSpec(cols=7, rows=5, pitch_mm=30.0)  # odd x odd corners: the same turned 180 deg
@@ -95,3 +99,43 @@ def test_a_block_of_a_larger_board_is_refused(board_views: list) -> None:
     with pytest.raises(TargetRejected, match="more corners than declared") as err:
         detect_target(part, TargetSpec(cols=6, rows=4))
     assert err.value.reason == "larger_pattern"
+
+
+def test_stated_sigmas_are_those_leaving_one_view_out_supports() -> None:
+    """OpenCV's left views: their corners err together along each view's edges, so the
+    formal sigmas understate how far the result moves when one view is left out (about
+    2.7 times here); the sigmas stated are the larger, and the verdict says why."""
+    target = TargetSpec()
+    views = [
+        View(f.name, detect_target(cv2.imread(str(f), cv2.IMREAD_UNCHANGED), target).points,
+             target.object_points())
+        for f in sorted(REAL.glob("left*.jpg"))
+    ]  # fmt: skip
+    cal = calibrate_mono(views, (640, 480), "pinhole")
+    check = cal.jackknife
+    assert check is not None and check.views == len(cal.views) and check.ratio > 1.5
+    for name in CORE:  # stated: the larger of the formal sigma and the scatter
+        assert cal.std[name] >= check.formal_std[name]
+        assert 0.67 < cal.std[name] / check.std[name] < 1.5, name
+    quality = assess(cal, (640, 480), list(cal.points))
+    assert quality.verdict != "good" and "leaving one view out" in quality.rule
+    assert any("disagree" in a for a in quality.advice)
+
+
+def test_the_check_leaves_a_right_formal_sigma_alone() -> None:
+    """Exact corners with independent noise: the formal sigma is right, and leaving one view
+    out agrees with it, within chance, in all but a few of 20 calibrations of 12 views."""
+    cams = hole_plate.rig(0.25)
+    target = hole_plate.CALIBRATION_BOARD
+    obj = target.object_points()
+    rng = np.random.default_rng(4)
+    poses = [random_board_pose(target, list(cams), rng) for _ in range(12)]
+    clean = [_project(cams[0], R, t, obj)[0] for R, t in poses]
+    size = (cams[0].intrinsics.width, cams[0].intrinsics.height)
+    checks = []
+    for _ in range(20):
+        views = [View(f"v{k}", c + rng.normal(0, 0.1, c.shape), obj) for k, c in enumerate(clean)]
+        checks.append(calibrate_mono(views, size, "pinhole_k3", reject_outliers=False).jackknife)
+    ratios = [c.ratio for c in checks if c is not None and c.ratio is not None]
+    assert len(ratios) == 20 and 0.8 < np.median(ratios) < 1.3
+    assert sum(c.disagrees for c in checks if c is not None) <= 2

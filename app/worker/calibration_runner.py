@@ -15,7 +15,7 @@ from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig
 from app.worker.outcome import Outcome
-from measurement.calibration.mono import DistortionModel
+from measurement.calibration.mono import DistortionModel, MonoCalibration
 from measurement.calibration.session import Mode, SessionResult, Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration, CameraPose
@@ -96,6 +96,19 @@ def result_json(r: SessionResult) -> dict[str, Any]:
     return out
 
 
+def _sigma_check(cal: MonoCalibration) -> dict[str, Any] | None:
+    """The leave-one-view-out check of the stated sigmas (the std above are the larger)."""
+    j = cal.jackknife
+    if j is None:
+        return None
+    return {
+        "views": j.views,
+        "ratio": j.ratio,
+        "formal_std": j.formal_std,
+        "jackknife_std": j.std,
+    }
+
+
 def quality_json(r: SessionResult) -> dict[str, Any]:
     cameras = {}
     for role, c in r.cameras.items():
@@ -110,6 +123,7 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
             "coverage": q.coverage,
             "coverage_grid": q.coverage_grid.tolist(),
             "std": q.std,
+            "sigma_check": _sigma_check(cal),
             "rejected": [{"view": v, "reason": why, "detail": d} for v, why, d in q.rejected],
             "residuals_px": {
                 v: res.tolist() for v, res in zip(cal.views, cal.residuals, strict=True)

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from measurement.calibration.covariance import free_parameters, intrinsics_covariance
+from measurement.calibration.cross_check import ViewJackknife, view_jackknife
 from measurement.camera import CameraIntrinsics, project_points
 from measurement.errors import DegenerateFit, InvalidInput
 
@@ -46,7 +47,9 @@ class RejectedView:
 class MonoCalibration:
     """intrinsics; per kept view: rms (px), residuals (N, 2) px (detected - reprojected),
     pose R_cam_board (3, 3) and t_cam_board (3,) mm; std: standard deviations of the
-    intrinsic parameters by name (absent for fisheye); rms over all kept points."""
+    intrinsic parameters by name; rms over all kept points. Where the leave-one-view-out
+    spread exceeds the formal uncertainty, std and the covariance are the larger (jackknife);
+    a fisheye calibration's are the jackknife's."""
 
     intrinsics: CameraIntrinsics
     rms: float
@@ -58,6 +61,7 @@ class MonoCalibration:
     points: tuple[np.ndarray, ...] = ()  # image points as solved (circle grids: corrected)
     std: dict[str, float] = field(default_factory=dict)
     rejected: tuple[RejectedView, ...] = ()
+    jackknife: ViewJackknife | None = None  # the leave-one-view-out check (cross_check)
 
 
 def _flags(model: DistortionModel) -> int:
@@ -140,6 +144,32 @@ def _ellipse_offsets(view: View, cal: MonoCalibration, k: int, radius_mm: float)
     return centres - px[len(pts) :]
 
 
+def _cross_checked(
+    cal: MonoCalibration, views: Sequence[View], model: DistortionModel
+) -> MonoCalibration:
+    """The calibration stating the larger of its formal and its leave-one-view-out
+    uncertainty where the two disagree (the formal covariance scaled, its correlations
+    kept), with the check."""
+    jack = view_jackknife(
+        [v.object_points for v in views], list(cal.points), cal.intrinsics, _flags(model), cal.std
+    )
+    if jack is None:
+        return cal
+    intr, std = cal.intrinsics, dict(cal.std)
+    if intr.covariance is None:  # fisheye: the jackknife is the only estimate
+        intr = replace(intr, covariance=jack.covariance, covariance_params=jack.names)
+        std = jack.std
+    elif jack.disagrees:
+        # each parameter's sigma the larger of the two, their correlations kept
+        formal = np.sqrt(np.diag(intr.covariance))
+        scatter = np.sqrt(np.diag(jack.covariance))
+        grow = np.where(formal > 0, np.maximum(scatter / np.where(formal > 0, formal, 1), 1), 1)
+        intr = replace(intr, covariance=intr.covariance * np.outer(grow, grow))
+        by_name = dict(zip(jack.names, grow, strict=True))
+        std = {name: s * float(by_name.get(name, 1.0)) for name, s in std.items()}
+    return replace(cal, intrinsics=intr, std=std, jackknife=jack)
+
+
 def calibrate_mono(
     views: Sequence[View],
     image_size: tuple[int, int],
@@ -147,6 +177,7 @@ def calibrate_mono(
     rejected: Sequence[RejectedView] = (),
     reject_outliers: bool = True,
     dot_radius_mm: float | None = None,
+    cross_check: bool = True,
 ) -> MonoCalibration:
     """Calibrate, then (with reject_outliers) drop the worst view while it is a residual
     outlier (RMS above OUTLIER_FACTOR x the median and above OUTLIER_FLOOR_PX) and re-solve.
@@ -155,6 +186,8 @@ def calibrate_mono(
     the result so the report lists every view. dot_radius_mm (circle grids): the observed
     ellipse centres are corrected to the images of the dot centres, with the calibration
     itself, in two rounds (the ellipse centre is not the image of the circle's centre).
+    cross_check: check the stated uncertainty by leaving out one view at a time
+    (measurement.calibration.cross_check) and state the larger.
     """
     if model not in ("pinhole", "pinhole_k3", "rational", "fisheye"):
         raise InvalidInput(f"unknown distortion model '{model}'")
@@ -185,7 +218,9 @@ def calibrate_mono(
                     for k, v in enumerate(observed)
                 ]
                 cal = _solve(kept, image_size, model)
-            return MonoCalibration(**{**cal.__dict__, "rejected": tuple(out)})
+            if cross_check:
+                cal = _cross_checked(cal, kept, model)
+            return replace(cal, rejected=tuple(out))
         out.append(
             RejectedView(
                 kept[worst].name,

@@ -11,6 +11,10 @@ from measurement.calibration.mono import MonoCalibration
 
 GRID = (8, 6)  # coverage cells across, down
 TILTED_DEG = 15.0
+# leave-one-view-out spread over the formal sigma: beyond chance (ViewJackknife.disagrees)
+# the views disagree more than their residuals say, and beyond this far (the stated sigmas
+# are the larger already; the verdict says so)
+SCATTER_POOR = 4.0
 REGIONS = (
     "upper-left",
     "top",
@@ -84,6 +88,15 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
     blurred = [r.name for r in cal.rejected if r.reason == "blurred"]
     if blurred:
         advice.append(f"retake the blurred views ({', '.join(blurred)})")
+    ratio = cal.jackknife.ratio if cal.jackknife is not None else None
+    disagree = cal.jackknife is not None and cal.jackknife.disagrees
+    if disagree:
+        advice.append(
+            f"the views disagree {ratio:.1f} times more than their residuals say (leaving one "
+            "out moves the result that much): the stated sigmas are raised to match; if the "
+            "residual vectors show a pattern, try a model with more terms; check that the "
+            "board is flat and held still, and add views to average it out"
+        )
     if cal.rms > 0.5:
         advice.append(
             f"check the target's print and flatness and the lens focus (RMS {cal.rms:.2f} px)"
@@ -93,12 +106,22 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         (cal.rms > 1.0, f"RMS {cal.rms:.2f} px exceeds 1 px"),
         (cover < 0.35, f"targets cover {cover:.0%} of the image (35 % or more needed)"),
         (rel_f > 0.01, f"focal length uncertain by {rel_f:.2%} (1 % at most)"),
+        (
+            ratio is not None and ratio > SCATTER_POOR,
+            f"leaving one view out moves the result {ratio or 0:.1f} times its formal sigma "
+            f"({SCATTER_POOR:.0f} at most)",
+        ),
     ]
     rules_usable = [
         (cover < 0.65, f"targets cover {cover:.0%} of the image (65 % for good)"),
         (tilted < 3, f"{tilted} tilted views (3 or more for good)"),
         (cal.rms > 0.5, f"RMS {cal.rms:.2f} px exceeds 0.5 px"),
         (rel_f > 0.002, f"focal length uncertain by {rel_f:.2%} (0.2 % for good)"),
+        (
+            disagree,
+            f"leaving one view out moves the result {ratio or 0:.1f} times its formal sigma "
+            "(more than chance explains)",
+        ),
         (
             n_rejected > 0.3 * (n_views + n_rejected),
             f"{n_rejected} of {n_views + n_rejected} views rejected",
