@@ -6,8 +6,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import detect_target
-from measurement.calibration.mono import View, calibrate_mono
+from measurement.calibration.mono import MonoCalibration, View, calibrate_mono
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import CameraIntrinsics, project_points, undistort_points
@@ -46,6 +47,7 @@ def synthetic(target: TargetSpec, seeds: int, n_views: int) -> None:
     print(
         f"{'seed':>4} {'cam':>5} {'f err %':>8} {'cx err':>7} {'cy err':>7} {'|err|/std':>14} "
         f"{'dist RMS':>8} {'worst':>6} {'RMS':>6} {'RMS/noise':>9}  baseline err %  row err"
+        "  jackknife/formal"
     )
     for seed in range(seeds):
         cams = calibration_rig(2)
@@ -98,7 +100,69 @@ def synthetic(target: TargetSpec, seeds: int, n_views: int) -> None:
                 f"{' '.join(f'{r:4.1f}' for r in ratios):>14} {np.sqrt(np.mean(dn**2)):8.4f} "
                 f"{dn.max():6.3f} {cal.rms:6.4f} {cal.rms / expected:9.2f}  "
                 f"{100 * (s.baseline_mm / 120 - 1):+12.4f} {s.row_error_rms:8.4f}"
+                f"  {_ratio(cal):>16}"
             )
+    print(
+        "  |err|/std: fx, cx, cy errors against the stated sigma; jackknife/formal: how far "
+        "leaving one view out moves fx, fy, cx, cy against the formal sigma (RMS; ~1: agree)"
+    )
+
+
+def _ratio(cal: MonoCalibration) -> str:
+    j = cal.jackknife
+    if j is None or j.ratio is None:
+        return "-"
+    return f"{j.ratio:.2f}" + (" raised" if j.disagrees else "")
+
+
+def sigma_table(title: str, cals: dict[str, MonoCalibration]) -> None:
+    """Per camera: formal, leave-one-view-out and stated sigma of fx, fy, cx, cy."""
+    print(f"\n{title}: stated sigma against the leave-one-view-out scatter (px)")
+    print(
+        f"{'camera':>8} {'param':>5} {'formal':>8} {'jackknife':>9} {'stated':>8} {'stated/jk':>9}"
+    )
+    for role, cal in cals.items():
+        j = cal.jackknife
+        if j is None:
+            continue
+        for name in CORE:
+            formal = j.formal_std.get(name)
+            print(
+                f"{role:>8} {name:>5} {formal if formal else float('nan'):8.4f} "
+                f"{j.std[name]:9.4f} {cal.std[name]:8.4f} {cal.std[name] / j.std[name]:9.2f}"
+            )
+        print(f"{role:>8} ratio {_ratio(cal)} over {j.views} views (goal: stated/jk 0.67-1.5)")
+
+
+def fisheye(seeds: int, n_views: int) -> None:
+    """Fisheye sigmas (the jackknife's: no formal covariance) against the scatter of the
+    same camera calibrated from fresh renders, and against the truth."""
+    print(
+        f"\nFisheye 1280x960 (Kannala-Brandt), {n_views} views per calibration, {seeds} "
+        "renders: stated sigma against the scatter over renders and the error"
+    )
+    cam = calibration_rig(1, fisheye=True)[0]
+    rows, stated = [], []
+    for seed in range(seeds):
+        views = calibration_views(
+            TARGET, [cam], n_views, SENSOR, np.random.default_rng(100 + seed), 45, (0.45, 0.7)
+        )
+        found = [
+            View(f"v{k}", detect_target(v.frames[cam.role], TARGET).points, TARGET.object_points())
+            for k, v in enumerate(views)
+        ]
+        cal = calibrate_mono(found, (1280, 960), "fisheye")
+        rows.append(cal.intrinsics.parameters(CORE))
+        stated.append([cal.std[n] for n in CORE])
+    truth = cam.intrinsics.parameters(CORE)
+    values, sigma = np.array(rows), np.array(stated)
+    print(f"{'param':>5} {'mean err':>9} {'scatter':>8} {'stated':>8} {'scatter/stated':>14}")
+    for k, name in enumerate(CORE):
+        scatter = values[:, k].std(ddof=1) if seeds > 1 else float("nan")
+        print(
+            f"{name:>5} {values[:, k].mean() - truth[k]:+9.4f} {scatter:8.4f} "
+            f"{sigma[:, k].mean():8.4f} {scatter / sigma[:, k].mean():14.2f}"
+        )
 
 
 def real() -> None:
@@ -112,6 +176,10 @@ def real() -> None:
     print(
         "\nOpenCV sample, left camera (reference: fx 535.916, cx 342.283, cy 235.571, RMS 0.3926)"
     )
+    right = [
+        View(Path(f).name, detect_target(cv2.imread(f, 0), TARGET).points, TARGET.object_points())
+        for f in sorted(glob.glob(str(REAL / "right*.jpg")))
+    ]
     for name, cal in (("all 13 views", all_views), ("outliers rejected", cleaned)):
         K = cal.intrinsics.camera_matrix
         rej = ", ".join(r.name for r in cal.rejected) or "none"
@@ -139,9 +207,14 @@ def real() -> None:
         f"  stereo: RMS {s.rms:.3f} px, baseline {s.baseline_mm:.2f} mm, rectified row "
         f"error {s.row_error_rms:.3f} px, verdict {res.verdict}"
     )
+    sigma_table(
+        "OpenCV sample (outliers rejected)",
+        {"left": cleaned, "right": calibrate_mono(right, (640, 480), "pinhole_k3")},
+    )
 
 
 def main(quick: bool) -> None:
     for target in (TARGET, TargetSpec("circles", 7, 6, 20.0, dot_radius_mm=6.0)):
         synthetic(target, 1 if quick else 4, 15 if quick else 20)
     real()
+    fisheye(3 if quick else 8, 12 if quick else 16)

@@ -162,6 +162,15 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     page.get_by_text("is now the rig's active calibration").wait_for()
     cal_id = int(page.url.rsplit("/", 1)[1])
     assert api.get(f"/api/v1/calibrations/{cal_id}").json()["is_active"] is True
+    # against the renderer's truth: what the computed calibration moves, pixel by pixel
+    page.locator("#activate").wait_for(state="detached")  # the page drawn again, as active
+    pick = page.locator("#compare-with")
+    pick.locator("option").nth(1).wait_for(state="attached")
+    pick.select_option(index=1)
+    page.locator("#difference svg.chart rect").first.wait_for()
+    assert "px" in page.locator("#difference .stats").first.inner_text()
+    page.locator("#compare").scroll_into_view_if_needed()
+    shot(page, "calibration-compare")
 
 
 def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None:  # type: ignore[no-untyped-def]

@@ -125,6 +125,25 @@ class CalibrationOut(BaseModel):
     last_job: dict[str, Any] | None = None
 
 
+class CameraDifferenceOut(BaseModel):
+    role: str
+    rotation_deg: float = Field(description="The fitted rotation taken out first")
+    rms_px: float
+    max_px: float
+    x: list[float] = Field(description="Sampled pixel columns")
+    y: list[float] = Field(description="Sampled pixel rows")
+    dx: list[list[float]] = Field(description="Difference along x, px: rows of y, columns of x")
+    dy: list[list[float]]
+
+
+class CalibrationCompareOut(BaseModel):
+    first: int
+    second: int
+    fit_rotation: bool
+    fit_radius: float
+    cameras: list[CameraDifferenceOut]
+
+
 class ActivateIn(BaseModel):
     accept_poor: str | None = Field(
         None,

@@ -1,16 +1,24 @@
 import json
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, File, Form, UploadFile, status
+from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep, SupervisorDep
-from app.api.schemas import ActivateIn, CalibrationImport, CalibrationIn, CalibrationOut
+from app.api.schemas import (
+    ActivateIn,
+    CalibrationCompareOut,
+    CalibrationImport,
+    CalibrationIn,
+    CalibrationOut,
+    CameraDifferenceOut,
+)
 from app.calibration_files import from_yaml, to_yaml
 from app.db.models import CalibrationSession
 from app.errors import Conflict, Unprocessable
 from app.services import calibrations
+from app.services.calibration_compare import compare_calibrations
 from app.services.rigs import get_rig
 from app.services.submission import submit_calibration_run
 from app.services.uploads import record_image, store_image_file
@@ -165,6 +173,45 @@ def export_calibration(
         body,
         media_type="application/x-yaml" if format == "yaml" else "application/json",
         headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
+
+
+@router.get("/{calibration_id}/compare")
+def compare_calibration(
+    calibration_id: int,
+    session: SessionDep,
+    other: Annotated[int, Query(description="The calibration to compare against this one")],
+    fit_rotation: Annotated[bool, Query(description="Take out the best-fitting rotation")] = True,
+    fit_radius: Annotated[
+        float,
+        Query(gt=0, le=1, description="Fit the rotation within this fraction of the half diagonal"),
+    ] = 1.0,
+) -> CalibrationCompareOut:
+    """How far ``other`` moves each pixel against this calibration, camera by camera (mrcal's
+    projection difference): each pixel's ray by this one, projected by the other, after the
+    rotation that best maps one's rays onto the other's (a turn of the camera frame changes
+    nothing measured). Zero for identical calibrations."""
+    diffs = compare_calibrations(
+        session, calibration_id, other, fit_rotation=fit_rotation, fit_radius=fit_radius
+    )
+    return CalibrationCompareOut(
+        first=calibration_id,
+        second=other,
+        fit_rotation=fit_rotation,
+        fit_radius=fit_radius,
+        cameras=[
+            CameraDifferenceOut(
+                role=role,
+                rotation_deg=d.rotation_deg,
+                rms_px=d.rms_px,
+                max_px=d.max_px,
+                x=d.x.tolist(),
+                y=d.y.tolist(),
+                dx=d.difference[..., 0].tolist(),
+                dy=d.difference[..., 1].tolist(),
+            )
+            for role, d in diffs.items()
+        ],
     )
 
 

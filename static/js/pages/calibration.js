@@ -1,7 +1,7 @@
 // A calibration session: upload views per camera, run it, watch it, read its quality report,
 // activate it for the rig.
 import { api, upload } from "../api.js";
-import { coverageMap, residualVectors, viewRmsBars } from "../charts.js";
+import { coverageMap, differenceMap, residualVectors, viewRmsBars } from "../charts.js";
 import { badge, fill, FINAL, fmt, h, progressBar, table, when } from "../dom.js";
 import { dropZone } from "../dropzone.js";
 import { watchJobs } from "../live.js";
@@ -45,7 +45,41 @@ function draw(main, cal, rig, refresh) {
       h("p", {}, job.error ?? "")) : null,
     ["draft", "failed"].includes(cal.status) ? views(cal, rig, refresh) : null,
     cal.quality ? report(cal, rig) : null,
+    cal.result ? comparison(cal, rig) : null,
   );
+}
+
+// Did a recalibration change anything that matters? The other sessions of the rig, compared
+// pixel by pixel (the projection difference, after the best-fitting rotation).
+function comparison(cal, rig) {
+  const out = h("div", { id: "difference" });
+  const pick = h("select", { id: "compare-with", onchange: () => show(pick.value) },
+    h("option", { value: "" }, "choose a calibration of this rig"));
+  api(`/calibrations?rig_id=${rig.id}`).then((all) => {
+    for (const other of all) {
+      if (other.id !== cal.id && other.status === "succeeded") {
+        pick.append(h("option", { value: other.id }, `#${other.id} ${other.name}${other.is_active ? " (active)" : ""}`));
+      }
+    }
+  }).catch((err) => showError(err, "The rig's calibrations could not be listed"));
+  const size = Object.fromEntries(rig.cameras.map((c) => [c.role, [c.width, c.height]]));
+  async function show(other) {
+    if (!other) return out.replaceChildren();
+    try {
+      const d = await api(`/calibrations/${cal.id}/compare?other=${other}`);
+      out.replaceChildren(...d.cameras.map((c) => h("div", { class: "card", dataset: { camera: c.role } },
+        h("h3", {}, `Camera ${c.role}`),
+        h("div", { class: "stats" }, stat("RMS", `${fmt(c.rms_px, 3)} px`), stat("Max", `${fmt(c.max_px, 3)} px`),
+          stat("Rotation taken out", `${fmt(c.rotation_deg, 4)}°`)),
+        figure(`Where #${other} puts each pixel against #${cal.id}`, differenceMap(...size[c.role], c.x, c.y, c.dx, c.dy)))));
+    } catch (err) {
+      out.replaceChildren(h("p", { class: "field-error", role: "alert" }, `Cannot compare: ${err.message}`));
+    }
+  }
+  return h("section", { class: "card", id: "compare" }, h("h2", {}, "Compare with another calibration"),
+    h("p", { class: "muted" }, "How far the other calibration moves each pixel's ray, once the turn of the camera "
+      + "frame that changes nothing measured is taken out (mrcal's projection difference)."),
+    h("label", {}, "Compare with ", pick), out);
 }
 
 function targetText(t) {
