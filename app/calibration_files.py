@@ -14,13 +14,26 @@ import cv2
 import numpy as np
 
 
-def to_yaml(result: dict[str, Any]) -> str:
+def to_yaml(result: dict[str, Any], provenance: dict[str, Any] | None = None) -> str:
+    """The result as OpenCV FileStorage YAML; provenance (calibration_id, name, verdict, and
+    per camera rms_px) is written too, with each camera's covariance where it has one."""
+    provenance = provenance or {}
     with tempfile.TemporaryDirectory() as d:
         path = str(Path(d) / "calibration.yml")
         fs = cv2.FileStorage(path, cv2.FILE_STORAGE_WRITE)
+        for key in ("calibration_id", "calibration_name", "verdict", "rule"):
+            if provenance.get(key) is not None:
+                value = provenance[key]
+                fs.write(key, value if isinstance(value, int) else str(value))
         single = len(result["cameras"]) == 1
         for role, cam in result["cameras"].items():
             prefix = "" if single else f"{role}_"
+            rms = provenance.get("rms_px", {}).get(role)
+            if rms is not None:
+                fs.write(prefix + "rms_px", float(rms))
+            if cam.get("covariance") is not None:
+                fs.write(prefix + "covariance_params", " ".join(cam["covariance_params"]))
+                fs.write(prefix + "covariance", np.array(cam["covariance"]))
             fs.write(prefix + "camera_matrix", np.array(cam["camera_matrix"]))
             fs.write(
                 prefix + "distortion_coefficients", np.array(cam["dist_coeffs"]).reshape(1, -1)

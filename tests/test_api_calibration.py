@@ -113,6 +113,14 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)
     assert np.allclose(fs.getNode("left_camera_matrix").mat(), K)
     assert np.allclose(np.linalg.norm(fs.getNode("left_right_T").mat()), stereo["baseline_mm"])
+    # what the file came from and how good it is travels with it
+    assert int(fs.getNode("calibration_id").real()) == cal_id
+    assert fs.getNode("verdict").string() == cal["verdict"]
+    rms = cal["quality"]["cameras"]["left"]["rms_px"]
+    assert fs.getNode("left_rms_px").real() == pytest.approx(rms)
+    left = cal["result"]["cameras"]["left"]
+    assert fs.getNode("left_covariance_params").string().split() == left["covariance_params"]
+    assert np.allclose(fs.getNode("left_covariance").mat(), left["covariance"])
     fs.release()
     r = client.post(
         "/api/v1/calibrations/import-yaml",
@@ -123,6 +131,8 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     assert np.allclose(r.json()["result"]["cameras"]["left"]["camera_matrix"], K)
     as_json = client.get(f"/api/v1/calibrations/{cal_id}/export", params={"format": "json"})
     assert as_json.json()["cameras"]["right"] == cal["result"]["cameras"]["right"]
+    assert as_json.json()["provenance"]["calibration_id"] == cal_id
+    assert as_json.json()["provenance"]["verdict"] == cal["verdict"]
     # imported back over REST, the stereo pose keeps its covariance (the stitched positions'
     # calibration share needs it)
     r = client.post(

@@ -161,14 +161,28 @@ def get_calibration(calibration_id: int, session: SessionDep) -> CalibrationOut:
 def export_calibration(
     calibration_id: int, session: SessionDep, format: Literal["yaml", "json"] = "yaml"
 ) -> Response:
-    """The result as OpenCV FileStorage YAML or as JSON (the stored result)."""
+    """The result as OpenCV FileStorage YAML or as JSON (the stored result, which
+    ``/import`` takes back), each with its provenance: the session's id and name, verdict
+    and rule, each camera's RMS; the covariance of each camera's parameters where known."""
     cal = calibrations.get_calibration(session, calibration_id)
     if cal.result is None:
         raise Conflict(
             f"calibration {cal.id} is {cal.status}: it has no result yet", "calibration_not_ready"
         )
     name = f"calibration-{cal.id}.{'yml' if format == 'yaml' else 'json'}"
-    body = to_yaml(cal.result) if format == "yaml" else json.dumps(cal.result, indent=1)
+    quality = cal.quality or {}
+    provenance = {
+        "calibration_id": cal.id,
+        "calibration_name": cal.name,
+        "verdict": cal.verdict,
+        "rule": quality.get("rule"),
+        "rms_px": {r: c.get("rms_px") for r, c in quality.get("cameras", {}).items()},
+    }
+    body = (
+        to_yaml(cal.result, provenance)
+        if format == "yaml"
+        else json.dumps({**cal.result, "provenance": provenance}, indent=1)
+    )
     return Response(
         body,
         media_type="application/x-yaml" if format == "yaml" else "application/json",
