@@ -139,3 +139,54 @@ def test_the_check_leaves_a_right_formal_sigma_alone() -> None:
     ratios = [c.ratio for c in checks if c is not None and c.ratio is not None]
     assert len(ratios) == 20 and 0.8 < np.median(ratios) < 1.3
     assert sum(c.disagrees for c in checks if c is not None) <= 2
+
+
+def _corners_of(camera: object, n_views: int, seed: int) -> list[View]:
+    """Exact corners of the 9 x 6 board through ``camera``, with 0.1 px noise."""
+    target = TargetSpec()
+    rng = np.random.default_rng(seed)
+    obj = target.object_points()
+    views = []
+    for k in range(n_views):
+        R, t = random_board_pose(target, [camera], rng, fill=(0.6, 0.95), tilt_max_deg=45)
+        px = _project(camera, R, t, obj)[0]
+        views.append(View(f"v{k}", px + rng.normal(0, 0.1, px.shape), obj))
+    return views
+
+
+def test_a_model_short_of_the_lens_is_named() -> None:
+    """A wide lens (f 450 px at 640 x 480) with k3, calibrated without it from boards that
+    fill the view: the pinhole_k3 fit is significantly better and the report says to use
+    it; with k3 the next richer model adds nothing. (A k3 the views' field cannot show
+    leaves no trace in the residuals: no test on them finds it.)"""
+    cam = calibration_rig(1, scale=0.5)[0]
+    K = cam.intrinsics.camera_matrix.copy()
+    K[0, 0] = K[1, 1] = 450.0
+    d = np.array([-0.3, 0.1, 0.0, 0.0, -0.08])
+    lens = replace(cam, intrinsics=replace(cam.intrinsics, camera_matrix=K, dist_coeffs=d))
+    views = _corners_of(lens, 16, 3)
+    short = calibrate_mono(views, (640, 480), "pinhole")
+    assert short.model_check is not None and short.model_check.richer == "pinhole_k3"
+    assert short.model_check.richer_fits_better
+    quality = assess(short, (640, 480), list(short.points))
+    # the views disagree too (leaving one out moves the result beyond chance): poor
+    assert quality.verdict == "poor" and short.jackknife is not None and short.jackknife.disagrees
+    assert any("pinhole_k3 model" in a for a in quality.advice)
+    right = calibrate_mono(views, (640, 480), "pinhole_k3")
+    assert right.model_check is not None and not right.model_check.richer_fits_better
+
+
+def test_degenerate_rational_coefficients_are_named(board_views: list) -> None:
+    """A plain lens fitted with the rational model from four views: numerator and
+    denominator cancel (coefficients in the hundreds), and the report says so."""
+    target = TargetSpec()
+    views = [
+        View(f"v{k}", detect_target(v.frames["c1"], target).points, target.object_points())
+        for k, v in enumerate(board_views)
+    ]
+    cal = calibrate_mono(views, (640, 480), "rational")
+    check = cal.model_check
+    assert check is not None and check.degenerate is not None and check.degenerate > 10
+    quality = assess(cal, (640, 480), list(cal.points))
+    assert quality.verdict == "poor" and "degenerate rational" in quality.rule
+    assert any("numerator and" in a for a in quality.advice)

@@ -10,6 +10,7 @@ from typing import Literal
 
 import cv2
 import numpy as np
+from scipy import stats
 
 from measurement.calibration.covariance import free_parameters, intrinsics_covariance
 from measurement.calibration.cross_check import ViewJackknife, view_jackknife
@@ -62,6 +63,7 @@ class MonoCalibration:
     std: dict[str, float] = field(default_factory=dict)
     rejected: tuple[RejectedView, ...] = ()
     jackknife: ViewJackknife | None = None  # the leave-one-view-out check (cross_check)
+    model_check: "ModelCheck | None" = None  # against the next richer model (cross_check)
 
 
 def _flags(model: DistortionModel) -> int:
@@ -144,6 +146,62 @@ def _ellipse_offsets(view: View, cal: MonoCalibration, k: int, radius_mm: float)
     return centres - px[len(pts) :]
 
 
+# the model with the next terms, how many more parameters it estimates, and how many in all
+RICHER: dict[str, tuple[DistortionModel, int, int]] = {
+    "pinhole": ("pinhole_k3", 1, 9),
+    "pinhole_k3": ("rational", 3, 12),
+}
+BETTER_P = 1e-3  # a richer model whose improvement chance explains less often is better
+DEGENERATE_COEFFICIENT = 10.0  # rational coefficients beyond this cancel each other
+
+
+@dataclass(frozen=True)
+class ModelCheck:
+    """The calibration's model against the next richer one on the same views: its RMS, the
+    F statistic of the improvement and its p-value (the chance of an improvement at least
+    this large were the extra terms zero); degenerate: the largest |coefficient| of a
+    rational fit whose numerator and denominator cancel, else None."""
+
+    richer: str
+    rms_px: float
+    f_statistic: float
+    p_value: float
+    degenerate: float | None = None
+
+    @property
+    def richer_fits_better(self) -> bool:
+        return self.p_value < BETTER_P
+
+
+def _model_checked(
+    cal: MonoCalibration, views: Sequence[View], model: DistortionModel
+) -> MonoCalibration:
+    """The calibration with its model checked against the next richer one (an F test on the
+    residuals of the same views), and a rational fit checked for degenerate coefficients."""
+    degenerate = None
+    if model == "rational":
+        k = np.abs(cal.intrinsics.dist_coeffs[[0, 1, 4, 5, 6, 7]])
+        degenerate = float(k.max()) if k.max() > DEGENERATE_COEFFICIENT else None
+    if model not in RICHER:
+        check = ModelCheck(model, cal.rms, 0.0, 1.0, degenerate) if degenerate else None
+        return replace(cal, model_check=check)
+    richer, extra, n_intrinsic = RICHER[model]
+    obj = [v.object_points.astype(np.float32) for v in views]
+    img = [p.astype(np.float32).reshape(-1, 1, 2) for p in cal.points]
+    size = (cal.intrinsics.width, cal.intrinsics.height)
+    rich_rms, *_ = cv2.calibrateCamera(
+        obj, img, size, None, None, flags=_flags(richer), criteria=CRITERIA
+    )
+    n_points = sum(len(v.object_points) for v in views)
+    dof = 2 * n_points - n_intrinsic - 6 * len(views)
+    rss, rss_rich = cal.rms**2 * n_points, float(rich_rms) ** 2 * n_points
+    if dof <= 0 or rss_rich <= 0:
+        return cal
+    F = max((rss - rss_rich) / extra, 0.0) / (rss_rich / dof)
+    p = float(stats.f.sf(F, extra, dof))
+    return replace(cal, model_check=ModelCheck(richer, float(rich_rms), float(F), p, degenerate))
+
+
 def _cross_checked(
     cal: MonoCalibration, views: Sequence[View], model: DistortionModel
 ) -> MonoCalibration:
@@ -219,7 +277,7 @@ def calibrate_mono(
                 ]
                 cal = _solve(kept, image_size, model)
             if cross_check:
-                cal = _cross_checked(cal, kept, model)
+                cal = _model_checked(_cross_checked(cal, kept, model), kept, model)
             return replace(cal, rejected=tuple(out))
         out.append(
             RejectedView(

@@ -97,6 +97,21 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             "residual vectors show a pattern, try a model with more terms; check that the "
             "board is flat and held still, and add views to average it out"
         )
+    check = cal.model_check
+    richer = check is not None and check.richer_fits_better
+    degenerate = check.degenerate if check is not None else None
+    if richer and check is not None:
+        advice.append(
+            f"calibrate with the {check.richer} model: its extra terms fit these views "
+            f"significantly better (RMS {cal.rms:.3f} -> {check.rms_px:.3f} px, F test p = "
+            f"{check.p_value:.1g}), so this model leaves a distortion it cannot follow"
+        )
+    if degenerate is not None:
+        advice.append(
+            "use pinhole_k3 unless the lens needs more: the rational model's numerator and "
+            f"denominator cancel here (largest coefficient {degenerate:.1f}), so its terms "
+            "mean nothing outside the views"
+        )
     if cal.rms > 0.5:
         advice.append(
             f"check the target's print and flatness and the lens focus (RMS {cal.rms:.2f} px)"
@@ -111,6 +126,7 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             f"leaving one view out moves the result {ratio or 0:.1f} times its formal sigma "
             f"({SCATTER_POOR:.0f} at most)",
         ),
+        (degenerate is not None, f"degenerate rational coefficients ({degenerate or 0:.1f})"),
     ]
     rules_usable = [
         (cover < 0.65, f"targets cover {cover:.0%} of the image (65 % for good)"),
@@ -122,6 +138,7 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             f"leaving one view out moves the result {ratio or 0:.1f} times its formal sigma "
             "(more than chance explains)",
         ),
+        (richer, f"a richer model ({check.richer if check else ''}) fits significantly better"),
         (
             n_rejected > 0.3 * (n_views + n_rejected),
             f"{n_rejected} of {n_views + n_rejected} views rejected",
