@@ -51,6 +51,8 @@ def test_calibrations_of_other_image_sizes_are_refused() -> None:
     other = replace(CAMERA, width=1280, height=960, covariance=None, covariance_params=())
     with pytest.raises(InvalidInput, match="image sizes"):
         projection_difference(CAMERA, other)
+    with pytest.raises(InvalidInput, match="choose a larger one"):
+        projection_difference(CAMERA, CAMERA, fit_radius=0.02)
 
 
 def test_the_endpoint_compares_two_sessions_of_a_rig(tmp_path) -> None:  # type: ignore[no-untyped-def]

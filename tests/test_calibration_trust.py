@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from measurement.calibration import session
-from measurement.calibration.cross_check import CORE
+from measurement.calibration.cross_check import CORE, FISHEYE_PARAMS
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.mono import View, calibrate_mono
 from measurement.calibration.quality import assess
+from measurement.calibration.reference import reference_plane
 from measurement.calibration.session import run_session
 from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
@@ -188,5 +189,17 @@ def test_degenerate_rational_coefficients_are_named(board_views: list) -> None:
     check = cal.model_check
     assert check is not None and check.degenerate is not None and check.degenerate > 10
     quality = assess(cal, (640, 480), list(cal.points))
-    assert quality.verdict == "poor" and "degenerate rational" in quality.rule
+    assert quality.verdict == "poor"  # four views; the coefficients alone would make it usable
     assert any("numerator and" in a for a in quality.advice)
+
+
+def test_a_fisheye_camera_with_its_jackknife_covariance_finds_a_reference_plane() -> None:
+    """Fisheye calibrations now carry a covariance; the plane's (a pinhole Jacobian) is not
+    computed for them, where it used to index past the fisheye's coefficients."""
+    cam = calibration_rig(1, scale=0.5, fisheye=True)[0]
+    intr = replace(cam.intrinsics, covariance=np.eye(8) * 1e-4, covariance_params=FISHEYE_PARAMS)
+    target = TargetSpec()
+    R, t = random_board_pose(target, [cam], np.random.default_rng(2))
+    px = _project(cam, R, t, target.object_points())[0]
+    plane, rms = reference_plane(View("ref", px, target.object_points()), intr, 0.0)
+    assert rms < 1e-3 and plane.covariance is None

@@ -10,11 +10,10 @@ import logging
 import time
 from collections import Counter
 from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager, suppress
+from contextlib import asynccontextmanager
 from dataclasses import dataclass
 
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy.exc import SQLAlchemyError
 
 from app.api.serializers import job_out
 from app.context import Context
@@ -31,6 +30,7 @@ log = logging.getLogger(__name__)
 class JobSnapshot:
     state: JobState
     summary_json: str  # as in GET /jobs
+    listed: bool = True  # queued, running or just ended: False for a job only a stream follows
 
     @property
     def final(self) -> bool:
@@ -50,21 +50,30 @@ class JobFeed:
         self._followed: Counter[int] = Counter()  # job ids single-job streams follow
         self._last_active: dict[int, float] = {}
         self._listeners = 0
+        self._list_listeners = 0  # streams of all jobs (the others need only their job)
         self._task: asyncio.Task[None] | None = None
 
     @asynccontextmanager
-    async def listening(self, job_id: int | None = None) -> AsyncIterator[None]:
-        """While inside, the feed polls (and includes ``job_id`` whatever its status)."""
+    async def listening(self, job_id: int | None = None) -> AsyncIterator[int]:
+        """While inside, the feed polls (and includes ``job_id`` whatever its status). Gives
+        the generation to read ``after``: the current snapshot's predecessor where the feed
+        was polling already, else the current one (its first poll is still to come)."""
         self._listeners += 1
-        if job_id is not None:
+        if job_id is None:
+            self._list_listeners += 1
+        else:
             self._followed[job_id] += 1
-        if self._task is None:
+        start = self._generation - 1
+        if self._task is None or self._task.done():
             self._task = asyncio.create_task(self._run())
+            start = self._generation
         try:
-            yield
+            yield start
         finally:
             self._listeners -= 1
-            if job_id is not None:
+            if job_id is None:
+                self._list_listeners -= 1
+            else:
                 self._followed[job_id] -= 1
                 if self._followed[job_id] <= 0:
                     del self._followed[job_id]
@@ -78,20 +87,25 @@ class JobFeed:
             return self._generation, self._jobs
 
     async def stop(self) -> None:
+        """Stop polling; what was seen is forgotten (a stream opened later must not be told
+        of jobs as they were then)."""
         task, self._task = self._task, None
-        if task is not None:
-            task.cancel()
-            with suppress(asyncio.CancelledError):
-                await task
+        self._jobs, self._last_active = {}, {}
+        if task is None:
+            return
+        task.cancel()
+        await asyncio.wait([task])  # not task itself: the caller's own cancellation stands
+        if not task.cancelled() and task.exception() is not None:
+            log.error("job feed: the poll loop had ended", exc_info=task.exception())
 
     async def _run(self) -> None:
         while True:
             now = time.monotonic()
             recent = {j for j, t in self._last_active.items() if now - t < RETAIN_S}
             try:
-                jobs = await run_in_threadpool(self._poll, recent | set(self._followed))
-            except SQLAlchemyError:  # the database is away for a moment: streams wait
-                log.warning("job feed: the poll failed", exc_info=True)
+                jobs = await run_in_threadpool(self._poll, recent, set(self._followed))
+            except Exception:  # the database away for a moment, a row that will not serialise
+                log.warning("job feed: the poll failed; streams wait for the next", exc_info=True)
                 await asyncio.sleep(self.interval_s)
                 continue
             self._last_active = {j: t for j, t in self._last_active.items() if j in recent}
@@ -101,9 +115,17 @@ class JobFeed:
                 self._changed.notify_all()
             await asyncio.sleep(self.interval_s)
 
-    def _poll(self, also: set[int]) -> dict[int, JobSnapshot]:
+    def _poll(self, recent: set[int], followed: set[int]) -> dict[int, JobSnapshot]:
+        """Queued and running jobs and those that just ended (while a stream of all jobs
+        listens), and the jobs single-job streams follow."""
+        listing = self._list_listeners > 0
         with self._ctx.db.session() as s:
+            found = watched_jobs(s, ids=(recent if listing else set()) | followed, active=listing)
             return {
-                j.id: JobSnapshot(state(j), job_out(j).model_dump_json())
-                for j in watched_jobs(s, job_id=None, also=also)
+                j.id: JobSnapshot(
+                    state(j),
+                    job_out(j).model_dump_json(),
+                    listed=state(j)[0] not in FINAL or j.id in recent,
+                )
+                for j in found
             }

@@ -127,6 +127,8 @@ class CalibrationOut(BaseModel):
 
 class CameraDifferenceOut(BaseModel):
     role: str
+    width: int = Field(description="Image size, px")
+    height: int
     rotation_deg: float = Field(description="The fitted rotation taken out first")
     rms_px: float
     max_px: float

@@ -270,7 +270,7 @@ def add_views(
             raise Unprocessable(
                 f"'{filename}' is the same image as '{seen[sha]}' (identical content): a view "
                 "counted twice makes the calibration look surer than it is; upload each view "
-                "once (nothing of this upload was stored)",
+                "once (no view of this upload was added)",
                 "duplicate_image",
             )
         seen[sha] = filename

@@ -10,15 +10,11 @@ from app.db.models import ACTIVE, Job, JobStatus
 JobState = tuple[JobStatus, float, str]  # status, progress, stage
 
 
-def watched_jobs(session: Session, *, job_id: int | None, also: Iterable[int]) -> list[Job]:
-    """The one job asked for; or every queued and running job plus ``also`` (jobs seen
-    active before, so that their final state is reported once)."""
+def watched_jobs(session: Session, *, ids: Iterable[int], active: bool) -> list[Job]:
+    """The jobs ``ids``, and with ``active`` every queued and running job too."""
     q = select(Job).options(selectinload(Job.recipe)).order_by(Job.id)
-    if job_id is not None:
-        q = q.where(Job.id == job_id)
-    else:
-        q = q.where(or_(Job.status.in_(ACTIVE), Job.id.in_(list(also))))
-    return list(session.scalars(q))
+    wanted = Job.id.in_(list(ids))
+    return list(session.scalars(q.where(or_(Job.status.in_(ACTIVE), wanted) if active else wanted)))
 
 
 def state(job: Job) -> JobState:

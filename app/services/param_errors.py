@@ -7,6 +7,7 @@ input that chose none gets one error naming the tags it may choose. An item that
 makes its tuple look short ("at least 1 item"): that consequence is dropped too.
 """
 
+import re
 from collections import defaultdict
 
 from pydantic import ValidationError
@@ -23,9 +24,39 @@ def field_errors(exc: ValidationError) -> list[dict[str, str]]:
     ]
 
 
+CLASS_NAME = re.compile(r"^[A-Z][a-z]+(?:[A-Z][a-z]+)+$")  # RectangleRegion, not Bore1 or R_cam
+
+
 def _member_at(loc: Loc) -> int | None:
-    """Where a union member's class name stands in ``loc`` (field names are lower case)."""
-    return next((i for i, p in enumerate(loc) if isinstance(p, str) and p[:1].isupper()), None)
+    """Where a union member's class name may stand in ``loc``."""
+    return next((i for i, p in enumerate(loc) if isinstance(p, str) and CLASS_NAME.match(p)), None)
+
+
+def _refuses(e: ErrorDetails, at: int, field: str) -> bool:
+    return e["type"] == "literal_error" and e["loc"][at:] == (field,)
+
+
+def _tag_field(prefix: Loc, members: dict[str, list[ErrorDetails]]) -> str | None:
+    """The Literal field the union's members are told apart by: one whose value all members
+    but at most one refused (the one the input chose). Where two fields qualify (another
+    Literal of the chosen member failed too), the one that leaves the members the input fits
+    best: the fewest errors."""
+    at = len(prefix) + 1
+    candidates = {
+        str(e["loc"][-1])
+        for errs in members.values()
+        for e in errs
+        if e["type"] == "literal_error" and len(e["loc"]) == at + 1
+    }
+
+    def refusing(field: str) -> list[str]:
+        return [n for n, errs in members.items() if any(_refuses(e, at, field) for e in errs)]
+
+    def left(field: str) -> int:
+        return sum(len(errs) for n, errs in members.items() if n not in refusing(field))
+
+    qualified = [f for f in sorted(candidates) if len(refusing(f)) >= len(members) - 1]
+    return min(qualified, key=left) if qualified else None
 
 
 def _chosen_members(errors: list[ErrorDetails]) -> list[tuple[Loc, str]]:
@@ -38,17 +69,17 @@ def _chosen_members(errors: list[ErrorDetails]) -> list[tuple[Loc, str]]:
         else:
             by_union[e["loc"][:i]][str(e["loc"][i])].append(e)
     for prefix, members in by_union.items():
-        tag_errors = {
-            name: [
-                e for e in errs if e["type"] == "literal_error" and len(e["loc"]) == len(prefix) + 2
-            ]
-            for name, errs in members.items()
-        }
-        chosen = [name for name in members if not tag_errors[name]]
+        tag = _tag_field(prefix, members) if len(members) > 1 else None
+        if tag is None:  # one member, or no tag: every error as pydantic gave it
+            out += [(e["loc"], e["msg"]) for errs in members.values() for e in errs]
+            continue
+
+        at = len(prefix) + 1
+        chosen = [n for n, errs in members.items() if not any(_refuses(e, at, tag) for e in errs)]
         if not chosen:  # the tag names no member
-            tags = [e for errs in tag_errors.values() for e in errs]
-            expected = " or ".join(str(e.get("ctx", {}).get("expected", "?")) for e in tags)
-            out.append(((*prefix, tags[0]["loc"][-1]), f"Input should be {expected}"))
+            tags = [e for errs in members.values() for e in errs if _refuses(e, at, tag)]
+            expected = " or ".join(str((e.get("ctx") or {}).get("expected", "?")) for e in tags)
+            out.append(((*prefix, tag), f"Input should be {expected}"))
             continue
         for name in chosen:
             for e in members[name]:

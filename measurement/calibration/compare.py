@@ -17,18 +17,22 @@ from measurement.camera import CameraIntrinsics, project_points, undistort_point
 from measurement.errors import InvalidInput
 
 GRID = (48, 36)  # samples across and down
+MIN_FIT_SAMPLES = 12  # a rotation fitted to fewer is not determined well
 
 
 @dataclass(frozen=True, eq=False)
 class ProjectionDifference:
-    """x (nx,), y (ny,): the sampled pixel centres; difference (ny, nx, 2) px: where the
-    second calibration puts the first's ray through each pixel, minus that pixel, after the
-    fitted rotation (rotation_deg, the angle of that rotation; 0 when not fitted)."""
+    """x (nx,), y (ny,): the sampled pixel centres of the width x height image; difference
+    (ny, nx, 2) px: where the second calibration puts the first's ray through each pixel,
+    minus that pixel, after the fitted rotation (rotation_deg, the angle of that rotation;
+    0 when not fitted)."""
 
     x: np.ndarray
     y: np.ndarray
     difference: np.ndarray
     rotation_deg: float
+    width: int
+    height: int
 
     @property
     def magnitude(self) -> np.ndarray:
@@ -84,7 +88,12 @@ def projection_difference(
     if fit_rotation:
         centre = np.array([first.width, first.height]) / 2 - 0.5
         near = np.linalg.norm(px - centre, axis=1) <= fit_radius * np.linalg.norm(centre + 0.5)
+        if near.sum() < MIN_FIT_SAMPLES:
+            raise InvalidInput(
+                f"fit_radius {fit_radius:g} holds {int(near.sum())} of the sampled pixels "
+                f"(at least {MIN_FIT_SAMPLES} needed to fit the rotation): choose a larger one"
+            )
         R = _best_rotation(rays[near], _rays(px[near], second))
     moved = project_points(rays @ R.T, second) - px
     angle = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
-    return ProjectionDifference(x, y, moved.reshape(ny, nx, 2), angle)
+    return ProjectionDifference(x, y, moved.reshape(ny, nx, 2), angle, first.width, first.height)

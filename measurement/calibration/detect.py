@@ -19,7 +19,7 @@ MIN_CHARUCO_CORNERS = 6
 CONTINUES_FRACTION = 0.6
 # a chessboard's dark and light cells differ by at least this many grey levels, and by this
 # many times their spread within each colour (uneven light, noise)
-MIN_SQUARE_CONTRAST = 20.0
+MIN_SQUARE_CONTRAST = 8.0
 SQUARES_APART = 3.0
 
 

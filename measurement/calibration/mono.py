@@ -151,7 +151,10 @@ RICHER: dict[str, tuple[DistortionModel, int, int]] = {
     "pinhole": ("pinhole_k3", 1, 9),
     "pinhole_k3": ("rational", 3, 12),
 }
-BETTER_P = 1e-3  # a richer model whose improvement chance explains less often is better
+BETTER_P = 1e-3  # a richer model whose improvement chance explains less often is better...
+# ...and that matters: with thousands of corners (whose errors are not quite independent) a
+# negligible gain passes the F test alone
+MIN_RMS_GAIN = 0.02
 DEGENERATE_COEFFICIENT = 10.0  # rational coefficients beyond this cancel each other
 
 
@@ -160,7 +163,9 @@ class ModelCheck:
     """The calibration's model against the next richer one on the same views: its RMS, the
     F statistic of the improvement and its p-value (the chance of an improvement at least
     this large were the extra terms zero); degenerate: the largest |coefficient| of a
-    rational fit whose numerator and denominator cancel, else None."""
+    rational fit whose numerator and denominator cancel, else None; base_rms_px: the
+    calibration's own RMS. The richer model fits better where the F test says so and the
+    RMS falls by MIN_RMS_GAIN or more."""
 
     richer: str
     rms_px: float
@@ -168,9 +173,12 @@ class ModelCheck:
     p_value: float
     degenerate: float | None = None
 
+    base_rms_px: float = 0.0
+
     @property
     def richer_fits_better(self) -> bool:
-        return self.p_value < BETTER_P
+        gain = 1.0 - self.rms_px / self.base_rms_px if self.base_rms_px > 0 else 0.0
+        return self.p_value < BETTER_P and gain >= MIN_RMS_GAIN
 
 
 def _model_checked(
@@ -183,7 +191,7 @@ def _model_checked(
         k = np.abs(cal.intrinsics.dist_coeffs[[0, 1, 4, 5, 6, 7]])
         degenerate = float(k.max()) if k.max() > DEGENERATE_COEFFICIENT else None
     if model not in RICHER:
-        check = ModelCheck(model, cal.rms, 0.0, 1.0, degenerate) if degenerate else None
+        check = ModelCheck(model, cal.rms, 0.0, 1.0, degenerate, cal.rms) if degenerate else None
         return replace(cal, model_check=check)
     richer, extra, n_intrinsic = RICHER[model]
     obj = [v.object_points.astype(np.float32) for v in views]
@@ -199,7 +207,8 @@ def _model_checked(
         return cal
     F = max((rss - rss_rich) / extra, 0.0) / (rss_rich / dof)
     p = float(stats.f.sf(F, extra, dof))
-    return replace(cal, model_check=ModelCheck(richer, float(rich_rms), float(F), p, degenerate))
+    check = ModelCheck(richer, float(rich_rms), float(F), p, degenerate, cal.rms)
+    return replace(cal, model_check=check)
 
 
 def _cross_checked(

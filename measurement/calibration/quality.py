@@ -126,7 +126,6 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             f"leaving one view out moves the result {ratio or 0:.1f} times its formal sigma "
             f"({SCATTER_POOR:.0f} at most)",
         ),
-        (degenerate is not None, f"degenerate rational coefficients ({degenerate or 0:.1f})"),
     ]
     rules_usable = [
         (cover < 0.65, f"targets cover {cover:.0%} of the image (65 % for good)"),
@@ -139,6 +138,7 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             "(more than chance explains)",
         ),
         (richer, f"a richer model ({check.richer if check else ''}) fits significantly better"),
+        (degenerate is not None, f"degenerate rational coefficients ({degenerate or 0:.1f})"),
         (
             n_rejected > 0.3 * (n_views + n_rejected),
             f"{n_rejected} of {n_views + n_rejected} views rejected",

@@ -43,7 +43,8 @@ def reference_plane(
     drop = np.array([0.0, 0.0, -np.sign(camera_z) * thickness_mm])
     t_plane = t + R @ drop
     cov = None
-    if camera.covariance is not None:
+    # the plane's covariance comes from the pinhole projection's Jacobian: none for fisheye
+    if camera.covariance is not None and camera.model != "fisheye":
         residuals = img - proj.reshape(-1, 2)
         cov = plane_covariance(camera, obj - drop, R, t_plane, residuals)
     return PlanePose(R, t_plane, cov), rms

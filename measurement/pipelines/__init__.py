@@ -7,20 +7,23 @@ from base, and importing the contract must not import them back.
 """
 
 import importlib
+import threading
 from functools import cache
 from typing import Any
 
 from measurement.pipelines import base
 
 BUILT_IN = ("circle_gauge", "hole_array", "planar_gauge")
+_LOADING = threading.Lock()  # two threads' first calls must not both register
 
 
 @cache
 def load() -> None:
     """Register the built-in pipelines and the installed plug-ins (once)."""
-    for name in BUILT_IN:
-        importlib.import_module(f"measurement.pipelines.{name}")
-    base.discover()
+    with _LOADING:
+        for name in BUILT_IN:
+            importlib.import_module(f"measurement.pipelines.{name}")
+        base.discover()
 
 
 def get_pipeline(name: str) -> base.Pipeline[Any]:

@@ -216,6 +216,8 @@ def compare_calibration(
         cameras=[
             CameraDifferenceOut(
                 role=role,
+                width=d.width,
+                height=d.height,
                 rotation_deg=d.rotation_deg,
                 rms_px=d.rms_px,
                 max_px=d.max_px,

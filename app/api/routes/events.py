@@ -37,7 +37,7 @@ async def followed_job(
 
 def _require(ctx: Context, job_id: int) -> None:
     with ctx.db.session() as s:
-        if not watched_jobs(s, job_id=job_id, also=()):
+        if not watched_jobs(s, ids=[job_id], active=False):
             raise NotFound(f"job {job_id} does not exist", "job_not_found")
 
 
@@ -49,15 +49,15 @@ async def job_events(
     """Server-sent events. Each `job` event's data is a job summary (as in ``GET /jobs``),
     sent when the job's status, progress or stage changed (first: the current state).
 
-    Without ``job_id``: every queued or running job, and each once more when it ends. With
+    Without ``job_id``: every queued or running job, and each once more when it ends (a
+    stream opened within a few seconds of the end gets that final state too). With
     ``job_id``: that job; after its final state an `end` event closes the stream. Streams
     close after about 20 s; EventSource reconnects by itself (``retry`` is 1 s).
     """
     yield ServerSentEvent(retry=1000)
     seen: dict[int, JobSnapshot] = {}
-    generation = 0
     deadline = time.monotonic() + STREAM_S
-    async with feed.listening(job_id):
+    async with feed.listening(job_id) as generation:
         while (left := deadline - time.monotonic()) > 0:
             try:
                 generation, jobs = await asyncio.wait_for(feed.after(generation), left)
@@ -65,6 +65,8 @@ async def job_events(
                 return
             if job_id is not None:
                 jobs = {job_id: jobs[job_id]} if job_id in jobs else {}
+            else:  # not the ended jobs that are there only because another stream follows them
+                jobs = {j: snap for j, snap in jobs.items() if snap.listed}
             for jid, snap in jobs.items():
                 if seen.get(jid) is None or seen[jid].state != snap.state:
                     seen[jid] = snap

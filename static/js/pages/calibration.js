@@ -62,7 +62,6 @@ function comparison(cal, rig) {
       }
     }
   }).catch((err) => showError(err, "The rig's calibrations could not be listed"));
-  const size = Object.fromEntries(rig.cameras.map((c) => [c.role, [c.width, c.height]]));
   async function show(other) {
     if (!other) return out.replaceChildren();
     try {
@@ -71,7 +70,7 @@ function comparison(cal, rig) {
         h("h3", {}, `Camera ${c.role}`),
         h("div", { class: "stats" }, stat("RMS", `${fmt(c.rms_px, 3)} px`), stat("Max", `${fmt(c.max_px, 3)} px`),
           stat("Rotation taken out", `${fmt(c.rotation_deg, 4)}°`)),
-        figure(`Where #${other} puts each pixel against #${cal.id}`, differenceMap(...size[c.role], c.x, c.y, c.dx, c.dy)))));
+        figure(`Where #${other} puts each pixel against #${cal.id}`, differenceMap(c.width, c.height, c.x, c.y, c.dx, c.dy)))));
     } catch (err) {
       out.replaceChildren(h("p", { class: "field-error", role: "alert" }, `Cannot compare: ${err.message}`));
     }
