@@ -11,6 +11,7 @@ from measurement.calibration import session
 from measurement.calibration.cross_check import CORE, FISHEYE_PARAMS
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.mono import View, calibrate_mono
+from measurement.calibration.projection_uncertainty import projection_sigma
 from measurement.calibration.quality import assess
 from measurement.calibration.reference import reference_plane
 from measurement.calibration.session import run_session
@@ -203,3 +204,24 @@ def test_a_fisheye_camera_with_its_jackknife_covariance_finds_a_reference_plane(
     px = _project(cam, R, t, target.object_points())[0]
     plane, rms = reference_plane(View("ref", px, target.object_points()), intr, 0.0)
     assert rms < 1e-3 and plane.covariance is None
+
+
+def test_the_projection_uncertainty_map_grows_where_the_views_did_not_reach() -> None:
+    """OpenCV's left views cover the middle of the image: a ray there is uncertain by about
+    0.25 px (1 sigma, pinhole_k3), towards the corners by over 10 px, and the advice says so.
+    Four times the covariance is twice the sigma."""
+    target = TargetSpec()
+    views = [
+        View(f.name, detect_target(cv2.imread(str(f), 0), target).points, target.object_points())
+        for f in sorted(REAL.glob("left*.jpg"))
+    ]
+    cal = calibrate_mono(views, (640, 480), "pinhole_k3")
+    x, y, sigma = projection_sigma(cal.intrinsics)
+    assert sigma.shape == (len(y), len(x))
+    middle = sigma[len(y) // 2, len(x) // 2]
+    assert 0.1 < middle < 1.0 and sigma[0, 0] > 10 * middle
+    quality = assess(cal, (640, 480), list(cal.points))
+    assert quality.projection_sigma is not None
+    assert any("extrapolates" in a for a in quality.advice)
+    doubled = replace(cal.intrinsics, covariance=4 * cal.intrinsics.covariance)
+    assert np.allclose(projection_sigma(doubled)[2], 2 * sigma, rtol=1e-3)  # to first order

@@ -154,7 +154,8 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     page.get_by_role("button", name="Run calibration").click()
     page.locator("#verdict").wait_for(timeout=LONG_WAIT_MS)
     report = page.locator("#quality")
-    assert report.locator("svg.chart").count() == 3  # residuals, per-view RMS, coverage
+    # residuals, per-view RMS, coverage, projection uncertainty
+    assert report.locator("svg.chart").count() == 4
     assert report.locator("svg.chart line").count() > 100  # residual vectors
     assert page.locator("#verdict .big").inner_text() in ("GOOD", "USABLE", "POOR")
     shot(page, "calibration-report")

@@ -124,6 +124,13 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
             "coverage_grid": q.coverage_grid.tolist(),
             "std": q.std,
             "sigma_check": _sigma_check(cal),
+            "projection_sigma": None
+            if q.projection_sigma is None
+            else {
+                "x": q.projection_sigma[0].tolist(),
+                "y": q.projection_sigma[1].tolist(),
+                "sigma_px": q.projection_sigma[2].tolist(),
+            },
             "rejected": [{"view": v, "reason": why, "detail": d} for v, why, d in q.rejected],
             "residuals_px": {
                 v: res.tolist() for v, res in zip(cal.views, cal.residuals, strict=True)

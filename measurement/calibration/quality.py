@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from measurement.calibration.mono import MonoCalibration
+from measurement.calibration.projection_uncertainty import projection_sigma
 
 GRID = (8, 6)  # coverage cells across, down
 TILTED_DEG = 15.0
@@ -15,6 +16,7 @@ TILTED_DEG = 15.0
 # the views disagree more than their residuals say, and beyond this far (the stated sigmas
 # are the larger already; the verdict says so)
 SCATTER_POOR = 4.0
+EXTRAPOLATES_PX = 0.5  # a ray's sigma beyond this (and 3 times the middle's): advice
 REGIONS = (
     "upper-left",
     "top",
@@ -40,6 +42,9 @@ class Quality:
     coverage_grid: np.ndarray  # (rows, cols) point counts
     std: dict[str, float]
     rejected: tuple[tuple[str, str, str], ...]  # (view, reason, detail)
+    # x (nx,), y (ny,) px and sigma (ny, nx) px: how far a pixel's ray is uncertain
+    # (measurement.calibration.projection_uncertainty); None without a covariance
+    projection_sigma: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def coverage_grid(points: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
@@ -112,6 +117,18 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             f"denominator cancel here (largest coefficient {degenerate:.1f}), so its terms "
             "mean nothing outside the views"
         )
+    sigma_map = projection_sigma(cal.intrinsics)
+    if sigma_map is not None:
+        sigma = sigma_map[2]
+        inner = sigma[
+            sigma.shape[0] // 4 : -sigma.shape[0] // 4, sigma.shape[1] // 4 : -sigma.shape[1] // 4
+        ]
+        if sigma.max() > EXTRAPOLATES_PX and sigma.max() > 3 * float(np.median(inner)):
+            advice.append(
+                f"a pixel's ray is uncertain by up to {sigma.max():.2f} px towards the image's "
+                f"edges against {float(np.median(inner)):.2f} px in its middle: the lens model "
+                "extrapolates there; add views whose target reaches the edges and corners"
+            )
     if cal.rms > 0.5:
         advice.append(
             f"check the target's print and flatness and the lens focus (RMS {cal.rms:.2f} px)"
@@ -166,4 +183,5 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         grid,
         dict(cal.std),
         tuple((r.name, r.reason, r.detail) for r in cal.rejected),
+        sigma_map,
     )

@@ -87,22 +87,27 @@ export function coverageMap(grid) {
   return g;
 }
 
-// The projection difference between two calibrations as a heat map over the image: white
-// for nothing, deepening red to the scale's top (at least 0.1 px, so that noise stays pale).
-export function differenceMap(width, height, x, y, dx, dy) {
+// Values sampled over the image (x, y: pixel centres; values[row][col]) as a heat map: white
+// for nothing, deepening red to the scale's top (at least ``floor``, so that noise stays pale).
+export function heatMap(width, height, x, y, values, label, floor = 0.1) {
   const W = 640, H = Math.round((W * height) / width);
   const sx = W / width, sy = H / height;
-  const mag = dy.map((row, r) => row.map((v, c) => Math.hypot(dx[r][c], v)));
-  const top = Math.max(0.1, ...mag.flat());
+  const top = Math.max(floor, ...values.flat());
   const cw = (x.length > 1 ? x[1] - x[0] : width) * sx, ch = (y.length > 1 ? y[1] - y[0] : height) * sy;
-  const g = chartBox(W, H + 26, "Projection difference over the image");
-  mag.forEach((row, r) => row.forEach((m, c) => {
+  const g = chartBox(W, H + 26, label);
+  values.forEach((row, r) => row.forEach((m, c) => {
     g.append(svg("rect", { x: (x[c] + 0.5) * sx - cw / 2, y: (y[r] + 0.5) * sy - ch / 2, width: cw, height: ch, "shape-rendering": "crispEdges",
       fill: `rgba(179, 38, 30, ${m / top})` }, svg("title", {}, `(${Math.round(x[c])}, ${Math.round(y[r])}) px: ${fmt(m, 3)} px`)));
   }));
   g.append(svg("rect", { x: 0, y: 0, width: W, height: H, fill: "none", stroke: "#888" }));
   g.append(svg("text", { x: 4, y: H + 18 }, `white: 0 px, full red: ${fmt(top, 3)} px`));
   return g;
+}
+
+// The projection difference between two calibrations, by its magnitude.
+export function differenceMap(width, height, x, y, dx, dy) {
+  const mag = dy.map((row, r) => row.map((v, c) => Math.hypot(dx[r][c], v)));
+  return heatMap(width, height, x, y, mag, "Projection difference over the image");
 }
 
 // A run chart: values in job order with the tolerance band, nominal, mean and +-3 sigma.

@@ -1,7 +1,7 @@
 // A calibration session: upload views per camera, run it, watch it, read its quality report,
 // activate it for the rig.
 import { api, upload } from "../api.js";
-import { coverageMap, differenceMap, residualVectors, viewRmsBars } from "../charts.js";
+import { coverageMap, differenceMap, heatMap, residualVectors, viewRmsBars } from "../charts.js";
 import { badge, fill, FINAL, fmt, h, progressBar, table, when } from "../dom.js";
 import { dropZone } from "../dropzone.js";
 import { watchJobs } from "../live.js";
@@ -139,7 +139,10 @@ function report(cal, rig) {
       h("div", { class: "grid wide" },
         figure("Residual vectors over the image", residualVectors(...size[role], c.points_px ?? {}, c.residuals_px)),
         figure("RMS per view (rejected views in red)", viewRmsBars(c.view_rms_px, c.rejected)),
-        figure("Coverage: target points per image cell", coverageMap(c.coverage_grid))),
+        figure("Coverage: target points per image cell", coverageMap(c.coverage_grid)),
+        c.projection_sigma ? figure("How far a pixel's ray is uncertain (1 σ, from the intrinsics)",
+          heatMap(...size[role], c.projection_sigma.x, c.projection_sigma.y, c.projection_sigma.sigma_px,
+            "Projection uncertainty over the image", 0.5)) : null),
       c.rejected.length ? table(["Rejected view", "Reason", "Detail"], c.rejected.map((r) => h("tr", {},
         h("td", {}, r.view), h("td", {}, r.reason), h("td", {}, r.detail ?? "")))) : null)),
     Object.keys(q.stereo ?? {}).length ? table(["Pair", "RMS px", "Baseline mm (± σ)", "Row error px"],
