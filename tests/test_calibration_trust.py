@@ -68,6 +68,17 @@ def test_pairs_of_different_board_poses_are_left_out(odd_pair: tuple[list, list]
     assert abs(pair.baseline_mm / 120.0 - 1) < 2e-3
 
 
+def test_a_view_without_its_partner_is_reported(odd_pair: tuple[list, list]) -> None:
+    cams, views = odd_pair
+    shots = shots_by_role(cams, views)
+    del shots["right"][7]
+    size = {c.role: (c.intrinsics.width, c.intrinsics.height) for c in cams}
+    res = run_session(shots, ODD, "pinhole", "stereo", size, no_progress)
+    assert res.unpaired[("left", "right")] == ("left07.png",)
+    assert any(a.startswith("left07.png: no image of the other camera") for a in res.advice)
+    assert "left07.png" in res.cameras["left"].calibration.views  # it calibrates left alone
+
+
 @pytest.fixture(scope="module")
 def board_views() -> list:
     """Four rendered views of the 9 x 6 board, half scale."""

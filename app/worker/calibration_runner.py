@@ -149,6 +149,7 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
                 {"view": v.name, "reason": v.reason, "detail": v.detail} for v in s.rejected
             ],
             "reordered": list(s.reordered),
+            "unpaired": list(r.unpaired.get((a, b), ())),
         }
         for (a, b), s in r.stereo.items()
     }

@@ -61,6 +61,8 @@ class SessionResult:
     verdict: str = "good"
     rule: str = ""
     advice: tuple[str, ...] = ()
+    # by camera pair: the images of either camera with no image of the other taken with it
+    unpaired: dict[tuple[str, str], tuple[str, ...]] = field(default_factory=dict)
 
 
 def _detect_all(
@@ -116,6 +118,52 @@ def common_points(a: View, b: View) -> tuple[View, View]:
     return (
         View(a.name, a.image_points[ia], a.object_points[ia], shared),
         View(b.name, b.image_points[ib], b.object_points[ib], shared),
+    )
+
+
+def _grade(
+    cameras: Mapping[str, CameraResult],
+    stereo: Mapping[tuple[str, str], StereoCalibration],
+    loop: tuple[float, float] | None,
+    unpaired: Mapping[tuple[str, str], tuple[str, ...]],
+) -> tuple[str, str, tuple[str, ...]]:
+    """The session's verdict (the worst of its parts), the rules that decided it, advice."""
+    verdict, rules, advice = "good", [], []
+    for role, cam in cameras.items():
+        verdict = _worse(verdict, cam.quality.verdict)
+        rules.append(f"{role}: {cam.quality.verdict} ({cam.quality.rule})")
+        advice += [f"{role}: {a}" for a in cam.quality.advice]
+    for (a, b), s in stereo.items():
+        level = (
+            "poor"
+            if s.row_error_rms > ROW_ERROR_POOR_PX
+            else "usable"
+            if s.row_error_rms > ROW_ERROR_USABLE_PX
+            else "good"
+        )
+        verdict = _worse(verdict, level)
+        rules.append(f"{a}-{b}: rectified row error {s.row_error_rms:.3f} px ({level})")
+    if loop is not None:
+        level = "usable" if loop[0] > LOOP_USABLE_DEG or loop[1] > LOOP_USABLE_MM else "good"
+        verdict = _worse(verdict, level)
+        rules.append(f"loop closure {loop[0]:.4f} deg, {loop[1]:.3f} mm ({level})")
+        if level != "good":
+            advice.append("pairwise calibrations disagree: add views seen by all cameras")
+    for (a, b), names in unpaired.items():
+        if names:
+            advice.append(
+                f"{', '.join(names)}: no image of the other camera ({a} or {b}) was taken with "
+                "it, so it calibrates its own camera only; upload both images of each pair, "
+                "named alike (left03.png, right03.png)"
+            )
+    return verdict, "; ".join(rules), tuple(advice)
+
+
+def _unpaired(first: Sequence[Shot], second: Sequence[Shot]) -> tuple[str, ...]:
+    """The names of the shots of either camera whose key the other camera's shots lack."""
+    a, b = {s.key for s in first}, {s.key for s in second}
+    return tuple(s.name for s in first if s.key not in b) + tuple(
+        s.name for s in second if s.key not in a
     )
 
 
@@ -182,6 +230,7 @@ def run_session(
                 views[ref_keys[-1]], cal.intrinsics, target.thickness_mm
             )
     stereo: dict[tuple[str, str], StereoCalibration] = {}
+    unpaired: dict[tuple[str, str], tuple[str, ...]] = {}
     if len(roles) >= 2 and mode in ("stereo", "multi"):
         progress(0.9, "calibrating camera pairs")
         pairs_of = [(roles[0], r) for r in roles[1:]]
@@ -193,6 +242,7 @@ def run_session(
                 _as_solved(detected[b], result_cams[b].calibration),
             )
             keys = sorted(set(used_a) & set(used_b))
+            unpaired[(a, b)] = _unpaired(shots[a], shots[b])
             pairs = [common_points(used_a[k], used_b[k]) for k in keys]
             pairs = [p for p in pairs if len(p[0].image_points) >= 6]
             stereo[(a, b)] = calibrate_stereo(
@@ -209,28 +259,16 @@ def run_session(
             stereo[(roles[1], roles[2])],
         )
         loop = loop_closure(s12.R, s12.t, s23.R, s23.t, s13.R, s13.t)
-    verdict, rules, advice = "good", [], []
-    for role, cam in result_cams.items():
-        verdict = _worse(verdict, cam.quality.verdict)
-        rules.append(f"{role}: {cam.quality.verdict} ({cam.quality.rule})")
-        advice += [f"{role}: {a}" for a in cam.quality.advice]
-    for (a, b), s in stereo.items():
-        level = (
-            "poor"
-            if s.row_error_rms > ROW_ERROR_POOR_PX
-            else "usable"
-            if s.row_error_rms > ROW_ERROR_USABLE_PX
-            else "good"
-        )
-        verdict = _worse(verdict, level)
-        rules.append(f"{a}-{b}: rectified row error {s.row_error_rms:.3f} px ({level})")
-    if loop is not None:
-        level = "usable" if loop[0] > LOOP_USABLE_DEG or loop[1] > LOOP_USABLE_MM else "good"
-        verdict = _worse(verdict, level)
-        rules.append(f"loop closure {loop[0]:.4f} deg, {loop[1]:.3f} mm ({level})")
-        if level != "good":
-            advice.append("pairwise calibrations disagree: add views seen by all cameras")
+    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired)
     progress(1.0, "done")
     return SessionResult(
-        result_cams, stereo, loop, planes, plane_rms, verdict, "; ".join(rules), tuple(advice)
+        result_cams,
+        stereo,
+        loop,
+        planes,
+        plane_rms,
+        verdict,
+        rule,
+        advice,
+        unpaired,
     )
