@@ -1,6 +1,8 @@
 """Calibration sessions over HTTP: create, upload views per camera, run as a job, read the
 quality report, activate, export and import."""
 
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
 from tests.conftest import calibration_body, create_rig, png, sqlite_only, wait_for
+from tests.test_calibration import REAL
 
 # calibration sessions over HTTP: what is checked here does not depend on the database (SQLite only)
 client = pytest.fixture(scope="module", name="client")(sqlite_only)
@@ -292,3 +295,31 @@ def test_a_poor_calibration_is_activated_only_with_a_recorded_reason(client: Tes
     assert got["activation_note"] == "rated poor, activated because: line stop until Monday"
     got = client.post(f"/api/v1/calibrations/{usable}/activate").json()
     assert got["is_active"] and got["activation_note"] == "rated usable: c1: usable (coverage 31 %)"
+
+
+def test_a_capture_is_checked_before_calibrating(client: TestClient) -> None:
+    """One image, the target found or the reason it was not, and the picture to look at."""
+    left01 = (REAL / "left01.jpg").read_bytes()
+
+    def check(data: bytes, target: dict | str | None = None) -> object:
+        form = (
+            {}
+            if target is None
+            else {"target": target if isinstance(target, str) else json.dumps(target)}
+        )
+        return client.post(
+            "/api/v1/calibrations/detect", files={"image": ("left01.jpg", data)}, data=form
+        )
+
+    r = check(left01)
+    assert r.status_code == 200, r.text
+    got = r.json()
+    assert got["found"] and len(got["points_px"]) == 54 and got["sharpness"] > 0
+    assert got["overlay"].startswith("data:image/png;base64,")
+    wrong = check(left01, {"kind": "chessboard", "cols": 8, "rows": 6}).json()
+    assert not wrong["found"] and wrong["reason"] == "not_found" and "8 x 6" in wrong["detail"]
+    assert check(b"not an image").json()["code"] == "invalid_image"
+    r = check(left01, "{not json")
+    assert r.status_code == 422 and r.json()["code"] == "invalid_target"
+    r = check(left01, {"cols": 1})
+    assert r.status_code == 422 and r.json()["code"] == "invalid_target"

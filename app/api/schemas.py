@@ -125,6 +125,15 @@ class CalibrationOut(BaseModel):
     last_job: dict[str, Any] | None = None
 
 
+class TargetCheckOut(BaseModel):
+    found: bool
+    points_px: list[list[float]] = Field(description="The target's points in its order, px")
+    sharpness: float | None = None
+    reason: str | None = Field(None, description="Why not found: not_found, partial, ...")
+    detail: str | None = None
+    overlay: str = Field(description="The image with the points drawn, as a PNG data URL")
+
+
 class CameraDifferenceOut(BaseModel):
     role: str
     width: int = Field(description="Image size, px")

@@ -13,6 +13,8 @@ from app.api.schemas import (
     CalibrationIn,
     CalibrationOut,
     CameraDifferenceOut,
+    TargetCheckOut,
+    TargetIn,
 )
 from app.calibration_files import from_yaml, to_yaml
 from app.db.models import CalibrationSession
@@ -21,6 +23,7 @@ from app.services import calibrations
 from app.services.calibration_compare import compare_calibrations
 from app.services.rigs import get_rig
 from app.services.submission import submit_calibration_run
+from app.services.target_check import check_target, data_url
 from app.services.uploads import record_image, store_image_file
 
 router = APIRouter(prefix="/calibrations", tags=["calibrations"])
@@ -145,6 +148,31 @@ def import_calibration_yaml(
             activate=activate,
         )
         return calibration_out(s, cal)
+
+
+@router.post("/detect")
+def check_target_in_image(
+    ctx: CtxDep,
+    image: Annotated[UploadFile, File(description="One capture to check")],
+    target: Annotated[
+        str, Form(description="The target, as in POST /calibrations (JSON); default 9 x 6")
+    ] = "{}",
+) -> TargetCheckOut:
+    """Is the target found in this image, and where: a check of a capture before it goes
+    into a calibration (the same detection and checks a session runs). Nothing is stored."""
+    try:
+        spec = TargetIn.model_validate_json(target).model_dump()
+    except ValueError as exc:
+        raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
+    found = check_target(ctx.blobs, ctx.settings, image.file, image.filename or "image", spec)
+    return TargetCheckOut(
+        found=found.points is not None,
+        points_px=[] if found.points is None else found.points.tolist(),
+        sharpness=found.sharpness,
+        reason=found.reason,
+        detail=found.detail,
+        overlay=data_url(found.overlay_png),
+    )
 
 
 @router.get("")

@@ -1,0 +1,77 @@
+"""Checking one capture before calibrating: is the target found in it, and where."""
+
+import base64
+from dataclasses import dataclass
+from typing import Any, BinaryIO
+
+import cv2
+import numpy as np
+
+from app.blobs import BlobStore, BlobTooLarge
+from app.errors import PayloadTooLarge, Unprocessable
+from app.images import InvalidImage, inspect_image, load_pixels
+from app.settings import Settings
+from measurement.calibration.detect import TargetRejected, detect_target
+from measurement.calibration.target import TargetSpec
+from measurement.errors import InvalidInput
+from measurement.images import to_display_bgr, to_grey
+
+OVERLAY_WIDTH_PX = 1280
+
+
+@dataclass(frozen=True, eq=False)
+class TargetCheck:
+    """found: the target's points (N, 2) px in the target's order, or None with the reason
+    (a TargetRejected reason) and detail; overlay_png: the image with the points drawn."""
+
+    points: np.ndarray | None
+    sharpness: float | None
+    reason: str | None
+    detail: str | None
+    overlay_png: bytes
+
+
+def check_target(
+    blobs: BlobStore, settings: Settings, source: BinaryIO, filename: str, target: dict[str, Any]
+) -> TargetCheck:
+    """Detect ``target`` in one uploaded image, as a calibration would; nothing is stored."""
+    try:
+        spec = TargetSpec(**target)
+    except (InvalidInput, TypeError) as exc:
+        raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
+    try:
+        with blobs.staged(source, int(settings.max_upload_mb * 1e6)) as (_, _, tmp):
+            inspect_image(tmp, filename, settings.max_image_pixels)
+            pixels = load_pixels(tmp)
+    except BlobTooLarge as exc:
+        raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
+    except InvalidImage as exc:
+        raise Unprocessable(str(exc), "invalid_image") from exc
+    try:
+        found = detect_target(pixels, spec)
+    except TargetRejected as exc:
+        return TargetCheck(None, None, exc.reason, str(exc), _overlay(pixels, None))
+    return TargetCheck(found.points, found.sharpness, None, None, _overlay(pixels, found.points))
+
+
+def _overlay(pixels: np.ndarray, points: np.ndarray | None) -> bytes:
+    """The image (reduced to OVERLAY_WIDTH_PX) with the points: the first one ringed, the
+    order shown by a line through them."""
+    grey = to_grey(pixels)
+    if grey.dtype != np.uint8:
+        grey = cv2.normalize(grey, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    scale = min(1.0, OVERLAY_WIDTH_PX / grey.shape[1])
+    canvas = to_display_bgr(cv2.resize(grey, None, fx=scale, fy=scale) if scale < 1 else grey)
+    if points is not None:
+        pts = np.round(points * scale).astype(np.int32)
+        cv2.polylines(canvas, [pts.reshape(-1, 1, 2)], False, (255, 128, 0), 1, cv2.LINE_AA)
+        for x, y in pts:
+            cv2.circle(canvas, (int(x), int(y)), 3, (0, 200, 0), -1, cv2.LINE_AA)
+        cv2.circle(canvas, (int(pts[0, 0]), int(pts[0, 1])), 8, (0, 0, 255), 2, cv2.LINE_AA)
+    ok, png = cv2.imencode(".png", canvas)
+    assert ok
+    return png.tobytes()
+
+
+def data_url(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
