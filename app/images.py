@@ -8,7 +8,9 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 MIN_SIDE = 8
-OPENED = ["JPEG", "PNG", "TIFF", "BMP"]  # the only decoders Pillow may try on an upload
+# the only decoders Pillow may try on an upload (PPM: also PGM, what many machine-vision
+# cameras' tools save)
+OPENED = ["JPEG", "PNG", "TIFF", "BMP", "PPM"]
 # Pillow's format names -> the media types the pipelines decode (through OpenCV); MPO is a
 # camera JPEG with embedded previews (Pillow's JPEG decoder reports it)
 MEDIA_TYPES = {
@@ -17,6 +19,7 @@ MEDIA_TYPES = {
     "PNG": "image/png",
     "TIFF": "image/tiff",
     "BMP": "image/bmp",
+    "PPM": "image/x-portable-anymap",
 }
 # The pixel limit is the service's (max_pixels, checked from the header below), not Pillow's
 # decompression-bomb default, which would warn or refuse within a configured limit.
@@ -52,7 +55,9 @@ def _header(path: Path, filename: str) -> tuple[str, tuple[int, int]]:
         raise InvalidImage(f"'{filename}' has an unreadable image header: {exc}") from exc
     media_type = MEDIA_TYPES.get(fmt or "")
     if media_type is None:
-        raise InvalidImage(f"'{filename}' is not an image (JPEG, PNG, TIFF or BMP expected)")
+        raise InvalidImage(
+            f"'{filename}' is not an image (JPEG, PNG, TIFF, BMP or PGM/PPM expected)"
+        )
     return media_type, size
 
 

@@ -323,3 +323,16 @@ def test_a_capture_is_checked_before_calibrating(client: TestClient) -> None:
     assert r.status_code == 422 and r.json()["code"] == "invalid_target"
     r = check(left01, {"cols": 1})
     assert r.status_code == 422 and r.json()["code"] == "invalid_target"
+
+
+def test_a_pgm_capture_is_read(client: TestClient, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """PGM, as many machine-vision cameras' tools save it, 8 and 16 bit."""
+    grey = cv2.imread(str(REAL / "left01.jpg"), cv2.IMREAD_GRAYSCALE)
+    for pixels in (grey, grey.astype(np.uint16) * 257):
+        path = tmp_path / "left01.pgm"
+        assert cv2.imwrite(str(path), pixels)
+        r = client.post(
+            "/api/v1/calibrations/detect", files={"image": ("left01.pgm", path.read_bytes())}
+        )
+        assert r.status_code == 200, r.text
+        assert r.json()["found"] and len(r.json()["points_px"]) == 54

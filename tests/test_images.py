@@ -63,7 +63,7 @@ def test_too_many_pixels_refused_from_the_header(tmp_path: Path, side: int) -> N
 def test_gif_is_named_as_not_an_image_we_take(tmp_path: Path) -> None:
     path = tmp_path / "anim.gif"
     Image.fromarray(PIXELS).save(path)
-    with pytest.raises(InvalidImage, match=r"anim\.gif.*JPEG, PNG, TIFF or BMP expected"):
+    with pytest.raises(InvalidImage, match=r"anim\.gif.*JPEG, PNG, TIFF, BMP or PGM/PPM expected"):
         inspect_image(path, "anim.gif", LIMIT)
 
 

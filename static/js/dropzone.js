@@ -1,13 +1,13 @@
 // A drop zone for one camera role: drag-and-drop or a file picker, thumbnails, a remove button.
 import { h } from "./dom.js";
 
-const IMAGE = /\.(png|jpe?g|tiff?|bmp)$/i;
+const IMAGE = /\.(png|jpe?g|tiff?|bmp|pgm|ppm)$/i;
 const PREVIEWABLE = /\.(png|jpe?g|bmp)$/i;
 
 // onChange(files) after every change; returns { el, files(), setError(text) }.
 export function dropZone(role, { multiple = true, onChange = () => {}, hint = "" } = {}) {
   let files = [];
-  const input = h("input", { type: "file", multiple, accept: "image/png,image/jpeg,image/tiff,image/bmp,.tif,.tiff",
+  const input = h("input", { type: "file", multiple, accept: "image/png,image/jpeg,image/tiff,image/bmp,.tif,.tiff,.pgm,.ppm",
     class: "visually-hidden", id: `files-${role}`, "aria-label": `Images of camera ${role}` });
   const thumbs = h("div", { class: "thumbs" });
   const error = h("div", { class: "field-error", role: "alert" });
@@ -27,13 +27,13 @@ export function dropZone(role, { multiple = true, onChange = () => {}, hint = ""
   function add(list) {
     const rejected = list.filter((f) => !IMAGE.test(f.name));
     files = multiple ? [...files, ...list.filter((f) => IMAGE.test(f.name))] : list.filter((f) => IMAGE.test(f.name)).slice(0, 1);
-    setError(rejected.length ? `Not an image file: ${rejected.map((f) => f.name).join(", ")} (PNG, JPEG, TIFF or BMP)` : "");
+    setError(rejected.length ? `Not an image file: ${rejected.map((f) => f.name).join(", ")} (PNG, JPEG, TIFF, BMP or PGM/PPM)` : "");
     draw();
   }
 
   function draw() {
     thumbs.replaceChildren(...files.map((f, i) => h("div", { class: "thumb" },
-      PREVIEWABLE.test(f.name) ? h("img", { src: URL.createObjectURL(f), alt: f.name }) : h("div", { class: "noimg" }, "TIFF"),
+      PREVIEWABLE.test(f.name) ? h("img", { src: URL.createObjectURL(f), alt: f.name }) : h("div", { class: "noimg" }, f.name.split(".").pop().toUpperCase()),
       f.name,
       h("div", {}, h("button", { type: "button", class: "secondary", "aria-label": `Remove ${f.name}`,
         onclick: () => { files.splice(i, 1); draw(); } }, "Remove")))));

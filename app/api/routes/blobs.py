@@ -13,7 +13,7 @@ router = APIRouter(prefix="/blobs", tags=["images"])
 
 @router.post("", status_code=status.HTTP_201_CREATED)
 def upload_images(
-    images: Annotated[list[UploadFile], File(description="JPEG, PNG, TIFF or BMP files")],
+    images: Annotated[list[UploadFile], File(description="JPEG, PNG, TIFF, BMP or PGM/PPM files")],
     ctx: CtxDep,
 ) -> list[UploadedImage]:
     """Store images once (by SHA-256) for jobs that reference them by hash."""
