@@ -12,7 +12,7 @@ from measurement.calibration.cross_check import CORE, FISHEYE_PARAMS
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.mono import View, calibrate_mono
 from measurement.calibration.projection_uncertainty import projection_sigma
-from measurement.calibration.quality import assess
+from measurement.calibration.quality import _percent, assess
 from measurement.calibration.reference import reference_plane
 from measurement.calibration.session import run_session
 from measurement.calibration.target import TargetSpec
@@ -236,3 +236,15 @@ def test_the_projection_uncertainty_map_grows_where_the_views_did_not_reach() ->
     assert any("extrapolates" in a for a in quality.advice)
     doubled = replace(cal.intrinsics, covariance=4 * cal.intrinsics.covariance)
     assert np.allclose(projection_sigma(doubled)[2], 2 * sigma, rtol=1e-3)  # to first order
+
+
+def test_too_few_views_are_advised_and_a_near_miss_reads_as_a_miss(board_views: list) -> None:
+    target = TargetSpec()
+    views = [
+        View(f"v{k}", detect_target(v.frames["c1"], target).points, target.object_points())
+        for k, v in enumerate(board_views)
+    ]
+    quality = assess(calibrate_mono(views, (640, 480), "pinhole"), (640, 480), [])
+    assert quality.rule.startswith("only 4 usable views")
+    assert any(a.startswith("add views: 4 were usable") for a in quality.advice)
+    assert _percent(0.646) == "64.6 %" and _percent(0.65) == "65 %" and _percent(0.57) == "57 %"

@@ -16,6 +16,7 @@ TILTED_DEG = 15.0
 # the views disagree more than their residuals say, and beyond this far (the stated sigmas
 # are the larger already; the verdict says so)
 SCATTER_POOR = 4.0
+GOOD_VIEWS = 10
 EXTRAPOLATES_PX = 0.5  # a ray's sigma beyond this (and 3 times the middle's): advice
 REGIONS = (
     "upper-left",
@@ -75,6 +76,11 @@ def _uncovered_regions(grid: np.ndarray) -> list[str]:
     return out
 
 
+def _percent(fraction: float) -> str:
+    """Rounded down, so that a miss reads as a miss (64.6 % is not "65 %")."""
+    return f"{np.floor(fraction * 1000 + 1e-6) / 10:g} %"
+
+
 def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndarray]) -> Quality:
     """Judge a mono calibration; points: the kept views' image points."""
     grid = coverage_grid(points, size)
@@ -89,6 +95,11 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         advice.append(
             "add views tilted 20-45 degrees about both axes (only "
             f"{tilted} views are tilted more than {TILTED_DEG:.0f} degrees)"
+        )
+    if n_views < GOOD_VIEWS:
+        advice.append(
+            f"add views: {n_views} were usable, 6 are the least and {GOOD_VIEWS} or more "
+            "(tilted, reaching the edges) let the check leave one out and still hold"
         )
     blurred = [r.name for r in cal.rejected if r.reason == "blurred"]
     if blurred:
@@ -136,7 +147,7 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
     rules_poor = [
         (n_views < 6, f"only {n_views} usable views (6 or more needed)"),
         (cal.rms > 1.0, f"RMS {cal.rms:.2f} px exceeds 1 px"),
-        (cover < 0.35, f"targets cover {cover:.0%} of the image (35 % or more needed)"),
+        (cover < 0.35, f"targets cover {_percent(cover)} of the image (35 % or more needed)"),
         (rel_f > 0.01, f"focal length uncertain by {rel_f:.2%} (1 % at most)"),
         (
             ratio is not None and ratio > SCATTER_POOR,
@@ -145,7 +156,7 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         ),
     ]
     rules_usable = [
-        (cover < 0.65, f"targets cover {cover:.0%} of the image (65 % for good)"),
+        (cover < 0.65, f"targets cover {_percent(cover)} of the image (65 % for good)"),
         (tilted < 3, f"{tilted} tilted views (3 or more for good)"),
         (cal.rms > 0.5, f"RMS {cal.rms:.2f} px exceeds 0.5 px"),
         (rel_f > 0.002, f"focal length uncertain by {rel_f:.2%} (0.2 % for good)"),
@@ -164,7 +175,7 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
     verdict, rule = (
         "good",
         (
-            f"RMS {cal.rms:.3f} px, coverage {cover:.0%}, {tilted} tilted "
+            f"RMS {cal.rms:.3f} px, coverage {_percent(cover)}, {tilted} tilted "
             f"views, focal length uncertain by {rel_f:.3%}"
         ),
     )
