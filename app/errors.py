@@ -24,3 +24,7 @@ class Unprocessable(ServiceError):
 
 class PayloadTooLarge(ServiceError):
     status = 413
+
+
+class Busy(ServiceError):
+    status = 429

@@ -9,6 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.db.models import CalibrationSession
+from app.services import target_check
 from measurement.calibration.target import TargetSpec
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
@@ -321,8 +322,17 @@ def test_a_capture_is_checked_before_calibrating(client: TestClient) -> None:
     assert check(b"not an image").json()["code"] == "invalid_image"
     r = check(left01, "{not json")
     assert r.status_code == 422 and r.json()["code"] == "invalid_target"
-    r = check(left01, {"cols": 1})
-    assert r.status_code == 422 and r.json()["code"] == "invalid_target"
+    slots = target_check.CHECKS_AT_ONCE  # checks run in the web process: two at a time
+    assert slots.acquire(blocking=False) and slots.acquire(blocking=False)
+    try:
+        r = check(left01)
+        assert r.status_code == 429 and r.json()["code"] == "busy"
+    finally:
+        slots.release()
+        slots.release()
+    for bad in ({"cols": 1}, {"cols": 2, "rows": 5}):  # OpenCV's finders need 3 x 3
+        r = check(left01, bad)
+        assert r.status_code == 422 and r.json()["code"] == "invalid_target", bad
 
 
 def test_a_pgm_capture_is_read(client: TestClient, tmp_path) -> None:  # type: ignore[no-untyped-def]

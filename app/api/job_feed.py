@@ -65,6 +65,7 @@ class JobFeed:
             self._followed[job_id] += 1
         start = self._generation - 1
         if self._task is None or self._task.done():
+            self._jobs = {}  # what a dead task saw last is not news
             self._task = asyncio.create_task(self._run())
             start = self._generation
         try:

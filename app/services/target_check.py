@@ -1,6 +1,7 @@
 """Checking one capture before calibrating: is the target found in it, and where."""
 
 import base64
+import threading
 from dataclasses import dataclass
 from typing import Any, BinaryIO
 
@@ -8,15 +9,19 @@ import cv2
 import numpy as np
 
 from app.blobs import BlobStore, BlobTooLarge
-from app.errors import PayloadTooLarge, Unprocessable
+from app.errors import Busy, PayloadTooLarge, Unprocessable
 from app.images import InvalidImage, inspect_image, load_pixels
 from app.settings import Settings
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.target import TargetSpec
-from measurement.errors import InvalidInput
+from measurement.errors import InvalidInput, MeasurementError
 from measurement.images import to_display_bgr, to_grey
 
-OVERLAY_WIDTH_PX = 1280
+OVERLAY_SIDE_PX = 1280
+# A check runs in the web process, not on a worker: small images only, two at a time (a
+# board search on a large textured frame can take tens of seconds).
+CHECK_MAX_PIXELS = 25_000_000
+CHECKS_AT_ONCE = threading.BoundedSemaphore(2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,28 +44,38 @@ def check_target(
         spec = TargetSpec(**target)
     except (InvalidInput, TypeError) as exc:
         raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
+    if not CHECKS_AT_ONCE.acquire(blocking=False):
+        raise Busy("two captures are being checked already: try again in a moment", "busy")
     try:
-        with blobs.staged(source, int(settings.max_upload_mb * 1e6)) as (_, _, tmp):
-            inspect_image(tmp, filename, settings.max_image_pixels)
-            pixels = load_pixels(tmp)
-    except BlobTooLarge as exc:
-        raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
-    except InvalidImage as exc:
-        raise Unprocessable(str(exc), "invalid_image") from exc
-    try:
-        found = detect_target(pixels, spec)
-    except TargetRejected as exc:
-        return TargetCheck(None, None, exc.reason, str(exc), _overlay(pixels, None))
-    return TargetCheck(found.points, found.sharpness, None, None, _overlay(pixels, found.points))
+        try:
+            with blobs.staged(source, int(settings.max_upload_mb * 1e6)) as (_, _, tmp):
+                limit = min(settings.max_image_pixels, CHECK_MAX_PIXELS)
+                inspect_image(tmp, filename, limit)
+                pixels = load_pixels(tmp)
+        except BlobTooLarge as exc:
+            raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
+        except InvalidImage as exc:
+            raise Unprocessable(str(exc), "invalid_image") from exc
+        try:
+            found = detect_target(pixels, spec)
+        except TargetRejected as exc:
+            return TargetCheck(None, None, exc.reason, str(exc), _overlay(pixels, None))
+        except MeasurementError as exc:  # a detection that cannot be refined
+            return TargetCheck(None, None, "not_found", str(exc), _overlay(pixels, None))
+        return TargetCheck(
+            found.points, found.sharpness, None, None, _overlay(pixels, found.points)
+        )
+    finally:
+        CHECKS_AT_ONCE.release()
 
 
 def _overlay(pixels: np.ndarray, points: np.ndarray | None) -> bytes:
-    """The image (reduced to OVERLAY_WIDTH_PX) with the points: the first one ringed, the
-    order shown by a line through them."""
+    """The image (its longer side reduced to OVERLAY_SIDE_PX) with the points: the first
+    one ringed, the order shown by a line through them."""
     grey = to_grey(pixels)
     if grey.dtype != np.uint8:
         grey = cv2.normalize(grey, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    scale = min(1.0, OVERLAY_WIDTH_PX / grey.shape[1])
+    scale = min(1.0, OVERLAY_SIDE_PX / max(grey.shape))
     canvas = to_display_bgr(cv2.resize(grey, None, fx=scale, fy=scale) if scale < 1 else grey)
     if points is not None:
         pts = np.round(points * scale).astype(np.int32)

@@ -152,9 +152,9 @@ def _grade(
     for (a, b), names in unpaired.items():
         if names:
             advice.append(
-                f"{', '.join(names)}: no image of the other camera ({a} or {b}) was taken with "
-                "it, so it calibrates its own camera only; upload both images of each pair, "
-                "named alike (left03.png, right03.png)"
+                f"{', '.join(names)}: no image of the other camera of the pair {a}-{b} was "
+                "taken with it, so it is not used for that pair; upload both images of each "
+                "pair, named alike (left03.png, right03.png)"
             )
     return verdict, "; ".join(rules), tuple(advice)
 

@@ -31,6 +31,8 @@ class TargetSpec:
     def __post_init__(self) -> None:
         if self.cols < 2 or self.rows < 2:
             raise InvalidInput("a target needs at least 2 x 2 points")
+        if self.kind in ("chessboard", "charuco") and min(self.cols, self.rows) < 3:
+            raise InvalidInput("a chessboard needs at least 3 x 3 inner corners (OpenCV's finders)")
         if self.pitch_mm <= 0 or self.thickness_mm < 0:
             raise InvalidInput("pitch must be positive and thickness not negative")
         if self.dot_radius_mm is not None and (

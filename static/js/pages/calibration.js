@@ -132,7 +132,7 @@ function report(cal, rig) {
     Object.entries(q.cameras).map(([role, c]) => h("div", { class: "card", dataset: { camera: role } },
       h("h3", {}, `Camera ${role}`, " ", badge(c.verdict)),
       h("div", { class: "stats" },
-        stat("RMS", `${fmt(c.rms_px, 3)} px`), stat("Coverage", `${Math.round(c.coverage * 100)} %`),
+        stat("RMS", `${fmt(c.rms_px, 3)} px`), stat("Coverage", `${Math.floor(c.coverage * 1000 + 1e-6) / 10} %`),
         stat("Views used", Object.keys(c.view_rms_px).length), stat("Rejected", c.rejected.length),
         q.reference_plane_rms_px?.[role] !== undefined ? stat("Plane view RMS", `${fmt(q.reference_plane_rms_px[role], 3)} px`) : null,
         ...Object.entries(c.std).slice(0, 4).map(([k, v]) => stat(`σ ${k}`, `${fmt(v, 3)} px`))),
