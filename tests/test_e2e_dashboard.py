@@ -148,6 +148,11 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     shot(page, "calibrations")
     form.get_by_role("button", name="Create session").click()
     page.wait_for_url("**/#/calibrations/*")
+    # one capture checked first: the target found, its points drawn
+    page.locator("#check-file").set_input_files(str(images["views"][0]))
+    page.locator("#capture-result img.capture").wait_for()
+    assert "the target was found, 88 points" in page.locator("#capture-result").inner_text()
+    shot(page, "capture-check")
     page.locator("#files-c1").set_input_files([str(p) for p in images["views"]])
     assert page.locator(".thumb").count() == len(images["views"])
     page.locator("#upload-views").click()

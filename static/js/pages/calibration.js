@@ -86,6 +86,34 @@ function targetText(t) {
   return `${t.kind} ${t.cols} × ${t.rows}, pitch ${t.pitch_mm} mm${t.thickness_mm ? `, ${t.thickness_mm} mm thick` : ""}`;
 }
 
+// One capture checked before it goes into the session: is the target found, and where.
+function captureCheck(cal) {
+  const out = h("div", { id: "capture-result" });
+  const input = h("input", { type: "file", id: "check-file", accept: "image/png,image/jpeg,image/tiff,image/bmp,.tif,.tiff,.pgm,.ppm",
+    onchange: async () => {
+      const file = input.files[0];
+      if (!file) return;
+      const data = new FormData();
+      data.append("image", file, file.name);
+      data.append("target", JSON.stringify(cal.target));
+      out.replaceChildren(h("p", { class: "muted" }, `Checking ${file.name}…`));
+      try {
+        const r = await api("/calibrations/detect", { method: "POST", form: data });
+        out.replaceChildren(
+          h("p", { class: r.found ? "" : "field-error", role: "status" }, r.found
+            ? `${file.name}: the target was found, ${r.points_px.length} points (the first ringed in red, the order in blue)`
+            : `${file.name}: ${r.detail}`),
+          h("img", { src: r.overlay, alt: `${file.name} with the target's points drawn`, class: "capture" }));
+      } catch (err) {
+        out.replaceChildren(h("p", { class: "field-error", role: "alert" }, `Cannot check ${file.name}: ${err.message}`));
+      }
+      input.value = "";
+    } });
+  return h("div", { id: "capture-check" }, h("h3", {}, "Check a capture first"),
+    h("p", { class: "muted" }, "The same detection and checks as the calibration, on one image; nothing is stored."),
+    h("label", {}, "Image ", input), out);
+}
+
 function views(cal, rig, refresh) {
   const zones = rig.cameras.map((c) => ({ role: c.role, zone: dropZone(c.role, {
     hint: `${c.width} × ${c.height} px${cal.mode === "reference_plane" ? "; name the board-on-plane views ref*.png" : ""}`,
@@ -115,7 +143,7 @@ function views(cal, rig, refresh) {
       run.disabled = false;
     }
   } }, "Run calibration");
-  return h("section", { class: "card" }, h("h2", {}, "Views"),
+  return h("section", { class: "card" }, h("h2", {}, "Views"), captureCheck(cal),
     cal.views.length ? table(["#", "Camera", "File", "SHA-256"], cal.views.map((v) => h("tr", {},
       h("td", {}, v.index), h("td", {}, v.camera_role), h("td", {}, v.filename), h("td", { class: "mono" }, v.blob_sha256.slice(0, 16))))) : null,
     h("div", { class: "grid" }, zones.map((z) => z.zone.el)),
