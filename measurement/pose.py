@@ -74,6 +74,11 @@ class Pose:
         return skew(self.t) @ self.R
 
 
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """The angle (degrees) of the rotation R (3, 3) about its axis."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
 def camera_centre(R_cam_world: np.ndarray, t_cam_world: np.ndarray) -> np.ndarray:
     """The camera's centre in the world frame, -R.T @ t."""
     return -np.asarray(R_cam_world).T @ np.asarray(t_cam_world).ravel()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from measurement.errors import InvalidInput
-from measurement.pose import Pose, skew
+from measurement.pose import Pose, rotation_angle_deg, skew
 
 RNG = np.random.default_rng(5)
 
@@ -49,3 +49,11 @@ def test_a_pose_is_read_only_and_checked() -> None:
         Pose(np.diag([1.0, 1.0, -1.0]), np.zeros(3))
     with pytest.raises(InvalidInput, match="3x3 rotation"):
         Pose(np.eye(2), np.zeros(3))
+
+
+def test_a_rotations_angle() -> None:
+    R = cv2.Rodrigues(np.array([0.0, 0.0, np.radians(30.0)]))[0]
+    assert rotation_angle_deg(R) == pytest.approx(30.0)
+    assert rotation_angle_deg(np.eye(3)) == 0.0 and rotation_angle_deg(
+        -np.eye(3) * [1, 1, -1]
+    ) == pytest.approx(180.0)

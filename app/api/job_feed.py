@@ -11,7 +11,7 @@ import time
 from collections import Counter
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from fastapi.concurrency import run_in_threadpool
 
@@ -122,11 +122,5 @@ class JobFeed:
         listing = self._list_listeners > 0
         with self._ctx.db.session() as s:
             found = watched_jobs(s, ids=(recent if listing else set()) | followed, active=listing)
-            return {
-                j.id: JobSnapshot(
-                    state(j),
-                    job_out(j).model_dump_json(),
-                    listed=state(j)[0] not in FINAL or j.id in recent,
-                )
-                for j in found
-            }
+            snaps = {j.id: JobSnapshot(state(j), job_out(j).model_dump_json()) for j in found}
+        return {j: replace(snap, listed=not snap.final or j in recent) for j, snap in snaps.items()}

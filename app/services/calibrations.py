@@ -181,6 +181,14 @@ def resolve_for_job(
     return cal
 
 
+def target_spec(target: dict[str, Any]) -> TargetSpec:
+    """The stored or posted target as the library's spec; 422 ``invalid_target`` if not one."""
+    try:
+        return TargetSpec(**target)
+    except (InvalidInput, TypeError) as exc:
+        raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
+
+
 def create_session(
     session: Session,
     *,
@@ -192,10 +200,7 @@ def create_session(
 ) -> CalibrationSession:
     """A draft session, to which views are added before it is run."""
     rig = get_rig(session, rig_id)
-    try:
-        TargetSpec(**target)
-    except (InvalidInput, TypeError) as exc:
-        raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
+    target_spec(target)
     if mode in ("stereo", "multi") and len(rig.cameras) < 2:
         raise Unprocessable(
             f"{mode} calibration needs a rig with 2 or more cameras; "

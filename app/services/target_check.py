@@ -8,13 +8,14 @@ from typing import Any, BinaryIO
 import cv2
 import numpy as np
 
-from app.blobs import BlobStore, BlobTooLarge
-from app.errors import Busy, PayloadTooLarge, Unprocessable
-from app.images import InvalidImage, inspect_image, load_pixels
+from app.blobs import BlobStore
+from app.errors import Busy
+from app.images import load_pixels
+from app.services.calibrations import target_spec
+from app.services.uploads import staged_image
 from app.settings import Settings
 from measurement.calibration.detect import TargetRejected, detect_target
-from measurement.calibration.target import TargetSpec
-from measurement.errors import InvalidInput, MeasurementError
+from measurement.errors import MeasurementError
 from measurement.images import to_display_bgr, to_grey
 
 OVERLAY_SIDE_PX = 1280
@@ -40,22 +41,12 @@ def check_target(
     blobs: BlobStore, settings: Settings, source: BinaryIO, filename: str, target: dict[str, Any]
 ) -> TargetCheck:
     """Detect ``target`` in one uploaded image, as a calibration would; nothing is stored."""
-    try:
-        spec = TargetSpec(**target)
-    except (InvalidInput, TypeError) as exc:
-        raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
+    spec = target_spec(target)
     if not CHECKS_AT_ONCE.acquire(blocking=False):
         raise Busy("two captures are being checked already: try again in a moment", "busy")
     try:
-        try:
-            with blobs.staged(source, int(settings.max_upload_mb * 1e6)) as (_, _, tmp):
-                limit = min(settings.max_image_pixels, CHECK_MAX_PIXELS)
-                inspect_image(tmp, filename, limit)
-                pixels = load_pixels(tmp)
-        except BlobTooLarge as exc:
-            raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
-        except InvalidImage as exc:
-            raise Unprocessable(str(exc), "invalid_image") from exc
+        with staged_image(blobs, settings, source, filename, CHECK_MAX_PIXELS) as staged:
+            pixels = load_pixels(staged[2])
         try:
             found = detect_target(pixels, spec)
         except TargetRejected as exc:

@@ -4,7 +4,10 @@ File I/O (staging, hashing, decoding) happens before any database transaction, s
 upload never holds the database's write lock.
 """
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import BinaryIO
 
 from sqlalchemy.dialects.postgresql import insert as pg_insert
@@ -26,19 +29,33 @@ class StoredImage:
     info: ImageInfo
 
 
-def store_image_file(
-    blobs: BlobStore, settings: Settings, source: BinaryIO, filename: str
-) -> StoredImage:
-    """Validate one image and put it in the blob store (a no-op for content already there)."""
-    limit = int(settings.max_upload_mb * 1e6)
+@contextmanager
+def staged_image(
+    blobs: BlobStore,
+    settings: Settings,
+    source: BinaryIO,
+    filename: str,
+    max_pixels: int | None = None,
+) -> Iterator[tuple[str, int, Path, ImageInfo]]:
+    """One upload staged and checked as an image: (sha256, size, staged path, info), the
+    staged file removed afterwards unless committed inside. Too large an upload is a 413, a
+    file that is not a usable image (also one found so inside) a 422 naming it."""
+    limit = min(settings.max_image_pixels, max_pixels or settings.max_image_pixels)
     try:
-        with blobs.staged(source, limit) as (sha, size, tmp):
-            info = inspect_image(tmp, filename, settings.max_image_pixels)
-            blobs.commit(tmp, sha)
+        with blobs.staged(source, int(settings.max_upload_mb * 1e6)) as (sha, size, tmp):
+            yield sha, size, tmp, inspect_image(tmp, filename, limit)
     except BlobTooLarge as exc:
         raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
     except InvalidImage as exc:
         raise Unprocessable(str(exc), "invalid_image") from exc
+
+
+def store_image_file(
+    blobs: BlobStore, settings: Settings, source: BinaryIO, filename: str
+) -> StoredImage:
+    """Validate one image and put it in the blob store (a no-op for content already there)."""
+    with staged_image(blobs, settings, source, filename) as (sha, size, tmp, info):
+        blobs.commit(tmp, sha)
     return StoredImage(sha, size, filename, info)
 
 

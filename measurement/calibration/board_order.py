@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from measurement.calibration.mono import MonoCalibration, RejectedView, View
-from measurement.pose import Pose
+from measurement.pose import Pose, rotation_angle_deg
 
 # Counted from opposite ends, a pair's relative pose is off by a half turn; pairs of one rig
 # agree to a fraction of a degree. Anything between is a pair that does not fit either way.
@@ -49,11 +49,6 @@ def _reversed_pose(pose: Pose, object_points: np.ndarray) -> Pose:
     return Pose(pose.R @ HALF_TURN_Z, pose.R @ shift + pose.t)
 
 
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    cos = (np.trace(a @ b.T) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-
-
 def order_pairs(
     pairs: Sequence[tuple[View, View]], cal1: MonoCalibration, cal2: MonoCalibration
 ) -> OrderedPairs:
@@ -72,7 +67,7 @@ def order_pairs(
         return OrderedPairs(tuple(pairs), (), ())
 
     def support(h: np.ndarray) -> tuple[int, float]:
-        near = [min(_angle_deg(r, h) for r in c) for c in candidates if c is not None]
+        near = [min(rotation_angle_deg(r @ h.T) for r in c) for c in candidates if c is not None]
         return sum(d < AGREE_DEG for d in near), -sum(min(d, AGREE_DEG) for d in near)
 
     consensus = max(hypotheses, key=support)
@@ -81,7 +76,7 @@ def order_pairs(
         if c is None:
             kept.append((a, b))
             continue
-        as_counted, reversed_ = (_angle_deg(r, consensus) for r in c)
+        as_counted, reversed_ = (rotation_angle_deg(r @ consensus.T) for r in c)
         if as_counted < AGREE_DEG:
             kept.append((a, b))
         elif reversed_ < AGREE_DEG:

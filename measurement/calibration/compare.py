@@ -15,6 +15,7 @@ import numpy as np
 
 from measurement.camera import CameraIntrinsics, project_points, undistort_points
 from measurement.errors import InvalidInput
+from measurement.pose import rotation_angle_deg
 
 GRID = (48, 36)  # samples across and down
 MIN_FIT_SAMPLES = 12  # a rotation fitted to fewer is not determined well
@@ -95,5 +96,6 @@ def projection_difference(
             )
         R = _best_rotation(rays[near], _rays(px[near], second))
     moved = project_points(rays @ R.T, second) - px
-    angle = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
-    return ProjectionDifference(x, y, moved.reshape(ny, nx, 2), angle, first.width, first.height)
+    return ProjectionDifference(
+        x, y, moved.reshape(ny, nx, 2), rotation_angle_deg(R), first.width, first.height
+    )

@@ -11,7 +11,7 @@ from measurement.calibration.covariance import stereo_pose_covariance
 from measurement.calibration.mono import CRITERIA, MonoCalibration, RejectedView, View
 from measurement.camera import CameraIntrinsics, rectify_points, undistort_points
 from measurement.errors import DegenerateFit, InvalidInput
-from measurement.pose import Pose
+from measurement.pose import Pose, rotation_angle_deg
 
 PAIR_OUTLIER_FACTOR = 4.0
 PAIR_OUTLIER_FLOOR_PX = 1.0
@@ -231,6 +231,4 @@ def loop_closure(
     mm) of their difference (paper 003's H3^1 ~ H2^1 H3^2 check)."""
     R_chain = R23 @ R12
     t_chain = R23 @ t12 + t23
-    dR = R_chain @ R13.T
-    angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
-    return angle, float(np.linalg.norm(t_chain - t13))
+    return rotation_angle_deg(R_chain @ R13.T), float(np.linalg.norm(t_chain - t13))

@@ -12,8 +12,8 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 from app.api.deps import CtxDep
 from app.api.job_feed import JobFeed, JobSnapshot
 from app.context import Context
+from app.db.models import Job
 from app.errors import NotFound
-from app.services.job_events import watched_jobs
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 # A stream ends after this long and the browser's EventSource reconnects: a server shutdown
@@ -37,7 +37,7 @@ async def followed_job(
 
 def _require(ctx: Context, job_id: int) -> None:
     with ctx.db.session() as s:
-        if not watched_jobs(s, ids=[job_id], active=False):
+        if s.get(Job, job_id) is None:
             raise NotFound(f"job {job_id} does not exist", "job_not_found")
 
 
