@@ -1,6 +1,7 @@
 """Calibration accuracy against rendered truth (several seeds) and OpenCV's real sample."""
 
 import glob
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -12,9 +13,11 @@ from measurement.calibration.mono import MonoCalibration, View, calibrate_mono
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import CameraIntrinsics, project_points, undistort_points
+from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.catalog import calibration_rig
+from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
-from measurement.synthetic.targets import calibration_views
+from measurement.synthetic.targets import _project, calibration_views, random_board_pose
 
 REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "opencv-stereo-chessboard"
 SENSOR = SensorModel(noise_sigma_dn=2.0)
@@ -213,8 +216,65 @@ def real() -> None:
     )
 
 
+def _noisy_corners(camera: RigCamera, poses: list, rng: np.random.Generator) -> list[View]:
+    obj = TARGET.object_points()
+    out = []
+    for k, (R, t) in enumerate(poses):
+        px = _project(camera, R, t, obj)[0]
+        out.append(View(f"v{k}", px + rng.normal(0, 0.1, px.shape), obj))
+    return out
+
+
+def self_checks(trials: int) -> None:
+    """The calibration's own checks on exact corners with 0.1 px noise: how far the
+    leave-one-view-out ratio strays by chance where the formal sigma is right, and the
+    richer-model F test on a lens the views show well (wide, boards to the corners) and on
+    one whose k3 they cannot show (narrow)."""
+    cams = hole_plate.rig(0.25)
+    size = (cams[0].intrinsics.width, cams[0].intrinsics.height)
+    print(f"\nLeave-one-view-out ratio where the formal sigma is right ({trials} calibrations)")
+    print(f"{'views':>5} {'median':>7} {'90th pct':>8} {'worst':>6} {'raised':>6}")
+    for n in (10, 16):
+        rng = np.random.default_rng(0)
+        poses = [random_board_pose(TARGET, list(cams), rng) for _ in range(n)]
+        checks = [
+            calibrate_mono(
+                _noisy_corners(cams[0], poses, rng), size, "pinhole_k3", reject_outliers=False
+            ).jackknife
+            for _ in range(trials)
+        ]
+        r = np.array([c.ratio for c in checks if c is not None and c.ratio is not None])
+        raised = sum(c.disagrees for c in checks if c is not None)
+        print(f"{n:5d} {np.median(r):7.2f} {np.percentile(r, 90):8.2f} {r.max():6.2f} {raised:6d}")
+    print("\nModel check: a lens with k3 calibrated with pinhole (16 views, 640 x 480)")
+    print(f"{'lens':>24} {'RMS':>7} {'k3 RMS':>7} {'F':>8} {'k2 err/sigma':>12}  flagged")
+    base = calibration_rig(1, scale=0.5)[0]
+    for label, f, d, fill in (
+        ("f 450, k3 -0.08, full", 450.0, (-0.3, 0.1, 0, 0, -0.08), (0.6, 0.95)),
+        ("f 1066, k3 -1.5, middle", 1066.7, (-0.12, 0.08, 0, 0, -1.5), (0.35, 0.6)),
+    ):
+        K = base.intrinsics.camera_matrix.copy()
+        K[0, 0] = K[1, 1] = f
+        lens = replace(
+            base, intrinsics=replace(base.intrinsics, camera_matrix=K, dist_coeffs=np.array(d))
+        )
+        rng = np.random.default_rng(3)
+        poses = [
+            random_board_pose(TARGET, [lens], rng, fill=fill, tilt_max_deg=45) for _ in range(16)
+        ]
+        cal = calibrate_mono(_noisy_corners(lens, poses, rng), (640, 480), "pinhole")
+        mc = cal.model_check
+        assert mc is not None
+        k2 = (cal.intrinsics.dist_coeffs[1] - d[1]) / cal.std["k2"]
+        print(
+            f"{label:>24} {cal.rms:7.4f} {mc.rms_px:7.4f} {mc.f_statistic:8.1f} {k2:12.1f}  "
+            f"{mc.richer_fits_better}"
+        )
+
+
 def main(quick: bool) -> None:
     for target in (TARGET, TargetSpec("circles", 7, 6, 20.0, dot_radius_mm=6.0)):
         synthetic(target, 1 if quick else 4, 15 if quick else 20)
     real()
     fisheye(3 if quick else 8, 12 if quick else 16)
+    self_checks(20 if quick else 40)

@@ -22,9 +22,10 @@ from measurement.camera import CameraIntrinsics
 
 MIN_VIEWS = 5  # fewer: the spread of the leave-one-out solutions says little
 # How far the jackknife's sigma strays from a right formal sigma by chance: to about
-# 1 / sqrt(2 (n - 1)) per parameter, more with few views of unequal weight (on rendered
-# corners with exact noise, 10 views: median ratio 1.14, 90th percentile 1.59, worst of 40
-# 2.3; 16 views: 1.06, 1.24, 1.36). Below AGREE_SLACK / sqrt(n - 1) above 1 the two agree.
+# 1 / sqrt(2 (n - 1)) per parameter, more with few views of unequal weight (exact corners
+# with 0.1 px noise, 20 calibrations, `python -m bench calibration --quick`: 10 views median
+# ratio 1.24, 90th percentile 1.69, worst 1.79; 16 views 1.05, 1.23, 1.28). Below
+# AGREE_SLACK / sqrt(n - 1) above 1 the two agree (1.83 for 10 views, 1.65 for 16).
 AGREE_SLACK = 2.5
 CORE = ("fx", "fy", "cx", "cy")
 FISHEYE_PARAMS = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
