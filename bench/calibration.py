@@ -1,18 +1,21 @@
 """Calibration accuracy against rendered truth (several seeds) and OpenCV's real sample."""
 
 import glob
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from measurement.calibration.bundle import bundle_adjust
 from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import detect_target
 from measurement.calibration.mono import MonoCalibration, View, calibrate_mono
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import CameraIntrinsics, project_points, undistort_points
+from measurement.pose import rotation_angle_deg
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.cells import hole_plate
@@ -272,9 +275,91 @@ def self_checks(trials: int) -> None:
         )
 
 
+def bundle(seeds: int, n_views: int) -> None:
+    """Three rendered 1280 x 960 cameras: the rig's poses from the bundle adjustment against
+    the pairwise stereo calibrations (each camera's intrinsics held), both against the truth."""
+    print(
+        f"\nThree cameras 1280x960, 8 mm, chessboard, {n_views} views seen by all, noise 2, "
+        f"{seeds} seeds: further cameras' poses, bundle adjustment against pairwise"
+    )
+    print(
+        f"{'seed':>4} {'cam':>4} {'pair t err':>10} {'bundle':>7} {'sigma':>6} {'err/sigma':>9} "
+        f"{'pair deg':>8} {'bundle':>7} {'f err % own':>11} {'bundle':>7}  loop deg, mm   "
+        "BA RMS  BA ms"
+    )
+    cover = []
+    for seed in range(seeds):
+        cams = calibration_rig(3)
+        views = calibration_views(
+            TARGET,
+            cams,
+            n_views,
+            SENSOR,
+            np.random.default_rng(seed),
+            tilt_max_deg=40,
+            fill=(0.45, 0.7),
+        )
+        shots = {
+            c.role: [
+                Shot(f"{k:02d}", f"{c.role}_{k:02d}", v.frames[c.role]) for k, v in enumerate(views)
+            ]
+            for c in cams
+        }
+        res = run_session(
+            shots,
+            TARGET,
+            "pinhole",
+            "multi",
+            {c.role: (1280, 960) for c in cams},
+            lambda f, s: None,
+        )
+        ba = res.bundle
+        assert ba is not None and res.loop is not None
+        t0 = time.perf_counter()
+        bundle_adjust(
+            list(shots),
+            {r: {v.name[-2:]: v for v in _kept(res, r)} for r in shots},
+            {r: c.calibration for r, c in res.cameras.items()},
+            {b: res.pair_pose("c1", b) for b in ("c2", "c3")},
+        )
+        ms = 1000 * (time.perf_counter() - t0)
+        for cam in cams[1:]:
+            R_true, t_true = cam.R_world_cam.T, -cam.R_world_cam.T @ cam.t_world_cam
+            pair, pose = res.stereo[("c1", cam.role)], ba.poses[cam.role]
+            e_pair = float(np.linalg.norm(pair.t - t_true))
+            e_ba = pose.t_cam_ref - t_true
+            cov_t = pose.covariance[3:6, 3:6]
+            sigma = float(np.sqrt(np.trace(cov_t)))
+            ratio = float(np.sqrt(e_ba @ np.linalg.solve(cov_t, e_ba) / 3))
+            cover.append(ratio)
+            f0 = cam.intrinsics.camera_matrix[0, 0]
+            f_own = res.cameras[cam.role].calibration.intrinsics.camera_matrix[0, 0]
+            f_ba = ba.intrinsics[cam.role].camera_matrix[0, 0]
+            print(
+                f"{seed:4d} {cam.role:>4} {e_pair:10.3f} {np.linalg.norm(e_ba):7.3f} {sigma:6.3f} "
+                f"{ratio:9.2f} {rotation_angle_deg(pair.R @ R_true.T):8.4f} "
+                f"{rotation_angle_deg(pose.R_cam_ref @ R_true.T):7.4f} "
+                f"{100 * (f_own / f0 - 1):+11.4f} {100 * (f_ba / f0 - 1):+7.4f}  "
+                f"{res.loop[0]:.4f}, {res.loop[1]:.3f}  {ba.rms:6.3f} {ms:6.0f}"
+            )
+    print(
+        f"  t err: |translation error| mm; err/sigma: the error against the bundle's stated "
+        f"3-D covariance (RMS over axes; ~1: honest); median {np.median(cover):.2f}, worst "
+        f"{max(cover):.2f}"
+    )
+
+
+def _kept(res, role: str) -> list[View]:  # type: ignore[no-untyped-def]
+    """The views camera ``role``'s calibration kept, with the points it solved with."""
+    cal = res.cameras[role].calibration
+    obj = TARGET.object_points()
+    return [View(name, pts, obj) for name, pts in zip(cal.views, cal.points, strict=True)]
+
+
 def main(quick: bool) -> None:
     for target in (TARGET, TargetSpec("circles", 7, 6, 20.0, dot_radius_mm=6.0)):
         synthetic(target, 1 if quick else 4, 15 if quick else 20)
     real()
     fisheye(3 if quick else 8, 12 if quick else 16)
     self_checks(20 if quick else 40)
+    bundle(1 if quick else 4, 10 if quick else 14)

@@ -27,6 +27,17 @@ def test_three_cameras_close_the_loop() -> None:
     assert deg < 0.05 and mm < 0.5
     s13 = res.stereo[("c1", "c3")]
     assert abs(s13.baseline_mm - 120.0) < 0.5
+    # the rig's calibration is the bundle's: every shot seen by all three, nothing left out
+    assert res.bundle is not None and res.bundle.shots == 10 and not res.bundle.rejected
+    assert res.bundle.rms < 1.5 * max(c.calibration.rms for c in res.cameras.values())
+    intrinsics, poses = res.rig()
+    assert intrinsics == res.bundle.intrinsics and set(poses) == {"c2", "c3"}
+    for cam in cams[1:]:
+        truth = -cam.R_world_cam.T @ cam.t_world_cam
+        sd = res.bundle.std(cam.role)
+        err = poses[cam.role].t_cam_ref - truth
+        assert np.all(np.abs(err) < 4 * np.array([sd["tx"], sd["ty"], sd["tz"]])), err
+    assert "bundle adjustment RMS" in res.rule
 
 
 def test_fisheye_pair() -> None:

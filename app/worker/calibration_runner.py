@@ -3,6 +3,7 @@ the quality report on the session."""
 
 from typing import Any, cast, get_args
 
+import numpy as np
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
@@ -15,10 +16,12 @@ from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig
 from app.worker.outcome import Outcome
+from measurement.calibration.bundle import BundleAdjustment
 from measurement.calibration.mono import DistortionModel, MonoCalibration
 from measurement.calibration.session import Mode, SessionResult, Shot, run_session
+from measurement.calibration.stereo import rectify
 from measurement.calibration.target import TargetSpec
-from measurement.camera import Calibration, CameraPose
+from measurement.camera import Calibration
 from measurement.errors import InvalidInput
 from measurement.progress import Progress
 
@@ -69,30 +72,22 @@ def _set_status(ctx: Context, cal_id: int, status: CalibrationStatus) -> None:
 def result_json(r: SessionResult) -> dict[str, Any]:
     """The stored result: cameras, reference planes and each further camera's pose in the
     first camera's frame (what measurement jobs use), plus stereo rectification."""
-    first = next(iter(r.cameras))
-    cal = Calibration(
-        {role: c.calibration.intrinsics for role, c in r.cameras.items()},
-        r.reference_planes,
-        {
-            b: CameraPose(a, s.R, s.t, s.pose_covariance)
-            for (a, b), s in r.stereo.items()
-            if a == first
-        },
-    )
-    out = from_measurement(cal)
-    out["stereo"] = {
-        f"{a}-{b}": {
-            "R": s.R.tolist(),
-            "t": s.t.tolist(),
-            "baseline_mm": s.baseline_mm,
-            "R1": s.R1.tolist(),
-            "R2": s.R2.tolist(),
-            "P1": s.P1.tolist(),
-            "P2": s.P2.tolist(),
-            "Q": s.Q.tolist(),
+    intrinsics, poses = r.rig()
+    out = from_measurement(Calibration(intrinsics, r.reference_planes, poses))
+    out["stereo"] = {}
+    for a, b in r.stereo:
+        pose = r.pair_pose(a, b)
+        R1, R2, P1, P2, Q = rectify(intrinsics[a], intrinsics[b], pose.R, pose.t)
+        out["stereo"][f"{a}-{b}"] = {
+            "R": pose.R.tolist(),
+            "t": pose.t.tolist(),
+            "baseline_mm": float(np.linalg.norm(pose.t)),
+            "R1": R1.tolist(),
+            "R2": R2.tolist(),
+            "P1": P1.tolist(),
+            "P2": P2.tolist(),
+            "Q": Q.tolist(),
         }
-        for (a, b), s in r.stereo.items()
-    }
     return out
 
 
@@ -163,4 +158,23 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
     }
     if r.loop is not None:
         out["loop_closure"] = {"rotation_deg": r.loop[0], "translation_mm": r.loop[1]}
+    if r.bundle is not None:
+        out["bundle"] = _bundle_json(r.bundle, r.against_pairwise())
     return out
+
+
+def _bundle_json(
+    b: BundleAdjustment, against_pairwise: dict[str, tuple[float, float]]
+) -> dict[str, Any]:
+    return {
+        "rms_px": b.rms,
+        "camera_rms_px": b.camera_rms,
+        "shots": b.shots,
+        "std": {role: b.std(role) for role in b.intrinsics},
+        "against_pairwise": {
+            role: {"rotation_deg": deg, "translation_mm": mm}
+            for role, (deg, mm) in against_pairwise.items()
+        },
+        "rejected": [{"view": v.name, "reason": v.reason, "detail": v.detail} for v in b.rejected],
+        "reordered": list(b.reordered),
+    }

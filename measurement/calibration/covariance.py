@@ -24,6 +24,30 @@ def free_parameters(n_dist: int, fix_k3: bool) -> tuple[str, ...]:
     return ("fx", "fy", "cx", "cy", *dist)
 
 
+def projection_jacobians(
+    object_points: np.ndarray,
+    rvec: np.ndarray,
+    tvec: np.ndarray,
+    camera: CameraIntrinsics,
+    free: Sequence[str],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pixels (N, 2), J_intrinsics (2N, p), J_pose (2N, 6)) of object points (N, 3) seen
+    from the pose (rotation vector, translation) by a pinhole camera; J_intrinsics over the
+    ``free`` parameters."""
+    proj, jac = cv2.projectPoints(
+        np.asarray(object_points, dtype=np.float64),
+        np.asarray(rvec, dtype=np.float64).reshape(3, 1),
+        np.asarray(tvec, dtype=np.float64).reshape(3, 1),
+        camera.camera_matrix,
+        camera.dist_coeffs,
+    )
+    cols = [
+        _INTRINSIC_BASE[n] if n in _INTRINSIC_BASE else 10 + PINHOLE_DIST_ORDER.index(n)
+        for n in free
+    ]
+    return proj.reshape(-1, 2), jac[:, cols], jac[:, _POSE]
+
+
 def _jacobians(
     object_points: np.ndarray,
     R: np.ndarray,
@@ -33,18 +57,8 @@ def _jacobians(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(J_intrinsics (2N, p), J_pose (2N, 6)) of the projections of object points (N, 3)."""
     rvec = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0]
-    _, jac = cv2.projectPoints(
-        np.asarray(object_points, dtype=np.float64),
-        rvec,
-        np.asarray(t, dtype=np.float64),
-        camera.camera_matrix,
-        camera.dist_coeffs,
-    )
-    cols = [
-        _INTRINSIC_BASE[n] if n in _INTRINSIC_BASE else 10 + PINHOLE_DIST_ORDER.index(n)
-        for n in free
-    ]
-    return jac[:, cols], jac[:, _POSE]
+    _, Ji, Jp = projection_jacobians(object_points, rvec, t, camera, free)
+    return Ji, Jp
 
 
 def intrinsics_covariance(

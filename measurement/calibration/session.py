@@ -1,5 +1,6 @@
 """A whole calibration session: detect targets in every image, reject unusable views with
-the reason, calibrate each camera, then the pairs, check multi-camera loop closure, find the
+the reason, calibrate each camera, then the pairs; a rig of three or more pinhole cameras is
+then solved as one bundle adjustment, with the pairwise loop closure as its check; find the
 reference plane, and grade the result."""
 
 from collections.abc import Mapping, Sequence
@@ -8,6 +9,7 @@ from typing import Literal
 
 import numpy as np
 
+from measurement.calibration.bundle import BundleAdjustment, bundle_adjust
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.mono import (
     DistortionModel,
@@ -20,8 +22,9 @@ from measurement.calibration.quality import Quality, assess
 from measurement.calibration.reference import reference_plane
 from measurement.calibration.stereo import StereoCalibration, calibrate_stereo, loop_closure
 from measurement.calibration.target import TargetSpec
-from measurement.camera import PlanePose
+from measurement.camera import CameraIntrinsics, CameraPose, PlanePose
 from measurement.errors import InvalidInput
+from measurement.pose import Pose, rotation_angle_deg
 from measurement.progress import Progress
 
 Mode = Literal["mono", "stereo", "multi", "reference_plane"]
@@ -29,6 +32,9 @@ BLUR_FACTOR = 0.35  # a view whose sharpness is below this fraction of the media
 REFERENCE_PREFIX = "ref"
 ROW_ERROR_USABLE_PX, ROW_ERROR_POOR_PX = 0.2, 0.5
 LOOP_USABLE_DEG, LOOP_USABLE_MM = 0.1, 1.0
+# the joint fit may fit each camera a little worse than its own calibration; much worse means
+# the cameras did not see one rigid scene (a camera or the board moved between the images)
+BUNDLE_RMS_USABLE = 1.5
 VERDICTS = ("good", "usable", "poor")
 
 
@@ -51,7 +57,9 @@ class CameraResult:
 @dataclass(frozen=True)
 class SessionResult:
     """cameras by role; stereo by (first role, other role), the other camera's pose in the
-    first one's frame; loop: (deg, mm) for 3+ cameras; reference planes by role."""
+    first one's frame; loop: (deg, mm) for 3+ cameras; bundle: the joint solution of a rig
+    of 3+ pinhole cameras (what the rig's calibration is; the pairs are its check);
+    reference planes by role."""
 
     cameras: dict[str, CameraResult]
     stereo: dict[tuple[str, str], StereoCalibration] = field(default_factory=dict)
@@ -63,6 +71,50 @@ class SessionResult:
     advice: tuple[str, ...] = ()
     # by camera pair: the images of either camera with no image of the other taken with it
     unpaired: dict[tuple[str, str], tuple[str, ...]] = field(default_factory=dict)
+    bundle: BundleAdjustment | None = None
+
+    def rig(self) -> tuple[dict[str, CameraIntrinsics], dict[str, CameraPose]]:
+        """The rig's calibration: each camera's intrinsics and each further camera's pose in
+        the first camera's frame; the bundle's where there is one, else each camera's own
+        and the first camera's pairs."""
+        if self.bundle is not None:
+            return dict(self.bundle.intrinsics), dict(self.bundle.poses)
+        first = next(iter(self.cameras))
+        return (
+            {role: c.calibration.intrinsics for role, c in self.cameras.items()},
+            {
+                b: CameraPose(a, s.R, s.t, s.pose_covariance)
+                for (a, b), s in self.stereo.items()
+                if a == first
+            },
+        )
+
+    def pair_pose(self, a: str, b: str) -> Pose:
+        """Camera b in camera a's frame (x_b = R x_a + t), as the rig's calibration has it."""
+        if self.bundle is None:
+            return Pose(self.stereo[(a, b)].R, self.stereo[(a, b)].t)
+        poses = self.bundle.poses
+        pa, pb = (
+            Pose(poses[r].R_cam_ref, poses[r].t_cam_ref)
+            if r in poses
+            else Pose(np.eye(3), np.zeros(3))
+            for r in (a, b)
+        )
+        return pb.compose(pa.inverse())
+
+    def against_pairwise(self) -> dict[str, tuple[float, float]]:
+        """By further camera: how far (deg, mm) the bundle's pose lies from the pairwise one."""
+        if self.bundle is None:
+            return {}
+        first = next(iter(self.cameras))
+        out = {}
+        for role, pose in self.bundle.poses.items():
+            pair = self.stereo[(first, role)]
+            out[role] = (
+                rotation_angle_deg(pose.R_cam_ref @ pair.R.T),
+                float(np.linalg.norm(pose.t_cam_ref - pair.t)),
+            )
+        return out
 
 
 def _detect_all(
@@ -126,6 +178,7 @@ def _grade(
     stereo: Mapping[tuple[str, str], StereoCalibration],
     loop: tuple[float, float] | None,
     unpaired: Mapping[tuple[str, str], tuple[str, ...]],
+    bundle: BundleAdjustment | None,
 ) -> tuple[str, str, tuple[str, ...]]:
     """The session's verdict (the worst of its parts), the rules that decided it, advice."""
     verdict, rules, advice = "good", [], []
@@ -147,8 +200,26 @@ def _grade(
         level = "usable" if loop[0] > LOOP_USABLE_DEG or loop[1] > LOOP_USABLE_MM else "good"
         verdict = _worse(verdict, level)
         rules.append(f"loop closure {loop[0]:.4f} deg, {loop[1]:.3f} mm ({level})")
-        if level != "good":
+        if level != "good" and bundle is None:
             advice.append("pairwise calibrations disagree: add views seen by all cameras")
+    if bundle is not None:
+        own = max(c.calibration.rms for c in cameras.values())
+        level = "usable" if bundle.rms > BUNDLE_RMS_USABLE * own else "good"
+        verdict = _worse(verdict, level)
+        rules.append(
+            f"bundle adjustment RMS {bundle.rms:.3f} px over {bundle.shots} shots against "
+            f"{own:.3f} px for the worst camera alone ({level})"
+        )
+        if level != "good":
+            advice.append(
+                "the cameras do not agree on one rigid scene: check that no camera moved "
+                "during the capture and that each shot's images were taken together"
+            )
+        if bundle.rejected:
+            advice.append(
+                f"{', '.join(v.name for v in bundle.rejected)}: left out of the bundle "
+                "adjustment, the board moved or the image belongs to another shot"
+            )
     for (a, b), names in unpaired.items():
         if names:
             advice.append(
@@ -259,7 +330,19 @@ def run_session(
             stereo[(roles[1], roles[2])],
         )
         loop = loop_closure(s12.R, s12.t, s23.R, s23.t, s13.R, s13.t)
-    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired)
+    bundle = None
+    if loop is not None and all(
+        c.calibration.intrinsics.model == "pinhole" for c in result_cams.values()
+    ):
+        progress(0.95, "bundle adjustment of all cameras")
+        bundle = bundle_adjust(
+            roles,
+            {r: _as_solved(detected[r], result_cams[r].calibration) for r in roles},
+            {r: c.calibration for r, c in result_cams.items()},
+            {b: Pose(stereo[(roles[0], b)].R, stereo[(roles[0], b)].t) for b in roles[1:]},
+            target.centrosymmetric,
+        )
+    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle)
     progress(1.0, "done")
     return SessionResult(
         result_cams,
@@ -271,4 +354,5 @@ def run_session(
         rule,
         advice,
         unpaired,
+        bundle,
     )

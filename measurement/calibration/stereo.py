@@ -70,26 +70,22 @@ def _rectified_rows(
     return np.concatenate(dy)
 
 
-def _pair_errors(
+def epipolar_errors(
     views1: Sequence[View],
     views2: Sequence[View],
-    cal1: MonoCalibration,
-    cal2: MonoCalibration,
+    i1: CameraIntrinsics,
+    i2: CameraIntrinsics,
     R: np.ndarray,
     t: np.ndarray,
 ) -> np.ndarray:
     """Per pair: RMS distance (px in the second camera) of its points to the epipolar lines
     of the first camera's points, from the essential matrix on ideal normalised points."""
     E = Pose(R, t).essential()
-    f2 = cal2.intrinsics.camera_matrix[0, 0]
+    f2 = i2.camera_matrix[0, 0]
     out = []
     for v1, v2 in zip(views1, views2, strict=True):
-        x1 = np.column_stack(
-            [undistort_points(v1.image_points, cal1.intrinsics), np.ones(len(v1.image_points))]
-        )
-        x2 = np.column_stack(
-            [undistort_points(v2.image_points, cal2.intrinsics), np.ones(len(v2.image_points))]
-        )
+        x1 = np.column_stack([undistort_points(v1.image_points, i1), np.ones(len(v1.image_points))])
+        x2 = np.column_stack([undistort_points(v2.image_points, i2), np.ones(len(v2.image_points))])
         lines = x1 @ E.T
         d = np.abs((lines * x2).sum(axis=1)) / np.hypot(lines[:, 0], lines[:, 1])
         out.append(float(np.sqrt(np.mean(d**2))) * f2)
@@ -121,9 +117,10 @@ def _solve_pair(
     return float(out[0]), out[5], out[6].ravel()
 
 
-def _rectify(
+def rectify(
     i1: CameraIntrinsics, i2: CameraIntrinsics, R: np.ndarray, t: np.ndarray
 ) -> tuple[np.ndarray, ...]:
+    """(R1, R2, P1, P2, Q) of OpenCV's stereoRectify for the pair x2 = R x1 + t."""
     size = (i1.width, i1.height)
     if i1.model == "fisheye":
         return cv2.fisheye.stereoRectify(
@@ -174,7 +171,7 @@ def calibrate_stereo(
         if i1.model != i2.model:
             raise InvalidInput("both cameras of a pair need the same lens model")
         rms, R, t = _solve_pair(v1, v2, i1, i2)
-        errors = _pair_errors(v1, v2, cal1, cal2, R, t)
+        errors = epipolar_errors(v1, v2, i1, i2, R, t)
         worst = int(np.argmax(errors))
         limit = max(PAIR_OUTLIER_FACTOR * float(np.median(errors)), PAIR_OUTLIER_FLOOR_PX)
         if errors[worst] <= limit or len(kept) <= 3:
@@ -189,7 +186,7 @@ def calibrate_stereo(
             )
         )
         del kept[worst]
-    R1, R2, P1, P2, Q = _rectify(i1, i2, R, t)
+    R1, R2, P1, P2, Q = rectify(i1, i2, R, t)
     dy = _rectified_rows(v1, v2, cal1, cal2, R1, R2, P1, P2)
     return StereoCalibration(
         R,

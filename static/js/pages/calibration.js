@@ -176,7 +176,24 @@ function report(cal, rig) {
     Object.keys(q.stereo ?? {}).length ? table(["Pair", "RMS px", "Baseline mm (± σ)", "Row error px"],
       Object.entries(q.stereo).map(([pair, s]) => h("tr", {}, h("td", {}, pair), h("td", {}, fmt(s.rms_px, 3)),
         h("td", {}, s.baseline_std_mm == null ? fmt(s.baseline_mm, 2) : `${fmt(s.baseline_mm, 4)} ± ${fmt(s.baseline_std_mm, 4)}`),
-        h("td", {}, fmt(s.row_error_rms_px, 3))))) : null);
+        h("td", {}, fmt(s.row_error_rms_px, 3))))) : null,
+    q.bundle ? bundleReport(q.bundle, q.loop_closure) : null);
+}
+
+// The rig as one joint fit; the pairwise poses and their loop closure are its check.
+function bundleReport(b, loop) {
+  return h("section", { class: "card", id: "bundle" }, h("h3", {}, "Bundle adjustment (all cameras jointly)"),
+    h("p", { class: "muted" }, `${b.shots} shots, RMS ${fmt(b.rms_px, 3)} px. The stored calibration is this joint solution; `
+      + (loop ? `the pairwise calibrations close their loop to ${fmt(loop.rotation_deg, 4)}° and ${fmt(loop.translation_mm, 3)} mm.` : "")),
+    table(["Camera", "RMS px", "σ fx px", "σ cx px", "σ cy px", "Pose vs pairwise"],
+      Object.entries(b.camera_rms_px).map(([role, rms]) => {
+        const sd = b.std[role] ?? {}, off = b.against_pairwise[role];
+        return h("tr", {}, h("td", {}, role), h("td", {}, fmt(rms, 3)), h("td", {}, fmt(sd.fx, 3)),
+          h("td", {}, fmt(sd.cx, 3)), h("td", {}, fmt(sd.cy, 3)),
+          h("td", {}, off ? `${fmt(off.rotation_deg, 4)}°, ${fmt(off.translation_mm, 3)} mm` : "reference"));
+      })),
+    b.rejected.length ? table(["Left out", "Reason", "Detail"], b.rejected.map((r) => h("tr", {},
+      h("td", {}, r.view), h("td", {}, r.reason), h("td", {}, r.detail)))) : null);
 }
 
 const stat = (label, value) => h("div", {}, h("span", { class: "muted" }, label), h("b", {}, value));
