@@ -22,6 +22,16 @@ class Settings(BaseSettings):
     max_upload_mb: float = Field(200.0, gt=0, description="Largest single file")
     max_request_mb: float = Field(2000.0, gt=0, description="Largest request body")
     max_image_pixels: int = Field(100_000_000, gt=0)
+    drift_alarm_px: float = Field(
+        0.5, gt=0, allow_inf_nan=False, description="Drift checks: the alarm limit in pixels"
+    )
+    calibration_max_age_days: float = Field(
+        30.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="A rig's calibration is stale when neither it nor a stable drift check "
+        "of it is younger than this",
+    )
     max_attempts: int = Field(3, ge=1, description="Worker crashes tolerated per job")
     sweep_seconds: float = Field(5.0, gt=0, description="How often queued jobs are re-offered")
     heartbeat_seconds: float = Field(5.0, gt=0)

@@ -2,6 +2,7 @@
 quality report, activate, export and import."""
 
 import json
+from datetime import datetime, timedelta
 
 import cv2
 import numpy as np
@@ -10,11 +11,21 @@ from fastapi.testclient import TestClient
 
 from app.db.models import CalibrationSession
 from app.services import target_check
+from app.services.calibration_checks import rig_health
+from app.services.rigs import get_rig
 from measurement.calibration.target import TargetSpec
+from measurement.camera import Calibration, CameraPose
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.targets import calibration_views
-from tests.conftest import calibration_body, create_rig, png, sqlite_only, wait_for
+from tests.conftest import (
+    calibration_body,
+    create_rig,
+    import_calibration,
+    png,
+    sqlite_only,
+    wait_for,
+)
 from tests.test_calibration import REAL
 
 # calibration sessions over HTTP: what is checked here does not depend on the database (SQLite only)
@@ -346,3 +357,69 @@ def test_a_pgm_capture_is_read(client: TestClient, tmp_path) -> None:  # type: i
         )
         assert r.status_code == 200, r.text
         assert r.json()["found"] and len(r.json()["points_px"]) == 54
+
+
+def test_drift_checks_build_the_rigs_history(client: TestClient, rendered) -> None:  # type: ignore[no-untyped-def]
+    """A few views checked against the rig's exact calibration are stable; against one whose
+    right camera is turned by 0.1 degree they drift, the rig's history keeps both and the
+    dashboard's health names the rig; a rig not confirmed for 30 days is stale."""
+    cams, views = rendered
+    r = client.post(
+        "/api/v1/rigs",
+        json={
+            "name": "drift",
+            "cameras": [{"role": c.role, "width": 640, "height": 480} for c in cams],
+        },
+    )
+    rig = r.json()["id"]
+
+    def calibration(turn_deg: float) -> Calibration:
+        R = cams[1].R_world_cam.T @ cv2.Rodrigues(np.array([np.radians(turn_deg), 0.0, 0.0]))[0]
+        pose = CameraPose("left", R, -cams[1].R_world_cam.T @ cams[1].t_world_cam)
+        return Calibration({c.role: c.intrinsics for c in cams}, {}, {"right": pose})
+
+    files = [
+        ("images", (f"{c.role}{k:02d}.png", png(v.frames[c.role]), "image/png"))
+        for k, v in enumerate(views[:4])
+        for c in cams
+    ]
+    exact = import_calibration(client, rig, calibration(0.0), "stereo", "exact")
+    r = client.post(f"/api/v1/calibrations/{exact}/checks", files=files)
+    assert r.status_code == 201, r.text
+    stable = r.json()
+    assert stable["verdict"] == "stable", stable["rule"]
+    assert stable["result"]["pairs"]["left-right"]["shots"] == 4
+    assert stable["drift_px"] < 0.25 and len(stable["images"]) == 8
+    turned = import_calibration(client, rig, calibration(0.1), "stereo", "turned")
+    r = client.post(f"/api/v1/calibrations/{turned}/checks", files=files)
+    assert r.status_code == 201, r.text
+    assert r.json()["verdict"] == "drifting" and r.json()["drift_px"] > 0.5
+    assert "left-right: epipolar error" in r.json()["rule"]
+    history = client.get(f"/api/v1/rigs/{rig}/calibration-history").json()
+    assert [c["id"] for c in history["calibrations"]] == [exact, turned]
+    assert [len(c["checks"]) for c in history["calibrations"]] == [1, 1]
+    assert history["alarm_px"] == 0.5 and history["health"]["state"] == "drifting"
+    health = {h["rig_id"]: h for h in client.get("/api/v1/rigs/calibration-health").json()}
+    assert health[rig]["state"] == "drifting" and "0.5 px" in health[rig]["message"]
+    # back to the exact calibration: checked stable today, stale 31 days on
+    assert client.post(f"/api/v1/calibrations/{exact}/activate").status_code == 200
+    ctx = client.app.state.ctx
+    with ctx.db.session() as s:
+        assert rig_health(s, get_rig(s, rig), ctx.settings).state == "ok"
+        later = history["calibrations"][0]["checks"][0]["created_at"]
+        future = datetime.fromisoformat(later) + timedelta(days=31)
+        stale = rig_health(s, get_rig(s, rig), ctx.settings, future)
+        assert stale.state == "stale" and "limit 30 days" in stale.message
+    # what cannot be checked says why, and nothing is stored
+    blank = png(np.full((480, 640), 128, np.uint8))
+    r = client.post(
+        f"/api/v1/calibrations/{exact}/checks",
+        files=[("images", ("left01.png", blank, "image/png"))],
+    )
+    assert r.status_code == 422 and r.json()["code"] == "target_not_found"
+    r = client.post(
+        f"/api/v1/calibrations/{exact}/checks",
+        files=[("images", ("top01.png", blank, "image/png"))],
+    )
+    assert r.status_code == 422 and r.json()["code"] == "unknown_camera_role"
+    assert len(client.get(f"/api/v1/calibrations/{exact}/checks").json()) == 1

@@ -13,7 +13,15 @@ from pydantic import (
     field_validator,
 )
 
-from app.db.models import CalibrationStatus, CalibrationVerdict, JobKind, JobStatus, JobVerdict
+from app.db.models import (
+    CalibrationStatus,
+    CalibrationVerdict,
+    DriftVerdict,
+    JobKind,
+    JobStatus,
+    JobVerdict,
+)
+from app.services.calibration_checks import RigState
 from app.services.calibration_codec import CalibrationResult
 from app.services.trends import Capability, TrendPoint
 from measurement.pipelines.base import ResultSection
@@ -132,6 +140,62 @@ class TargetCheckOut(BaseModel):
     reason: str | None = Field(None, description="Why not found: not_found, partial, ...")
     detail: str | None = None
     overlay: str = Field(description="The image with the points drawn, as a PNG data URL")
+
+
+class CalibrationCheckOut(BaseModel):
+    """A drift check: a few board views taken later against the calibration."""
+
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    calibration_id: int
+    created_at: datetime
+    verdict: DriftVerdict = Field(
+        description="stable; inconclusive (the views cannot see a drift of the alarm limit); "
+        "watch (above half the limit); drifting (above it, and above three of its sigmas)"
+    )
+    drift_px: float = Field(
+        description="The largest drift found: a camera's RMS projection shift or a pair's "
+        "epipolar error, px"
+    )
+    alarm_px: float
+    rule: str
+    result: dict[str, Any] = Field(
+        description="By camera: views, reprojection RMS with the calibration held, the "
+        "refit's projection shift and its sigma; by pair: epipolar error, pose change; "
+        "the images the target was not found in"
+    )
+    images: list[dict[str, Any]]
+
+
+class RigHealthOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    rig_id: int
+    rig_name: str
+    state: RigState
+    message: str
+    active_id: int | None
+    age_days: float | None
+
+
+class CalibrationHistoryEntry(BaseModel):
+    id: int
+    name: str
+    mode: str
+    status: CalibrationStatus
+    verdict: CalibrationVerdict | None
+    is_active: bool
+    created_at: datetime
+    activated_at: datetime | None
+    age_days: float
+    checks: list[CalibrationCheckOut]
+
+
+class CalibrationHistoryOut(BaseModel):
+    rig_id: int
+    alarm_px: float = Field(description="The drift alarm limit, px")
+    max_age_days: float = Field(description="Older than this without a stable check: stale")
+    health: RigHealthOut
+    calibrations: list[CalibrationHistoryEntry] = Field(description="Oldest first")
 
 
 class CameraDifferenceOut(BaseModel):

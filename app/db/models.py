@@ -35,6 +35,7 @@ FINAL: tuple[JobStatus, ...] = ("succeeded", "failed", "cancelled")
 CalibrationStatus = Literal["draft", "queued", "running", "succeeded", "failed"]
 JobVerdict = Literal["pass", "fail"]
 CalibrationVerdict = Literal["good", "usable", "poor"]
+DriftVerdict = Literal["stable", "inconclusive", "watch", "drifting"]
 
 NAMING = {
     "ix": "ix_%(column_0_label)s",
@@ -165,6 +166,25 @@ class CalibrationView(Base):
     camera_role: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str] = mapped_column(String(255))
     blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+
+
+class CalibrationCheck(Base):
+    """A drift check of a calibration: a few board views taken later, against it
+    (measurement.calibration.drift). result: by camera and camera pair, what was measured;
+    images: the views checked, by role, file name and blob."""
+
+    __tablename__ = "calibration_checks"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    calibration_id: Mapped[int] = mapped_column(
+        ForeignKey("calibration_sessions.id", ondelete="CASCADE"), index=True
+    )
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    verdict: Mapped[DriftVerdict] = mapped_column(String(16))
+    drift_px: Mapped[float] = mapped_column(Float)
+    alarm_px: Mapped[float] = mapped_column(Float)
+    rule: Mapped[str] = mapped_column(Text)
+    result: Mapped[dict[str, Any]]
+    images: Mapped[list[Any]]
 
 
 class Recipe(Base):

@@ -237,6 +237,23 @@ def role_of(filename: str, roles: list[str]) -> str | None:
     return next((r for r in by_length if stem.startswith(r.lower())), None)
 
 
+def camera_role(filename: str, given: str | None, rig_roles: list[str]) -> str:
+    """The camera that took an uploaded image: the role sent with it, else the only camera,
+    else the role its file name carries; 422 ``unknown_camera_role`` if none of the rig's."""
+    role = (
+        given
+        if given is not None
+        else (rig_roles[0] if len(rig_roles) == 1 else role_of(filename, rig_roles))
+    )
+    if role is None or role not in rig_roles:
+        raise Unprocessable(
+            f"cannot tell which camera took '{filename}': name files after the camera "
+            f"role ({', '.join(rig_roles)}), e.g. '{rig_roles[0]}01.png', or send roles",
+            "unknown_camera_role",
+        )
+    return role
+
+
 def view_key(filename: str, role: str, index_in_role: int) -> str:
     """What pairs views across cameras: the file name without its role (left03.png and
     right03.png share '03', view03_left.png and view03_right.png 'view03'), or the upload
@@ -279,17 +296,7 @@ def add_views(
                 "duplicate_image",
             )
         seen[sha] = filename
-        role = (
-            roles[k]
-            if roles is not None
-            else (rig_roles[0] if len(rig_roles) == 1 else role_of(filename, rig_roles))
-        )
-        if role is None or role not in rig_roles:
-            raise Unprocessable(
-                f"cannot tell which camera took '{filename}': name files after the camera "
-                f"role ({', '.join(rig_roles)}), e.g. '{rig_roles[0]}01.png', or send roles",
-                "unknown_camera_role",
-            )
+        role = camera_role(filename, None if roles is None else roles[k], rig_roles)
         mine = [v for v in cal.views if v.camera_role == role]
         key = view_key(filename, role, len(mine))
         if key in {view_key(v.filename, role, n) for n, v in enumerate(mine)}:

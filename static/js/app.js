@@ -1,4 +1,6 @@
 // The dashboard: a hash router over small page modules; each page may return a cleanup.
+import { api } from "./api.js";
+import { h } from "./dom.js";
 import { clearMessages, setConnection, showError } from "./notify.js";
 import * as calibration from "./pages/calibration.js";
 import * as calibrations from "./pages/calibrations.js";
@@ -57,6 +59,19 @@ async function route(navigated = false) {
   if (navigated === true && !main.contains(document.activeElement)) main.focus({ preventScroll: true });
 }
 
-window.addEventListener("hashchange", () => route(true));
+// Rigs whose calibration is stale or drifting: a warning on every page, until fixed.
+async function rigHealth() {
+  const el = document.getElementById("rig-health");
+  try {
+    const bad = (await api("/rigs/calibration-health")).filter((r) => ["stale", "drifting", "watch"].includes(r.state));
+    el.replaceChildren(...bad.map((r) => h("div", { class: `banner ${r.state === "drifting" ? "fail" : "warn"}`, dataset: { rig: r.rig_id } },
+      h("span", {}, r.message), r.active_id ? h("a", { href: `#/calibrations/${r.active_id}` }, "Check or recalibrate") : null)));
+  } catch {
+    el.replaceChildren(); // the page's own requests report a lost connection
+  }
+}
+
+window.addEventListener("hashchange", () => { route(true); rigHealth(); });
 window.addEventListener("unhandledrejection", (e) => showError(e.reason, "Unexpected error"));
 route();
+rigHealth();

@@ -149,3 +149,32 @@ export function runChart(points, cap, unit) {
   g.append(svg("text", { x: (L + W - R) / 2, y: H - 8, "text-anchor": "middle" }, "jobs, oldest first"));
   return g;
 }
+
+// Drift checks over time: each check's drift (px) by date, the alarm limit as a red line,
+// each calibration's start as a grey mark.
+export function driftChart(checks, alarm, starts) {
+  const W = 960, H = 260, L = 60, R = 120, T = 20, B = 40;
+  const times = [...checks.map((c) => Date.parse(c.created_at)), ...starts.map((s) => Date.parse(s.created_at))];
+  const t0 = Math.min(...times), t1 = Math.max(...times, t0 + 3600e3);
+  const hi = Math.max(alarm * 1.25, ...checks.map((c) => c.drift_px)) * 1.05;
+  const x = linear(t0, t1, L, W - R), y = linear(0, hi, H - B, T);
+  const g = chartBox(W, H, `Drift of ${checks.length} checks against an alarm limit of ${fmt(alarm, 3)} px`);
+  for (let i = 0; i <= 4; i++) {
+    const v = (hi * i) / 4;
+    g.append(svg("text", { x: L - 6, y: y(v) + 4, "text-anchor": "end" }, fmt(v, 3)));
+  }
+  g.append(svg("text", { x: L - 6, y: 12, "text-anchor": "end" }, "px"));
+  for (const s of starts) {
+    g.append(svg("line", { x1: x(Date.parse(s.created_at)), x2: x(Date.parse(s.created_at)), y1: T, y2: H - B, stroke: "#bbb", "stroke-dasharray": "3 3" }),
+      svg("text", { x: x(Date.parse(s.created_at)) + 3, y: T + 10, fill: "#777" }, `#${s.id}`));
+  }
+  g.append(svg("line", { x1: L, x2: W - R, y1: y(alarm), y2: y(alarm), stroke: FAIL }),
+    svg("text", { x: W - R + 6, y: y(alarm) + 4, fill: FAIL }, `alarm ${fmt(alarm, 3)} px`));
+  for (const c of checks) {
+    const bad = c.verdict === "drifting", warn = c.verdict === "watch" || c.verdict === "inconclusive";
+    g.append(svg("circle", { cx: x(Date.parse(c.created_at)), cy: y(c.drift_px), r: 5, fill: bad ? FAIL : warn ? "#a15c00" : PASS, class: "point" },
+      svg("title", {}, `${new Date(c.created_at).toLocaleString()}: ${c.verdict}, ${fmt(c.drift_px, 3)} px (calibration #${c.calibration_id})`)));
+  }
+  g.append(svg("text", { x: (L + W - R) / 2, y: H - 10, "text-anchor": "middle" }, "checks over time (calibrations marked by their number)"));
+  return g;
+}

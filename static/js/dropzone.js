@@ -4,7 +4,7 @@ import { h } from "./dom.js";
 const IMAGE = /\.(png|jpe?g|tiff?|bmp|pgm|ppm)$/i;
 const PREVIEWABLE = /\.(png|jpe?g|bmp)$/i;
 
-// onChange(files) after every change; returns { el, files(), setError(text) }.
+// onChange(files) after every change; returns { el, files(), setError(text), clear() }.
 export function dropZone(role, { multiple = true, onChange = () => {}, hint = "" } = {}) {
   let files = [];
   const input = h("input", { type: "file", multiple, accept: "image/png,image/jpeg,image/tiff,image/bmp,.tif,.tiff,.pgm,.ppm",
@@ -45,5 +45,6 @@ export function dropZone(role, { multiple = true, onChange = () => {}, hint = ""
     zone.classList.toggle("bad", Boolean(text));
   }
 
-  return { el: h("div", {}, input, zone, error), files: () => files, setError };
+  const clear = () => { files = []; draw(); };
+  return { el: h("div", {}, input, zone, error), files: () => files, setError, clear };
 }

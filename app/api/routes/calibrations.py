@@ -8,6 +8,7 @@ from sqlalchemy.orm import Session
 from app.api.deps import CtxDep, SessionDep, SupervisorDep
 from app.api.schemas import (
     ActivateIn,
+    CalibrationCheckOut,
     CalibrationCompareOut,
     CalibrationImport,
     CalibrationIn,
@@ -20,6 +21,7 @@ from app.calibration_files import from_yaml, to_yaml
 from app.db.models import CalibrationSession
 from app.errors import Conflict, Unprocessable
 from app.services import calibrations
+from app.services.calibration_checks import Upload, checks_of, run_check
 from app.services.calibration_compare import compare_calibrations
 from app.services.rigs import get_rig
 from app.services.submission import submit_calibration_run
@@ -173,6 +175,40 @@ def check_target_in_image(
         detail=found.detail,
         overlay=data_url(found.overlay_png),
     )
+
+
+@router.post("/{calibration_id}/checks", status_code=status.HTTP_201_CREATED)
+def check_calibration(
+    calibration_id: int,
+    ctx: CtxDep,
+    images: Annotated[list[UploadFile], File(description="A few views of the target, now")],
+    roles: Annotated[
+        list[str] | None,
+        Form(description="Camera role per image; default: from the file name, as for views"),
+    ] = None,
+) -> CalibrationCheckOut:
+    """Check the calibration for drift: a few views of its target taken now (3 or more per
+    camera; both images of a shot for a pair, named alike) against it. Per camera the
+    views' reprojection with the calibration held and a refit of fx, fy, cx, cy (how far it
+    moves the pixels, with its sigma); per pair the epipolar error. The verdict uses the
+    alarm limit ``drift_alarm_px``; the check and its images are kept in the rig's history."""
+    if roles is not None and len(roles) != len(images):
+        raise Unprocessable(f"got {len(roles)} roles for {len(images)} images", "roles_mismatch")
+    uploads = [
+        Upload(f.file, f.filename or f"check{k}", None if roles is None else roles[k])
+        for k, f in enumerate(images)
+    ]
+    with ctx.db.transaction() as s:
+        check = run_check(s, ctx.blobs, ctx.settings, calibration_id, uploads)
+        return CalibrationCheckOut.model_validate(check)
+
+
+@router.get("/{calibration_id}/checks")
+def list_checks(calibration_id: int, session: SessionDep) -> list[CalibrationCheckOut]:
+    """The calibration's drift checks, oldest first."""
+    calibrations.get_calibration(session, calibration_id)
+    found = checks_of(session, [calibration_id])[calibration_id]
+    return [CalibrationCheckOut.model_validate(c) for c in found]
 
 
 @router.get("")

@@ -46,8 +46,48 @@ function draw(main, cal, rig, refresh) {
     ["draft", "failed"].includes(cal.status) ? views(cal, rig, refresh) : null,
     cal.quality ? report(cal, rig) : null,
     cal.result ? comparison(cal, rig) : null,
+    cal.result ? driftChecks(cal, rig) : null,
   );
 }
+
+// Has it drifted? A few views taken now, checked against this calibration; every check is
+// kept in the rig's calibration history.
+function driftChecks(cal, rig) {
+  const list = h("div", { id: "checks" });
+  const error = h("div", { class: "field-error", role: "alert", id: "check-error" });
+  const zones = rig.cameras.map((c) => ({ role: c.role, zone: dropZone(c.role, { hint: "3 or more views; a pair's images named alike" }) }));
+  async function load() {
+    const checks = await api(`/calibrations/${cal.id}/checks`);
+    list.replaceChildren(checks.length ? table(["Checked", "Verdict", "Drift px", "Alarm px", "Why"],
+      [...checks].reverse().map((c) => h("tr", {}, h("td", {}, when(c.created_at)), h("td", {}, badge(c.verdict, driftKind(c.verdict))),
+        h("td", {}, fmt(c.drift_px, 3)), h("td", {}, fmt(c.alarm_px, 3)), h("td", {}, c.rule))), { id: "checks-table" })
+      : h("p", { class: "muted" }, "Not checked yet."));
+  }
+  const go = h("button", { type: "button", id: "check-drift", onclick: async () => {
+    const data = new FormData();
+    for (const z of zones) for (const f of z.zone.files()) { data.append("images", f, f.name); data.append("roles", z.role); }
+    if (!data.has("images")) { error.textContent = "Add a few views of the target first."; return; }
+    go.disabled = true;
+    error.textContent = "";
+    try {
+      const c = await api(`/calibrations/${cal.id}/checks`, { method: "POST", form: data });
+      showInfo(`Drift check: ${c.verdict} (${fmt(c.drift_px, 3)} px against ${fmt(c.alarm_px, 3)} px).`);
+      for (const z of zones) z.zone.clear();
+      await load();
+    } catch (err) {
+      error.textContent = `Check refused: ${err.message}`;
+    } finally {
+      go.disabled = false;
+    }
+  } }, "Check for drift");
+  load().catch((err) => showError(err, "The drift checks could not be loaded"));
+  return h("section", { class: "card", id: "drift" }, h("h2", {}, "Drift checks"),
+    h("p", { class: "muted" }, "A few views of the target taken now, against this calibration: each camera's views "
+      + "refitted (how far the pixels moved), each pair's epipolar error. Minutes, not a recalibration."),
+    h("div", { class: "grid" }, zones.map((z) => z.zone.el)), h("div", { class: "actions" }, go, error), list);
+}
+
+export const driftKind = (verdict) => ({ stable: "pass", inconclusive: "warn", watch: "warn", drifting: "fail" }[verdict] ?? verdict);
 
 // Did a recalibration change anything that matters? The other sessions of the rig, compared
 // pixel by pixel (the projection difference, after the best-fitting rotation).

@@ -1,7 +1,10 @@
 // Calibrations: the sessions of every rig, and a form for a new one.
 import { api } from "../api.js";
-import { add, badge, h, table, when } from "../dom.js";
+import { driftChart } from "../charts.js";
+import { add, badge, fmt, h, table, when } from "../dom.js";
 import { fieldErrors } from "../forms.js";
+import { showError } from "../notify.js";
+import { driftKind } from "./calibration.js";
 
 const MODES = ["mono", "stereo", "multi", "reference_plane"];
 const MODELS = ["pinhole", "pinhole_k3", "rational", "fisheye"];
@@ -19,8 +22,42 @@ export async function render(main) {
   add(main, h("h1", {}, "Calibrations"),
     cals.length ? table(["#", "Name", "Rig", "Mode", "Model", "Source", "Status", "Verdict", "Created"], rows, { id: "calibrations" })
       : h("p", { class: "muted" }, "No calibrations yet."),
+    rigs.length ? history(rigs) : null,
     h("h2", {}, "New calibration session"), newSession(rigs));
   return null;
+}
+
+// A rig's calibrations over time: age, verdict, and the drift its checks found.
+function history(rigs) {
+  const out = h("div", { id: "history-body" });
+  const pick = h("select", { id: "history-rig", onchange: () => show(pick.value) },
+    rigs.map((r) => h("option", { value: r.id }, r.name)));
+  async function show(rigId) {
+    try {
+      const d = await api(`/rigs/${rigId}/calibration-history`);
+      const checks = d.calibrations.flatMap((c) => c.checks);
+      const state = d.health.state;
+      out.replaceChildren(
+        h("p", { class: `banner ${state === "ok" ? "pass" : state === "drifting" ? "fail" : "warn"}`, id: "history-state" },
+          badge(state, state === "ok" ? "pass" : state === "drifting" ? "fail" : "warn"), " ", d.health.message),
+        h("p", { class: "muted" }, `Alarm limit ${fmt(d.alarm_px, 3)} px; stale after ${fmt(d.max_age_days, 3)} days without a stable check.`),
+        d.calibrations.length ? table(["#", "Name", "Created", "Age (days)", "Verdict", "Checks", "Last check"],
+          [...d.calibrations].reverse().map((c) => {
+            const last = c.checks.at(-1);
+            return h("tr", {}, h("td", {}, h("a", { href: `#/calibrations/${c.id}` }, `#${c.id}`)),
+              h("td", {}, c.name, c.is_active ? [" ", badge("active")] : null), h("td", {}, when(c.created_at)),
+              h("td", {}, fmt(c.age_days, 3)), h("td", {}, c.verdict ? badge(c.verdict) : "–"), h("td", {}, c.checks.length),
+              h("td", {}, last ? [badge(last.verdict, driftKind(last.verdict)), ` ${fmt(last.drift_px, 3)} px, ${when(last.created_at)}`] : "–"));
+          }), { id: "history-table" }) : h("p", { class: "muted" }, "No calibrations of this rig yet."),
+        checks.length ? h("figure", {}, driftChart(checks, d.alarm_px, d.calibrations),
+          h("figcaption", {}, "Drift found by each check, against the alarm limit")) : null);
+    } catch (err) {
+      showError(err, "The rig's calibration history could not be loaded");
+    }
+  }
+  show(rigs[0].id);
+  return h("section", { class: "card", id: "history" }, h("h2", {}, "Calibration history"),
+    h("label", {}, "Rig ", pick), out);
 }
 
 function newSession(rigs) {

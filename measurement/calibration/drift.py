@@ -1,0 +1,300 @@
+"""Has a calibration drifted? A few views of the board taken now, checked against it.
+
+A full calibration takes tens of views; a check takes three or four. Per camera, each view's
+board pose is solved with the calibration held (PnP) and the reprojection RMS compared with
+the calibration's own. PnP hides most of a changed focal length in the board's distance, so
+the focal lengths and principal point are then fitted again to the new views (distortion
+held: a few views cannot pin it down), and the refit's projection difference against the
+calibration (measurement.calibration.compare: the best-fitting rotation taken out) is the
+camera's drift in pixels, with its sigma from the refit's own uncertainty. Per camera pair,
+the shots both cameras saw give the calibrated geometry's epipolar error (px): what a
+stereo measurement suffers from a camera that moved.
+
+The alarm limit is stated in pixels: a drift is *drifting* above it (and above three of its
+sigmas, so that noise alone does not raise it), *watch* above half of it, else *stable*; a
+camera whose refit is too uncertain to see a drift of the alarm limit (three sigmas above
+it: a few views pin a focal length to a few tenths of a percent, which moves the image's
+corners by a pixel) is *inconclusive*, and the check says how many more views it needs. A
+camera turned on its mount shows in its pair's epipolar error, not in its intrinsics.
+"""
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from measurement.calibration.compare import projection_difference
+from measurement.calibration.covariance import intrinsics_covariance
+from measurement.calibration.mono import CRITERIA, View
+from measurement.calibration.stereo import epipolar_errors
+from measurement.camera import Calibration, CameraIntrinsics
+from measurement.errors import InvalidInput
+from measurement.pose import Pose, rotation_angle_deg
+
+DriftVerdict = Literal["stable", "inconclusive", "watch", "drifting"]
+DRIFT_VERDICTS: tuple[DriftVerdict, ...] = ("stable", "inconclusive", "watch", "drifting")
+ALARM_PX = 0.5  # the default alarm limit: half a pixel moves a measured edge by as much
+MIN_VIEWS_REFIT = 3  # fewer views cannot separate focal length from distance and tilt
+SIGNIFICANT = 3.0  # a shift below this many of its sigmas is noise, whatever its size
+REFIT_PARAMS = ("fx", "fy", "cx", "cy")
+# the views no longer fit the lens model at all (refocused, a different lens)
+MISFIT_FACTOR, MISFIT_FLOOR_PX = 3.0, 0.5
+_HOLD_DISTORTION = (
+    cv2.CALIB_USE_INTRINSIC_GUESS
+    | cv2.CALIB_FIX_K1
+    | cv2.CALIB_FIX_K2
+    | cv2.CALIB_FIX_K3
+    | cv2.CALIB_FIX_K4
+    | cv2.CALIB_FIX_K5
+    | cv2.CALIB_FIX_K6
+    | cv2.CALIB_FIX_TANGENT_DIST
+)
+
+
+@dataclass(frozen=True)
+class CameraDrift:
+    """views: how many were used; rms_px: their reprojection RMS with the calibration held,
+    calibration_rms_px the calibration's own; shift_px: RMS over the image of how far the
+    refit moves each pixel against the calibration, with its sigma and its largest value
+    (None with fewer than MIN_VIEWS_REFIT views); refit: the refitted fx, fy, cx, cy."""
+
+    views: int
+    rms_px: float
+    calibration_rms_px: float | None
+    shift_px: float | None = None
+    shift_sigma_px: float | None = None
+    shift_max_px: float | None = None
+    refit: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PairDrift:
+    """shots seen by both cameras; epipolar_rms_px: their points' RMS distance to the
+    calibrated epipolar lines; rotation_deg, translation_mm: the pair's relative pose from
+    the two cameras' board poses, against the calibrated one (median over shots)."""
+
+    shots: int
+    epipolar_rms_px: float
+    rotation_deg: float
+    translation_mm: float
+
+
+@dataclass(frozen=True)
+class DriftCheck:
+    cameras: dict[str, CameraDrift]
+    pairs: dict[tuple[str, str], PairDrift]
+    alarm_px: float
+    verdict: DriftVerdict
+    rule: str
+
+    @property
+    def drift_px(self) -> float:
+        """The largest drift found: a camera's projection shift or a pair's epipolar error."""
+        shifts = [c.shift_px for c in self.cameras.values() if c.shift_px is not None]
+        return max([*shifts, *(p.epipolar_rms_px for p in self.pairs.values())], default=0.0)
+
+
+def _pose(view: View, camera: CameraIntrinsics) -> tuple[Pose, np.ndarray]:
+    """The board's pose in the camera by PnP with the calibration held, and the residuals."""
+    obj = np.asarray(view.object_points, dtype=np.float64)
+    img = np.asarray(view.image_points, dtype=np.float64)
+    if camera.model == "fisheye":
+        img_ideal = cv2.fisheye.undistortPoints(
+            img.reshape(-1, 1, 2), camera.camera_matrix, camera.dist_coeffs
+        ).reshape(-1, 2)
+        ok, rvec, tvec = cv2.solvePnP(obj, img_ideal, np.eye(3), None)
+        proj = cv2.fisheye.projectPoints(
+            obj.reshape(-1, 1, 3), rvec, tvec, camera.camera_matrix, camera.dist_coeffs
+        )[0]
+    else:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, camera.camera_matrix, camera.dist_coeffs)
+        rvec, tvec = cv2.solvePnPRefineLM(
+            obj, img, camera.camera_matrix, camera.dist_coeffs, rvec, tvec
+        )
+        proj = cv2.projectPoints(obj, rvec, tvec, camera.camera_matrix, camera.dist_coeffs)[0]
+    if not ok:
+        raise InvalidInput(f"{view.name}: the board's pose could not be solved")
+    return Pose(cv2.Rodrigues(rvec)[0], tvec.ravel()), img - proj.reshape(-1, 2)
+
+
+def _refit(
+    views: Sequence[View], camera: CameraIntrinsics
+) -> tuple[CameraIntrinsics, np.ndarray | None]:
+    """fx, fy, cx, cy fitted again to the views, distortion held; and their covariance (None
+    for a fisheye lens)."""
+    obj = [np.asarray(v.object_points, dtype=np.float32).reshape(-1, 1, 3) for v in views]
+    img = [np.asarray(v.image_points, dtype=np.float32).reshape(-1, 1, 2) for v in views]
+    size = (camera.width, camera.height)
+    K0, d0 = camera.camera_matrix.copy(), camera.dist_coeffs.copy()
+    if camera.model == "fisheye":
+        flags = (
+            cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
+            | cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
+            | cv2.fisheye.CALIB_FIX_SKEW
+            | cv2.fisheye.CALIB_FIX_K1
+            | cv2.fisheye.CALIB_FIX_K2
+            | cv2.fisheye.CALIB_FIX_K3
+            | cv2.fisheye.CALIB_FIX_K4
+        )
+        _, K, _, _, _ = cv2.fisheye.calibrate(
+            obj, img, size, K0, d0.reshape(-1, 1), flags=flags, criteria=CRITERIA
+        )
+        return camera.with_parameters(REFIT_PARAMS, K[[0, 1, 0, 1], [0, 1, 2, 2]]), None
+    flags = _HOLD_DISTORTION | (cv2.CALIB_RATIONAL_MODEL if d0.size >= 8 else 0)
+    _, K, _, rvecs, tvecs = cv2.calibrateCamera(
+        obj, img, size, K0, d0, flags=flags, criteria=CRITERIA
+    )
+    refit = camera.with_parameters(REFIT_PARAMS, K[[0, 1, 0, 1], [0, 1, 2, 2]])
+    Rs = [cv2.Rodrigues(r)[0] for r in rvecs]
+    ts = [np.asarray(t, dtype=np.float64).ravel() for t in tvecs]
+    residuals = [
+        v.image_points
+        - cv2.projectPoints(v.object_points, r, t, refit.camera_matrix, refit.dist_coeffs)[
+            0
+        ].reshape(-1, 2)
+        for v, r, t in zip(views, rvecs, tvecs, strict=True)
+    ]
+    cov = intrinsics_covariance(
+        refit, REFIT_PARAMS, [v.object_points for v in views], Rs, ts, residuals
+    )
+    return refit, cov
+
+
+def _shift_sigma(camera: CameraIntrinsics, cov: np.ndarray) -> float:
+    """The sigma of the RMS projection shift that the refit's own uncertainty explains: each
+    pixel's displacement linearised in fx, fy, cx, cy (numerically), propagated with the
+    refit's covariance, averaged over the image."""
+    base = camera.parameters(REFIT_PARAMS)
+    steps = np.sqrt(np.diag(cov))
+    D = np.stack(
+        [
+            projection_difference(
+                camera, camera.with_parameters(REFIT_PARAMS, base + np.eye(4)[i] * steps[i])
+            ).difference.reshape(-1, 2)
+            / steps[i]
+            for i in range(4)
+        ],
+        axis=-1,
+    )  # (pixels, 2, 4)
+    var = np.einsum("pai,ij,paj->p", D, cov, D)
+    return float(np.sqrt(var.mean()))
+
+
+def _camera_drift(
+    views: Sequence[View], camera: CameraIntrinsics, calibration_rms: float | None
+) -> tuple[CameraDrift, list[Pose]]:
+    poses, residuals = zip(*(_pose(v, camera) for v in views), strict=True)
+    r = np.concatenate(residuals)
+    rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+    if len(views) < MIN_VIEWS_REFIT:
+        return CameraDrift(len(views), rms, calibration_rms), list(poses)
+    refit, cov = _refit(views, camera)
+    diff = projection_difference(camera, refit)
+    sigma = None if cov is None else _shift_sigma(camera, cov)
+    fitted = dict(
+        zip(REFIT_PARAMS, (float(v) for v in refit.parameters(REFIT_PARAMS)), strict=True)
+    )
+    drift = CameraDrift(len(views), rms, calibration_rms, diff.rms_px, sigma, diff.max_px, fitted)
+    return drift, list(poses)
+
+
+def _level(value: float, sigma: float | None, alarm: float) -> DriftVerdict:
+    noise = SIGNIFICANT * (sigma or 0.0)
+    if value > alarm and value > noise:
+        return "drifting"
+    if value > alarm / 2 and value > noise:
+        return "watch"
+    return "inconclusive" if noise > alarm else "stable"
+
+
+def check_drift(
+    views: Mapping[str, Mapping[str, View]],
+    calibration: Calibration,
+    calibration_rms: Mapping[str, float] | None = None,
+    alarm_px: float = ALARM_PX,
+) -> DriftCheck:
+    """views: by camera role, by shot key (a shot's images of several cameras taken
+    together), the board as detected; calibration: the one to check; calibration_rms: each
+    camera's RMS when it was calibrated."""
+    if not np.isfinite(alarm_px) or alarm_px <= 0:
+        raise InvalidInput(f"the alarm limit must be a positive number of pixels, not {alarm_px}")
+    rms_of = calibration_rms or {}
+    cameras: dict[str, CameraDrift] = {}
+    board: dict[str, dict[str, Pose]] = {}
+    for role, by_key in views.items():
+        if role not in calibration.cameras:
+            raise InvalidInput(f"the calibration has no camera '{role}'")
+        if by_key:
+            keys = sorted(by_key)
+            drift, poses = _camera_drift(
+                [by_key[k] for k in keys], calibration.cameras[role], rms_of.get(role)
+            )
+            cameras[role], board[role] = drift, dict(zip(keys, poses, strict=True))
+    if not cameras:
+        raise InvalidInput("no view of the board to check the calibration with")
+    pairs: dict[tuple[str, str], PairDrift] = {}
+    for role, pose in calibration.poses.items():
+        ref = pose.reference
+        keys = sorted(set(board.get(ref, {})) & set(board.get(role, {})))
+        if not keys:
+            continue
+        i1, i2 = calibration.cameras[ref], calibration.cameras[role]
+        errors = epipolar_errors(
+            [views[ref][k] for k in keys],
+            [views[role][k] for k in keys],
+            i1,
+            i2,
+            pose.R_cam_ref,
+            pose.t_cam_ref,
+        )
+        rel = [board[role][k].compose(board[ref][k].inverse()) for k in keys]
+        pairs[(ref, role)] = PairDrift(
+            len(keys),
+            float(np.sqrt(np.mean(errors**2))),
+            float(np.median([rotation_angle_deg(p.R @ pose.R_cam_ref.T) for p in rel])),
+            float(np.median([np.linalg.norm(p.t - pose.t_cam_ref) for p in rel])),
+        )
+    return _graded(cameras, pairs, alarm_px)
+
+
+def _graded(
+    cameras: dict[str, CameraDrift], pairs: dict[tuple[str, str], PairDrift], alarm: float
+) -> DriftCheck:
+    verdict: DriftVerdict = "stable"
+    rules = []
+    for role, c in cameras.items():
+        if c.calibration_rms_px is not None and c.rms_px > max(
+            MISFIT_FACTOR * c.calibration_rms_px, MISFIT_FLOOR_PX
+        ):
+            verdict = "drifting"
+            rules.append(
+                f"{role}: the views reproject to {c.rms_px:.3f} px against "
+                f"{c.calibration_rms_px:.3f} px when calibrated (drifting: refocused or "
+                "another lens?)"
+            )
+        if c.shift_px is None:
+            rules.append(f"{role}: {c.views} views, too few to refit (at least {MIN_VIEWS_REFIT})")
+            if not any(role in pair for pair in pairs):
+                verdict = max(verdict, "inconclusive", key=DRIFT_VERDICTS.index)
+            continue
+        level = _level(c.shift_px, c.shift_sigma_px, alarm)
+        sigma = "" if c.shift_sigma_px is None else f" ± {c.shift_sigma_px:.3f}"
+        rules.append(f"{role}: pixels moved {c.shift_px:.3f}{sigma} px RMS ({level})")
+        if level == "inconclusive" and any(role in pair for pair in pairs):
+            rules.append(f"{role}: too few views to see the limit; its pair's check counts")
+            continue
+        if level == "inconclusive":
+            rules.append(
+                f"{role}: these views resolve {SIGNIFICANT * (c.shift_sigma_px or 0):.2f} px, "
+                f"not the {alarm:g} px limit: add views tilted by 45 degrees or more that "
+                "reach the image's corners, or recalibrate and compare"
+            )
+        verdict = max(verdict, level, key=DRIFT_VERDICTS.index)
+    for (a, b), p in pairs.items():
+        level = _level(p.epipolar_rms_px, None, alarm)
+        verdict = max(verdict, level, key=DRIFT_VERDICTS.index)
+        rules.append(f"{a}-{b}: epipolar error {p.epipolar_rms_px:.3f} px ({level})")
+    rule = f"alarm limit {alarm:g} px; " + "; ".join(rules)
+    return DriftCheck(cameras, pairs, alarm, verdict, rule)
