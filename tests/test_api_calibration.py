@@ -185,7 +185,7 @@ def test_wrong_pattern_size_fails_with_the_files_named(
     job_id = client.post(f"/api/v1/calibrations/{cal_id}/run").json()["last_job"]["id"]
     job = wait_for(client, job_id, timeout=60)
     assert job["status"] == "failed"
-    assert "usable views (at least 4 needed)" in job["error"]
+    assert "only 0 usable views (at least 2 needed)" in job["error"]
     assert "no chessboard of 8 x 6 found" in job["error"] and "left0" in job["error"]
     assert client.get(f"/api/v1/calibrations/{cal_id}").json()["status"] == "failed"
 
@@ -423,3 +423,55 @@ def test_drift_checks_build_the_rigs_history(client: TestClient, rendered) -> No
     )
     assert r.status_code == 422 and r.json()["code"] == "unknown_camera_role"
     assert len(client.get(f"/api/v1/calibrations/{exact}/checks").json()) == 1
+
+
+def test_the_capture_guide_follows_the_uploads(
+    client: TestClient, stereo_rig: int, rendered
+) -> None:  # type: ignore[no-untyped-def]
+    """Each uploaded view is looked at once: its tilt, the coverage so far, where the next
+    view should go; a view without the target is named with the reason."""
+    _, views = rendered
+    r = client.post(
+        "/api/v1/calibrations",
+        json={"rig_id": stereo_rig, "name": "guided", "mode": "stereo", "target": TARGET},
+    )
+    cal_id = r.json()["id"]
+    blank = png(np.full((480, 640), 128, np.uint8))
+    files = [(f"left{k:02d}.png", png(v.frames["left"])) for k, v in enumerate(views[:3])]
+    assert upload(client, cal_id, [*files, ("left09.png", blank)]).status_code == 201
+    guide = {g["role"]: g for g in client.get(f"/api/v1/calibrations/{cal_id}/guide").json()}
+    left, right = guide["left"], guide["right"]
+    assert left["views"] == 3 and left["pending"] == 0 and not left["done"]
+    assert list(left["not_found"]) == ["left09.png"]
+    assert 0 < left["coverage"] < 1 and len(left["tilts_deg"]) == 3
+    assert left["next_region"] in left["advice"] and "10 or more wanted" in left["advice"]
+    assert right["views"] == 0 and "0 views so far" in right["advice"]
+    with client.app.state.ctx.db.session() as s:  # kept: the next request detects nothing
+        stored = s.get(CalibrationSession, cal_id)
+        assert stored is not None and all(v.points is not None or v.not_found for v in stored.views)
+
+
+def test_fit_options_are_checked_and_kept(client: TestClient, stereo_rig: int) -> None:
+    body = {"rig_id": stereo_rig, "name": "held", "mode": "stereo", "camera_model": "pinhole"}
+    held = {
+        "fix_principal_point": True,
+        "zero": ["tangential"],
+        "camera_models": {"right": "pinhole_k3"},
+    }
+    r = client.post("/api/v1/calibrations", json=body | {"options": held})
+    assert r.status_code == 201, r.text
+    assert r.json()["options"] == held | {"fix_aspect_ratio": False}
+    for options, says in (
+        ({"zero": ["k5"]}, "no term k5"),
+        ({"camera_models": {"middle": "fisheye"}}, "not a camera of the rig"),
+        ({"camera_models": {"right": "fisheye"}}, "cannot be mixed"),
+        (
+            {"fix_aspect_ratio": True, "camera_models": {"left": "fisheye", "right": "fisheye"}},
+            "aspect ratio",
+        ),
+    ):
+        r = client.post("/api/v1/calibrations", json=body | {"options": options})
+        assert r.status_code == 422 and r.json()["code"] == "invalid_options", r.text
+        assert says in r.json()["detail"]
+    r = client.post("/api/v1/calibrations", json=body | {"options": {"fix_focus": True}})
+    assert r.status_code == 422 and "fix_focus" in r.text

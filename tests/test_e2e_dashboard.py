@@ -156,6 +156,13 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     page.locator("#files-c1").set_input_files([str(p) for p in images["views"]])
     assert page.locator(".thumb").count() == len(images["views"])
     page.locator("#upload-views").click()
+    # guided capture: what the views cover so far and where the next one should go
+    advice = page.locator("#guide .guide-advice").first
+    advice.wait_for(timeout=LONG_WAIT_MS)
+    assert "views so far" in advice.inner_text() or "enough to calibrate" in advice.inner_text()
+    assert page.locator("#guide svg.chart rect").count() >= 48
+    page.locator("#guide").scroll_into_view_if_needed()
+    shot(page, "capture-guide")
     page.get_by_role("button", name="Run calibration").click()
     page.locator("#verdict").wait_for(timeout=LONG_WAIT_MS)
     report = page.locator("#quality")
@@ -177,6 +184,22 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     assert "px" in page.locator("#difference .stats").first.inner_text()
     page.locator("#compare").scroll_into_view_if_needed()
     shot(page, "calibration-compare")
+    # a drift check with four views of the board, kept in the rig's history
+    page.locator("#drift #files-c1").set_input_files([str(p) for p in images["views"][:4]])
+    page.locator("#check-drift").click()
+    page.locator("#checks-table tbody tr").wait_for(timeout=LONG_WAIT_MS)
+    verdict = page.locator("#checks-table tbody tr td").nth(1).inner_text()
+    assert verdict in ("stable", "inconclusive", "watch", "drifting")
+    page.locator("#drift").scroll_into_view_if_needed()
+    shot(page, "drift-check")
+    page.goto(f"{url}/#/calibrations")
+    rig = api.get(f"/api/v1/calibrations/{cal_id}").json()["rig_id"]
+    page.locator("#history-rig").select_option(str(rig))
+    page.locator("#history-table").get_by_text(f"#{cal_id}").wait_for()
+    assert page.locator("#history svg.chart circle").count() >= 1  # the check, over time
+    assert "Alarm limit 0.5 px" in page.locator("#history").inner_text()
+    page.locator("#history").scroll_into_view_if_needed()
+    shot(page, "calibration-history")
 
 
 def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None:  # type: ignore[no-untyped-def]

@@ -87,12 +87,28 @@ class TargetIn(BaseModel):
     )
 
 
+class FitOptionsIn(BaseModel):
+    """What the calibration holds instead of estimating, for every camera, and a camera's
+    own model where it differs from the session's."""
+
+    model_config = ConfigDict(extra="forbid")
+    fix_principal_point: bool = Field(False, description="Hold cx, cy at the image centre")
+    fix_aspect_ratio: bool = Field(False, description="Hold fy = fx (square pixels)")
+    zero: list[Literal["k1", "k2", "k3", "k4", "k5", "k6", "tangential"]] = Field(
+        [], description="Distortion terms held at zero ('tangential': p1 and p2)"
+    )
+    camera_models: dict[str, CameraModelName] = Field(
+        {}, description="By camera role: a model other than the session's camera_model"
+    )
+
+
 class CalibrationIn(BaseModel):
     rig_id: int
     name: str = Field(min_length=1, max_length=200)
     mode: CalibrationMode = "mono"
     camera_model: CameraModelName = "pinhole_k3"
     target: TargetIn = TargetIn()
+    options: FitOptionsIn = FitOptionsIn()
 
 
 class CalibrationImport(CalibrationIn):
@@ -116,6 +132,7 @@ class CalibrationOut(BaseModel):
     mode: str
     camera_model: str
     target: dict[str, Any]
+    options: dict[str, Any] = Field({}, description="What the calibration held; see FitOptionsIn")
     source: str
     status: CalibrationStatus
     verdict: CalibrationVerdict | None
@@ -196,6 +213,24 @@ class CalibrationHistoryOut(BaseModel):
     max_age_days: float = Field(description="Older than this without a stable check: stale")
     health: RigHealthOut
     calibrations: list[CalibrationHistoryEntry] = Field(description="Oldest first")
+
+
+class CameraGuideOut(BaseModel):
+    role: str
+    views: int = Field(description="Views with the target found")
+    pending: int = Field(description="Views not looked at yet: ask again")
+    not_found: dict[str, str] = Field(description="Views without the target, and why")
+    coverage: float = Field(description="Fraction of the image grid's cells with a point")
+    coverage_grid: list[list[int]]
+    tilts_deg: list[float] = Field(description="Per view, from a rough camera")
+    leans: list[str | None] = Field(description="Which way each view's board faces")
+    next_region: str
+    next_box: tuple[float, float, float, float] = Field(
+        description="Where the next view's board should go: x0, y0, x1, y1 as fractions"
+    )
+    next_lean: str
+    done: bool = Field(description="Enough views by the quality report's rules")
+    advice: str
 
 
 class CameraDifferenceOut(BaseModel):

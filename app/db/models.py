@@ -138,6 +138,8 @@ class CalibrationSession(Base):
     mode: Mapped[str] = mapped_column(String(32))  # mono | stereo | multi | reference_plane
     camera_model: Mapped[str] = mapped_column(String(32))  # pinhole | rational | fisheye
     target: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    # what the calibration holds instead of estimating, and models by camera (FitOptionsIn)
+    options: Mapped[dict[str, Any]] = mapped_column(default=dict)
     source: Mapped[str] = mapped_column(String(16))  # computed | imported
     status: Mapped[CalibrationStatus] = mapped_column(String(16))
     result: Mapped[dict[str, Any] | None]
@@ -166,6 +168,10 @@ class CalibrationView(Base):
     camera_role: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str] = mapped_column(String(255))
     blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+    # guided capture's detection of the session's target, once made: the points (N, 2) px,
+    # or why it was not found
+    points: Mapped[list[Any] | None]
+    not_found: Mapped[str | None] = mapped_column(Text)
 
 
 class CalibrationCheck(Base):

@@ -2,7 +2,7 @@
 
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
@@ -11,11 +11,10 @@ from app.db.models import CalibrationSession, CalibrationView, Job, Rig, utcnow
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibration_codec import from_measurement, to_measurement
 from app.services.rigs import get_rig
+from measurement.calibration.mono import DistortionModel, FitOptions
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration
 from measurement.errors import InvalidInput
-
-MIN_VIEWS_TO_RUN = 4
 
 
 def import_calibration(
@@ -189,6 +188,38 @@ def target_spec(target: dict[str, Any]) -> TargetSpec:
         raise Unprocessable(f"invalid target: {exc}", "invalid_target") from exc
 
 
+def fit_options(
+    options: dict[str, Any], camera_model: str, roles: list[str], mode: str
+) -> tuple[FitOptions, dict[str, DistortionModel]]:
+    """The stored options as the library's, with each camera's model; 422
+    ``invalid_options`` where a camera's model cannot hold them or a role is not the rig's."""
+    models = {r: options.get("camera_models", {}).get(r, camera_model) for r in roles}
+    unknown = set(options.get("camera_models", {})) - set(roles)
+    if unknown:
+        raise Unprocessable(
+            f"camera_models names {', '.join(sorted(unknown))}, not a camera of the rig "
+            f"({', '.join(roles)})",
+            "invalid_options",
+        )
+    if mode in ("stereo", "multi") and len({m == "fisheye" for m in models.values()}) > 1:
+        raise Unprocessable(
+            "fisheye and pinhole models cannot be mixed in one rig's calibration (the pairs "
+            "are solved with one lens family)",
+            "invalid_options",
+        )
+    fit = FitOptions(
+        bool(options.get("fix_principal_point", False)),
+        bool(options.get("fix_aspect_ratio", False)),
+        tuple(options.get("zero", ())),
+    )
+    for role, model in models.items():
+        try:
+            fit.checked(cast(DistortionModel, model))
+        except InvalidInput as exc:
+            raise Unprocessable(f"camera '{role}': {exc}", "invalid_options") from exc
+    return fit, cast(dict[str, DistortionModel], models)
+
+
 def create_session(
     session: Session,
     *,
@@ -197,10 +228,14 @@ def create_session(
     mode: str,
     camera_model: str,
     target: dict[str, Any],
+    options: dict[str, Any] | None = None,
 ) -> CalibrationSession:
-    """A draft session, to which views are added before it is run."""
+    """A draft session, to which views are added before it is run; options: FitOptionsIn's
+    fields, checked against each camera's model."""
     rig = get_rig(session, rig_id)
     target_spec(target)
+    options = options or {}
+    fit_options(options, camera_model, [c.role for c in rig.cameras], mode)
     if mode in ("stereo", "multi") and len(rig.cameras) < 2:
         raise Unprocessable(
             f"{mode} calibration needs a rig with 2 or more cameras; "
@@ -213,6 +248,7 @@ def create_session(
         mode=mode,
         camera_model=camera_model,
         target=target,
+        options=options,
         source="computed",
         status="draft",
     )
@@ -321,7 +357,9 @@ def start_run(session: Session, cal: CalibrationSession) -> Job:
             f"calibration {cal.id} is {cal.status}; only a draft or failed session can be run",
             "calibration_not_draft",
         )
-    counts = {c.role: 0 for c in get_rig(session, cal.rig_id).cameras}
+    roles = [c.role for c in get_rig(session, cal.rig_id).cameras]
+    least = fit_options(cal.options, cal.camera_model, roles, cal.mode)[0].min_views
+    counts = {r: 0 for r in roles}
     for v in cal.views:
         counts[v.camera_role] += 1
     needed = (
@@ -329,11 +367,11 @@ def start_run(session: Session, cal: CalibrationSession) -> Job:
         if cal.mode in ("stereo", "multi")
         else {r: n for r, n in counts.items() if n} or counts
     )
-    short = {r: n for r, n in needed.items() if n < MIN_VIEWS_TO_RUN}
+    short = {r: n for r, n in needed.items() if n < least}
     if short:
         have = ", ".join(f"{r}: {n}" for r, n in short.items())
         raise Unprocessable(
-            f"calibration {cal.id} needs at least {MIN_VIEWS_TO_RUN} views per "
+            f"calibration {cal.id} needs at least {least} views per "
             f"camera (has {have}): upload more views first",
             "too_few_views",
         )

@@ -11,7 +11,7 @@ from app.context import Context
 from app.db.models import CalibrationSession, CalibrationStatus
 from app.images import load_pixels
 from app.services.calibration_codec import from_measurement
-from app.services.calibrations import get_calibration, view_key
+from app.services.calibrations import fit_options, get_calibration, view_key
 from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig
@@ -34,6 +34,7 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         target = TargetSpec(**cal.target)  # checked when the session was created
         cameras = get_rig(s, cal.rig_id).cameras
         sizes = {c.role: (c.width, c.height) for c in cameras}
+        options, models = fit_options(cal.options, model, list(sizes), mode)
         views = [(v.camera_role, v.filename, v.blob_sha256) for v in cal.views]
     # checked when the session was created; a row edited since is refused here
     if model not in get_args(DistortionModel) or mode not in get_args(Mode):
@@ -48,7 +49,14 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
                 for k, (name, sha) in enumerate(mine)
             ]
     result = run_session(
-        shots, target, cast(DistortionModel, model), cast(Mode, mode), sizes, progress
+        shots,
+        target,
+        cast(DistortionModel, model),
+        cast(Mode, mode),
+        sizes,
+        progress,
+        options,
+        models,
     )
     stored, quality = result_json(result), quality_json(result)
 

@@ -82,9 +82,15 @@ class _Problem:
         cameras: Mapping[str, CameraIntrinsics],
         observations: Sequence[_Observation],
         shots: int,
+        tied: Mapping[str, bool],
     ) -> None:
         self.roles, self.cameras, self.observations = list(roles), cameras, observations
-        self.free = {r: cameras[r].covariance_params for r in roles}
+        # a camera calibrated with its aspect ratio held keeps it: fy follows fx
+        self.tied = {r: tied.get(r, False) for r in roles}
+        self.free = {
+            r: tuple(p for p in cameras[r].covariance_params if not (self.tied[r] and p == "fy"))
+            for r in roles
+        }
         self.slices: dict[str, slice] = {}
         at = 0
         for r in roles:
@@ -114,7 +120,28 @@ class _Problem:
         return x
 
     def camera(self, x: np.ndarray, role: str) -> CameraIntrinsics:
-        return self.cameras[role].with_parameters(self.free[role], x[self.slices[role]])
+        values = x[self.slices[role]]
+        if not self.tied[role]:
+            return self.cameras[role].with_parameters(self.free[role], values)
+        K = self.cameras[role].camera_matrix
+        fy = values[list(self.free[role]).index("fx")] * K[1, 1] / K[0, 0]
+        return self.cameras[role].with_parameters((*self.free[role], "fy"), np.append(values, fy))
+
+    def expanded(self, cov: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+        """The covariance over the cameras' block with each tied camera's fy put back after
+        its fx (wholly correlated with it), and the names."""
+        rows, names = [], []
+        eye = np.eye(self.n_camera)
+        for name, row in zip(self.names(), eye, strict=True):
+            rows.append(row)
+            names.append(name)
+            role, param = name.split(".", 1)
+            if param == "fx" and self.tied[role]:
+                K = self.cameras[role].camera_matrix
+                rows.append(row * K[1, 1] / K[0, 0])
+                names.append(f"{role}.fy")
+        T = np.array(rows)
+        return T @ cov @ T.T, tuple(names)
 
     def pose(self, x: np.ndarray, role: str) -> Pose:
         v = x[self.slices[f"pose:{role}"]]
@@ -139,7 +166,7 @@ class _Problem:
                 d_board = np.block([[dr3dr1, dr3dt1], [dt3dr1, dt3dt1]])
                 d_cam = np.block([[dr3dr2, dr3dt2], [dt3dr2, dt3dt2]])
             proj, Ji, Jp = projection_jacobians(
-                o.object_points, rv, tv, cams[o.role], self.free[o.role]
+                o.object_points, rv, tv, cams[o.role], self.free[o.role], self.tied[o.role]
             )
             rows = slice(row, row + 2 * len(o.object_points))
             res[rows] = (proj - o.image_points).ravel()
@@ -249,7 +276,13 @@ def bundle_adjust(
                 f"camera '{r}' shares {shared} shots with the other cameras "
                 f"(at least {MIN_SHARED_SHOTS} needed for the bundle adjustment)"
             )
-    problem = _Problem(roles, {r: cameras[r].intrinsics for r in roles}, observations, len(boards))
+    problem = _Problem(
+        roles,
+        {r: cameras[r].intrinsics for r in roles},
+        observations,
+        len(boards),
+        {r: cameras[r].options.fix_aspect_ratio for r in roles},
+    )
     fit = least_squares(
         lambda x: problem.evaluate(x)[0],
         problem.pack(poses, boards),
@@ -272,27 +305,33 @@ def bundle_adjust(
     grow = np.ones(problem.n_camera)
     for r in roles:
         grow[problem.slices[r]] = [_grown(cameras[r], p) for p in problem.free[r]]
-    cov *= np.outer(grow, grow)
+    cov, names = problem.expanded(cov * np.outer(grow, grow))
+    at = {name: k for k, name in enumerate(names)}
+
+    def block(role: str, params: Sequence[str]) -> list[int]:
+        return [at[f"{role}.{p}"] for p in params]
+
     intrinsics = {}
     for r in roles:
-        sl = problem.slices[r]
         cam = problem.camera(x, r)
+        params = cameras[r].intrinsics.covariance_params
+        idx = block(r, params)
         intrinsics[r] = CameraIntrinsics(
             cam.camera_matrix,
             cam.dist_coeffs,
             cam.width,
             cam.height,
             cam.model,
-            cov[sl, sl],
-            problem.free[r],
+            cov[np.ix_(idx, idx)],
+            params,
         )
     first = roles[0]
     camera_poses = {}
     for r in roles[1:]:
-        idx = np.r_[
-            np.arange(problem.n_camera)[problem.slices[f"pose:{r}"]],
-            np.arange(problem.n_camera)[problem.slices[first]],
-            np.arange(problem.n_camera)[problem.slices[r]],
+        idx = [
+            *block(r, ("rx", "ry", "rz", "tx", "ty", "tz")),
+            *block(first, intrinsics[first].covariance_params),
+            *block(r, intrinsics[r].covariance_params),
         ]
         pose = problem.pose(x, r)
         camera_poses[r] = CameraPose(first, pose.R, pose.t, cov[np.ix_(idx, idx)])
@@ -304,7 +343,7 @@ def bundle_adjust(
         intrinsics,
         camera_poses,
         cov,
-        problem.names(),
+        names,
         float(np.sqrt(np.mean(np.sum(sq**2, axis=1)))),
         {r: float(np.sqrt(np.mean(np.sum(sq[per_obs == r] ** 2, axis=1)))) for r in roles},
         len(boards),

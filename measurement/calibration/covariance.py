@@ -30,10 +30,12 @@ def projection_jacobians(
     tvec: np.ndarray,
     camera: CameraIntrinsics,
     free: Sequence[str],
+    tied_fy: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pixels (N, 2), J_intrinsics (2N, p), J_pose (2N, 6)) of object points (N, 3) seen
     from the pose (rotation vector, translation) by a pinhole camera; J_intrinsics over the
-    ``free`` parameters."""
+    ``free`` parameters. tied_fy: the aspect ratio is held, so fy follows fx (free has fx
+    and no fy, and fx's column carries fy's share)."""
     proj, jac = cv2.projectPoints(
         np.asarray(object_points, dtype=np.float64),
         np.asarray(rvec, dtype=np.float64).reshape(3, 1),
@@ -45,7 +47,23 @@ def projection_jacobians(
         _INTRINSIC_BASE[n] if n in _INTRINSIC_BASE else 10 + PINHOLE_DIST_ORDER.index(n)
         for n in free
     ]
-    return proj.reshape(-1, 2), jac[:, cols], jac[:, _POSE]
+    Ji = jac[:, cols]
+    if tied_fy:
+        K = camera.camera_matrix
+        Ji[:, list(free).index("fx")] += K[1, 1] / K[0, 0] * jac[:, _INTRINSIC_BASE["fy"]]
+    return proj.reshape(-1, 2), Ji, jac[:, _POSE]
+
+
+def with_tied_fy(
+    covariance: np.ndarray, free: Sequence[str], camera: CameraIntrinsics
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """A covariance over ``free`` (fx without fy, the aspect ratio held) with fy put back
+    after fx, wholly correlated with it (fy = fx * ratio): the names every consumer reads."""
+    names = list(free)
+    k = names.index("fx")
+    T = np.eye(len(names))
+    T = np.insert(T, k + 1, T[k] * camera.camera_matrix[1, 1] / camera.camera_matrix[0, 0], 0)
+    return T @ covariance @ T.T, tuple([*names[: k + 1], "fy", *names[k + 1 :]])
 
 
 def _jacobians(
@@ -54,10 +72,11 @@ def _jacobians(
     t: np.ndarray,
     camera: CameraIntrinsics,
     free: Sequence[str],
+    tied_fy: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(J_intrinsics (2N, p), J_pose (2N, 6)) of the projections of object points (N, 3)."""
     rvec = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0]
-    _, Ji, Jp = projection_jacobians(object_points, rvec, t, camera, free)
+    _, Ji, Jp = projection_jacobians(object_points, rvec, t, camera, free, tied_fy)
     return Ji, Jp
 
 
@@ -68,18 +87,20 @@ def intrinsics_covariance(
     R_cam_board: Sequence[np.ndarray],
     t_cam_board: Sequence[np.ndarray],
     residuals: Sequence[np.ndarray],
+    tied_fy: bool = False,
 ) -> np.ndarray:
     """(p, p) covariance of the ``free`` parameters of a pinhole calibration.
 
     Per view: object points (N, 3) mm, the solved pose, residuals (N, 2) px. The residual
-    variance is estimated with the degrees of freedom of the whole adjustment.
+    variance is estimated with the degrees of freedom of the whole adjustment. tied_fy: see
+    projection_jacobians.
     """
     p = len(free)
     S = np.zeros((p, p))
     n_obs = 0
     sq = 0.0
     for obj, R, t, r in zip(object_points, R_cam_board, t_cam_board, residuals, strict=True):
-        Ji, Jp = _jacobians(obj, R, t, camera, free)
+        Ji, Jp = _jacobians(obj, R, t, camera, free, tied_fy)
         Nip = Ji.T @ Jp
         S += Ji.T @ Ji - Nip @ np.linalg.solve(Jp.T @ Jp, Nip.T)
         n_obs += r.size

@@ -74,6 +74,7 @@ def _solve(
             cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
             | cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
             | cv2.fisheye.CALIB_FIX_SKEW
+            | flags  # what the calibration held (FitOptions)
         )
         _, K, d, _, _ = cv2.fisheye.calibrate(
             obj, img, size, K0, d0.reshape(-1, 1), flags=fisheye_flags, criteria=CRITERIA

@@ -12,18 +12,107 @@ import cv2
 import numpy as np
 from scipy import stats
 
-from measurement.calibration.covariance import free_parameters, intrinsics_covariance
+from measurement.calibration.covariance import (
+    free_parameters,
+    intrinsics_covariance,
+    with_tied_fy,
+)
 from measurement.calibration.cross_check import ViewJackknife, view_jackknife
 from measurement.camera import CameraIntrinsics, project_points
 from measurement.errors import DegenerateFit, InvalidInput
 
 DistortionModel = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]
-MIN_VIEWS = 4
+# Below this many views no view is rejected as an outlier: among so few, the odd one out
+# may be the one that shows what the others cannot.
+REJECT_FROM_VIEWS = 5
 OUTLIER_FACTOR = 3.0  # a view whose RMS exceeds this many times the median is rejected
 OUTLIER_FLOOR_PX = 0.3  # ...unless it is below this (all views fine)
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 # names of OpenCV's stdDeviationsIntrinsics entries
 STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+
+
+ZEROABLE = ("k1", "k2", "k3", "k4", "k5", "k6", "tangential")
+_ZERO_FLAGS = {
+    "k1": cv2.CALIB_FIX_K1,
+    "k2": cv2.CALIB_FIX_K2,
+    "k3": cv2.CALIB_FIX_K3,
+    "k4": cv2.CALIB_FIX_K4,
+    "k5": cv2.CALIB_FIX_K5,
+    "k6": cv2.CALIB_FIX_K6,
+    "tangential": cv2.CALIB_ZERO_TANGENT_DIST,
+}
+_FISHEYE_ZERO_FLAGS = {
+    "k1": cv2.fisheye.CALIB_FIX_K1,
+    "k2": cv2.fisheye.CALIB_FIX_K2,
+    "k3": cv2.fisheye.CALIB_FIX_K3,
+    "k4": cv2.fisheye.CALIB_FIX_K4,
+}
+# the distortion terms each model has (fisheye: Kannala-Brandt's), named as ZEROABLE does
+MODEL_TERMS: dict[str, tuple[str, ...]] = {
+    "pinhole": ("k1", "k2", "tangential"),
+    "pinhole_k3": ("k1", "k2", "k3", "tangential"),
+    "rational": ("k1", "k2", "k3", "k4", "k5", "k6", "tangential"),
+    "fisheye": ("k1", "k2", "k3", "k4"),
+}
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """What an engineer holds instead of estimating: the principal point at the image
+    centre, the aspect ratio at square pixels (fy = fx), named distortion terms at zero
+    (from ZEROABLE; "tangential" is p1 and p2 together, as OpenCV holds them)."""
+
+    fix_principal_point: bool = False
+    fix_aspect_ratio: bool = False
+    zero: tuple[str, ...] = ()
+
+    def checked(self, model: DistortionModel) -> "FitOptions":
+        """These options, refused where the model has no such term or cannot hold it."""
+        unknown = [t for t in self.zero if t not in MODEL_TERMS[model]]
+        if unknown:
+            raise InvalidInput(
+                f"the {model} model has no term {', '.join(unknown)} to hold at zero "
+                f"(it has {', '.join(MODEL_TERMS[model])})"
+            )
+        if model == "fisheye" and self.fix_aspect_ratio:
+            raise InvalidInput("OpenCV's fisheye calibration cannot hold the aspect ratio")
+        return self
+
+    @property
+    def min_views(self) -> int:
+        """The fewest views that determine the estimated focal lengths and principal point:
+        each view's homography gives two constraints on them (Zhang), distortion is pinned
+        by the points within the views. More views are needed for a good verdict."""
+        core = 2 if self.fix_principal_point else 4
+        core -= 1 if self.fix_aspect_ratio else 0
+        return max(1, -(-core // 2))
+
+    def flags(self, model: DistortionModel) -> int:
+        if model == "fisheye":
+            flags = cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT if self.fix_principal_point else 0
+            for t in self.zero:
+                flags |= _FISHEYE_ZERO_FLAGS[t]
+            return flags
+        flags = cv2.CALIB_FIX_PRINCIPAL_POINT if self.fix_principal_point else 0
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO if self.fix_aspect_ratio else 0
+        for t in self.zero:
+            flags |= _ZERO_FLAGS[t]
+        return flags
+
+    def estimated(self, names: Sequence[str]) -> tuple[str, ...]:
+        """Of a model's parameter names, those still estimated (fy goes with fx)."""
+        held = {"k1", "k2", "k3", "k4", "k5", "k6"} & set(self.zero)
+        if "tangential" in self.zero:
+            held |= {"p1", "p2"}
+        if self.fix_principal_point:
+            held |= {"cx", "cy"}
+        if self.fix_aspect_ratio:
+            held.add("fy")
+        return tuple(n for n in names if n not in held)
+
+
+ESTIMATE_ALL = FitOptions()  # nothing held
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,23 +153,34 @@ class MonoCalibration:
     rejected: tuple[RejectedView, ...] = ()
     jackknife: ViewJackknife | None = None  # the leave-one-view-out check (cross_check)
     model_check: "ModelCheck | None" = None  # against the next richer model (cross_check)
+    options: FitOptions = ESTIMATE_ALL  # what was held instead of estimated
 
 
-def _flags(model: DistortionModel) -> int:
-    return {
+def _flags(model: DistortionModel, options: FitOptions = ESTIMATE_ALL) -> int:
+    base = {
         "pinhole": cv2.CALIB_FIX_K3,
         "pinhole_k3": 0,
         "rational": cv2.CALIB_RATIONAL_MODEL,
         "fisheye": 0,
     }[model]
+    return base | options.flags(model)
 
 
-def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel) -> MonoCalibration:
+def _solve(
+    views: Sequence[View],
+    size: tuple[int, int],
+    model: DistortionModel,
+    options: FitOptions = ESTIMATE_ALL,
+) -> MonoCalibration:
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
     std: dict[str, float] = {}
     if model == "fisheye":
-        flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        flags = (
+            cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
+            | cv2.fisheye.CALIB_FIX_SKEW
+            | options.flags(model)
+        )
         try:
             # OpenCV's stubs admit no None for the matrices it computes (it takes them)
             _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(  # type: ignore[call-overload]
@@ -96,7 +196,7 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
             raise DegenerateFit(f"fisheye calibration failed: {exc.err}") from exc
     else:
         _, K, d, rvecs, tvecs, std_in, _, _ = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
-            obj, img, size, None, None, flags=_flags(model), criteria=CRITERIA
+            obj, img, size, None, None, flags=_flags(model, options), criteria=CRITERIA
         )
         std = {n: float(s) for n, s in zip(STD_NAMES, std_in.ravel(), strict=False)}
         std = {n: s for n, s in std.items() if s > 0}
@@ -116,8 +216,13 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
         Rs.append(cv2.Rodrigues(rv)[0])
         ts.append(np.asarray(tv, dtype=np.float64).ravel())
     if model != "fisheye":
-        free = free_parameters(d.size, fix_k3=model == "pinhole")
-        cov = intrinsics_covariance(intr, free, [v.object_points for v in views], Rs, ts, residuals)
+        free = options.estimated(free_parameters(d.size, fix_k3=model == "pinhole"))
+        tied = options.fix_aspect_ratio
+        cov = intrinsics_covariance(
+            intr, free, [v.object_points for v in views], Rs, ts, residuals, tied
+        )
+        if tied:
+            cov, free = with_tied_fy(cov, free, intr)
         intr = replace(intr, covariance=cov, covariance_params=free)
     all_r = np.concatenate(residuals)
     return MonoCalibration(
@@ -130,6 +235,7 @@ def _solve(views: Sequence[View], size: tuple[int, int], model: DistortionModel)
         tuple(ts),
         tuple(v.image_points for v in views),
         std,
+        options=options,
     )
 
 
@@ -198,7 +304,7 @@ def _model_checked(
     img = [p.astype(np.float32).reshape(-1, 1, 2) for p in cal.points]
     size = (cal.intrinsics.width, cal.intrinsics.height)
     rich_rms, *_ = cv2.calibrateCamera(
-        obj, img, size, None, None, flags=_flags(richer), criteria=CRITERIA
+        obj, img, size, None, None, flags=_flags(richer, cal.options), criteria=CRITERIA
     )
     n_points = sum(len(v.object_points) for v in views)
     dof = 2 * n_points - n_intrinsic - 6 * len(views)
@@ -218,7 +324,11 @@ def _cross_checked(
     uncertainty where the two disagree (the formal covariance scaled, its correlations
     kept), with the check."""
     jack = view_jackknife(
-        [v.object_points for v in views], list(cal.points), cal.intrinsics, _flags(model), cal.std
+        [v.object_points for v in views],
+        list(cal.points),
+        cal.intrinsics,
+        _flags(model, cal.options),
+        cal.std,
     )
     if jack is None:
         return cal
@@ -245,6 +355,7 @@ def calibrate_mono(
     reject_outliers: bool = True,
     dot_radius_mm: float | None = None,
     cross_check: bool = True,
+    options: FitOptions = ESTIMATE_ALL,
 ) -> MonoCalibration:
     """Calibrate, then (with reject_outliers) drop the worst view while it is a residual
     outlier (RMS above OUTLIER_FACTOR x the median and above OUTLIER_FLOOR_PX) and re-solve.
@@ -254,25 +365,28 @@ def calibrate_mono(
     ellipse centres are corrected to the images of the dot centres, with the calibration
     itself, in two rounds (the ellipse centre is not the image of the circle's centre).
     cross_check: check the stated uncertainty by leaving out one view at a time
-    (measurement.calibration.cross_check) and state the larger.
+    (measurement.calibration.cross_check) and state the larger. options: what is held
+    instead of estimated; they set the fewest views (FitOptions.min_views).
     """
     if model not in ("pinhole", "pinhole_k3", "rational", "fisheye"):
         raise InvalidInput(f"unknown distortion model '{model}'")
+    options.checked(model)
+    least = options.min_views
     kept = list(views)
     out = list(rejected)
     while True:
-        if len(kept) < MIN_VIEWS:
+        if len(kept) < least:
             why = "; ".join(f"{r.name}: {r.detail}" for r in out[:4])
             more = f" (and {len(out) - 4} more)" if len(out) > 4 else ""
             raise DegenerateFit(
-                f"only {len(kept)} usable views (at least {MIN_VIEWS} needed)"
+                f"only {len(kept)} usable views (at least {least} needed)"
                 + (f"; rejected {why}{more}" if out else ": add views")
             )
-        cal = _solve(kept, image_size, model)
+        cal = _solve(kept, image_size, model, options)
         rms = np.array(cal.view_rms)
         worst = int(np.argmax(rms))
         limit = max(OUTLIER_FACTOR * float(np.median(rms)), OUTLIER_FLOOR_PX)
-        if not reject_outliers or rms[worst] <= limit or len(kept) <= MIN_VIEWS:
+        if not reject_outliers or rms[worst] <= limit or len(kept) < REJECT_FROM_VIEWS:
             observed = list(kept)
             radius = dot_radius_mm or 0.0
             for _ in range(2 if radius else 0):
@@ -284,7 +398,7 @@ def calibrate_mono(
                     )
                     for k, v in enumerate(observed)
                 ]
-                cal = _solve(kept, image_size, model)
+                cal = _solve(kept, image_size, model, options)
             if cross_check:
                 cal = _model_checked(_cross_checked(cal, kept, model), kept, model)
             return replace(cal, rejected=tuple(out))

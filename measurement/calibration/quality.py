@@ -17,6 +17,7 @@ TILTED_DEG = 15.0
 # are the larger already; the verdict says so)
 SCATTER_POOR = 4.0
 GOOD_VIEWS = 10
+GOOD_COVERAGE = 0.65  # of the GRID cells, for a good verdict
 EXTRAPOLATES_PX = 0.5  # a ray's sigma beyond this (and 3 times the middle's): advice
 REGIONS = (
     "upper-left",
@@ -98,8 +99,8 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         )
     if n_views < GOOD_VIEWS:
         advice.append(
-            f"add views: {n_views} were usable, 6 are the least and {GOOD_VIEWS} or more "
-            "(tilted, reaching the edges) let the check leave one out and still hold"
+            f"add views: {n_views} were usable; 6 let leaving one out check the stated "
+            f"sigmas and {GOOD_VIEWS} or more (tilted, reaching the edges) let it hold"
         )
     blurred = [r.name for r in cal.rejected if r.reason == "blurred"]
     if blurred:
@@ -145,7 +146,6 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             f"check the target's print and flatness and the lens focus (RMS {cal.rms:.2f} px)"
         )
     rules_poor = [
-        (n_views < 6, f"only {n_views} usable views (6 or more needed)"),
         (cal.rms > 1.0, f"RMS {cal.rms:.2f} px exceeds 1 px"),
         (cover < 0.35, f"targets cover {_percent(cover)} of the image (35 % or more needed)"),
         (rel_f > 0.01, f"focal length uncertain by {rel_f:.2%} (1 % at most)"),
@@ -156,7 +156,15 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         ),
     ]
     rules_usable = [
-        (cover < 0.65, f"targets cover {_percent(cover)} of the image (65 % for good)"),
+        (
+            n_views < 6,
+            f"only {n_views} usable views (6 or more, so that leaving one out can check the "
+            "stated sigmas)",
+        ),
+        (
+            cover < GOOD_COVERAGE,
+            f"targets cover {_percent(cover)} of the image ({_percent(GOOD_COVERAGE)} for good)",
+        ),
         (tilted < 3, f"{tilted} tilted views (3 or more for good)"),
         (cal.rms > 0.5, f"RMS {cal.rms:.2f} px exceeds 0.5 px"),
         (rel_f > 0.002, f"focal length uncertain by {rel_f:.2%} (0.2 % for good)"),

@@ -12,7 +12,9 @@ import numpy as np
 from measurement.calibration.bundle import BundleAdjustment, bundle_adjust
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.mono import (
+    ESTIMATE_ALL,
     DistortionModel,
+    FitOptions,
     MonoCalibration,
     RejectedView,
     View,
@@ -249,10 +251,13 @@ def run_session(
     mode: Mode,
     image_sizes: Mapping[str, tuple[int, int]],
     progress: Progress,
+    options: FitOptions = ESTIMATE_ALL,
+    models: Mapping[str, DistortionModel] | None = None,
 ) -> SessionResult:
     """shots: by camera role, first role first. In reference_plane mode, shots whose name
     starts with 'ref' show the target lying on the measuring plane; they give the plane and
-    take no part in the intrinsics."""
+    take no part in the intrinsics. options: what every camera holds instead of estimating;
+    models: a camera's own model where it is not ``model``."""
     roles = list(shots)
     # circle grids: correct ellipse centres to dot centres (needs the printed dot radius)
     dot_radius = target.dot_radius_mm if target.kind in ("circles", "asymmetric_circles") else None
@@ -281,7 +286,12 @@ def run_session(
         )
         intrinsic_views = [v for key, v in views.items() if key not in ref_keys]
         cal = calibrate_mono(
-            intrinsic_views, image_sizes[role], model, refused[role], dot_radius_mm=dot_radius
+            intrinsic_views,
+            image_sizes[role],
+            (models or {}).get(role, model),
+            refused[role],
+            dot_radius_mm=dot_radius,
+            options=options,
         )
         result_cams[role] = CameraResult(
             cal,

@@ -1,4 +1,5 @@
-"""calibration checks: drift checks of a calibration against a few views taken later
+"""calibration checks: drift checks of a calibration against a few views taken later;
+guided capture's detections of the target in a session's views; a session's fit options
 
 Revision ID: 0006
 Revises: 0005
@@ -42,7 +43,19 @@ def upgrade() -> None:
         batch_op.create_index(
             batch_op.f("ix_calibration_checks_calibration_id"), ["calibration_id"], unique=False
         )
+    with op.batch_alter_table("calibration_views", schema=None) as batch_op:
+        batch_op.add_column(sa.Column("points", sa.JSON(), nullable=True))
+        batch_op.add_column(sa.Column("not_found", sa.Text(), nullable=True))
+    with op.batch_alter_table("calibration_sessions", schema=None) as batch_op:
+        batch_op.add_column(
+            sa.Column("options", sa.JSON(), nullable=False, server_default=sa.text("'{}'"))
+        )
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("calibration_sessions", schema=None) as batch_op:
+        batch_op.drop_column("options")
+    with op.batch_alter_table("calibration_views", schema=None) as batch_op:
+        batch_op.drop_column("not_found")
+        batch_op.drop_column("points")
     op.drop_table("calibration_checks")

@@ -73,17 +73,24 @@ export function residualVectors(width, height, pointsByView, residualsByView) {
 }
 
 // Target points per image cell: empty cells show where more views are needed.
-export function coverageMap(grid) {
+// next: where the next view should go, as fractions (x0, y0, x1, y1) of the image, outlined.
+export function coverageMap(grid, next = null) {
   const rows = grid.length, cols = grid[0]?.length ?? 0;
   const W = 640, cw = W / Math.max(cols, 1), H = rows * cw;
   const max = Math.max(1, ...grid.flat());
-  const g = chartBox(W, H, "Coverage of the image by target points");
+  const g = chartBox(W, H, next ? "Coverage so far, and where the next view should go" : "Coverage of the image by target points");
   grid.forEach((row, r) => row.forEach((n, c) => {
     const fill = n === 0 ? "#f6d5d1" : `rgba(29, 122, 58, ${0.2 + 0.8 * (n / max)})`;
     g.append(svg("rect", { x: c * cw, y: r * cw, width: cw - 1, height: cw - 1, fill },
       svg("title", {}, `row ${r + 1}, column ${c + 1}: ${n} points`)),
     svg("text", { x: c * cw + cw / 2, y: r * cw + cw / 2 + 4, "text-anchor": "middle" }, n));
   }));
+  if (next) {
+    const [x0, y0, x1, y1] = next;
+    g.append(svg("rect", { x: x0 * W + 3, y: y0 * H + 3, width: (x1 - x0) * W - 6, height: (y1 - y0) * H - 6,
+      fill: "none", stroke: ACCENT, "stroke-width": 4, "stroke-dasharray": "10 6", class: "next-view" }),
+    svg("text", { x: (x0 + x1) / 2 * W, y: (y0 + y1) / 2 * H + 5, "text-anchor": "middle", fill: ACCENT, "font-weight": "bold" }, "next view"));
+  }
   return g;
 }
 
@@ -155,7 +162,9 @@ export function runChart(points, cap, unit) {
 export function driftChart(checks, alarm, starts) {
   const W = 960, H = 260, L = 60, R = 120, T = 20, B = 40;
   const times = [...checks.map((c) => Date.parse(c.created_at)), ...starts.map((s) => Date.parse(s.created_at))];
-  const t0 = Math.min(...times), t1 = Math.max(...times, t0 + 3600e3);
+  // a day at least across, the points kept off the edges
+  const pad = Math.max((Math.max(...times) - Math.min(...times)) * 0.05, 12 * 3600e3);
+  const t0 = Math.min(...times) - pad, t1 = Math.max(...times) + pad;
   const hi = Math.max(alarm * 1.25, ...checks.map((c) => c.drift_px)) * 1.05;
   const x = linear(t0, t1, L, W - R), y = linear(0, hi, H - B, T);
   const g = chartBox(W, H, `Drift of ${checks.length} checks against an alarm limit of ${fmt(alarm, 3)} px`);
@@ -175,6 +184,8 @@ export function driftChart(checks, alarm, starts) {
     g.append(svg("circle", { cx: x(Date.parse(c.created_at)), cy: y(c.drift_px), r: 5, fill: bad ? FAIL : warn ? "#a15c00" : PASS, class: "point" },
       svg("title", {}, `${new Date(c.created_at).toLocaleString()}: ${c.verdict}, ${fmt(c.drift_px, 3)} px (calibration #${c.calibration_id})`)));
   }
-  g.append(svg("text", { x: (L + W - R) / 2, y: H - 10, "text-anchor": "middle" }, "checks over time (calibrations marked by their number)"));
+  const day = (t) => new Date(t).toLocaleDateString();
+  g.append(svg("text", { x: L, y: H - B + 16 }, day(t0)), svg("text", { x: W - R, y: H - B + 16, "text-anchor": "end" }, day(t1)));
+  g.append(svg("text", { x: (L + W - R) / 2, y: H - 6, "text-anchor": "middle" }, "checks over time (calibrations marked by their number)"));
   return g;
 }

@@ -14,6 +14,7 @@ from app.api.schemas import (
     CalibrationIn,
     CalibrationOut,
     CameraDifferenceOut,
+    CameraGuideOut,
     TargetCheckOut,
     TargetIn,
 )
@@ -23,6 +24,7 @@ from app.errors import Conflict, Unprocessable
 from app.services import calibrations
 from app.services.calibration_checks import Upload, checks_of, run_check
 from app.services.calibration_compare import compare_calibrations
+from app.services.capture_guide import session_guide
 from app.services.rigs import get_rig
 from app.services.submission import submit_calibration_run
 from app.services.target_check import check_target, data_url
@@ -58,6 +60,7 @@ def create_calibration(body: CalibrationIn, ctx: CtxDep) -> CalibrationOut:
             mode=body.mode,
             camera_model=body.camera_model,
             target=body.target.model_dump(),
+            options=body.options.model_dump(),
         )
         return calibration_out(s, cal)
 
@@ -175,6 +178,33 @@ def check_target_in_image(
         detail=found.detail,
         overlay=data_url(found.overlay_png),
     )
+
+
+@router.get("/{calibration_id}/guide")
+def capture_guide(calibration_id: int, ctx: CtxDep) -> list[CameraGuideOut]:
+    """Guided capture: per camera, what the views uploaded so far cover of the image, how
+    they are tilted, and where the next view should go (the target is found in each view
+    once; ``pending`` views are left for the next request)."""
+    with ctx.db.transaction() as s:
+        guides = session_guide(s, ctx.blobs, calibrations.get_calibration(s, calibration_id))
+        return [
+            CameraGuideOut(
+                role=role,
+                views=g.guide.views,
+                pending=g.pending,
+                not_found=g.not_found,
+                coverage=g.guide.coverage,
+                coverage_grid=g.guide.coverage_grid.tolist(),
+                tilts_deg=list(g.guide.tilts_deg),
+                leans=list(g.guide.leans),
+                next_region=g.guide.next_region,
+                next_box=g.guide.next_box,
+                next_lean=g.guide.next_lean,
+                done=g.guide.done,
+                advice=g.guide.advice,
+            )
+            for role, g in guides.items()
+        ]
 
 
 @router.post("/{calibration_id}/checks", status_code=status.HTTP_201_CREATED)

@@ -36,7 +36,7 @@ function draw(main, cal, rig, refresh) {
       cal.result ? h("a", { class: "button secondary", href: `/api/v1/calibrations/${cal.id}/export?format=yaml` }, "Export YAML") : null),
     h("dl", { class: "kv card" },
       [["Rig", rig.name], ["Mode", cal.mode], ["Camera model", cal.camera_model], ["Source", cal.source],
-        ["Target", targetText(cal.target)], ["Created", when(cal.created_at)], ["Views", cal.views.length],
+        ["Target", targetText(cal.target)], ["Held", heldText(cal.options)], ["Created", when(cal.created_at)], ["Views", cal.views.length],
         ...(cal.activated_at ? [["Activated", when(cal.activated_at)]] : []),
         ...(cal.activation_note ? [["Activation note", cal.activation_note]] : [])]
         .map(([k, v]) => [h("dt", {}, k), h("dd", {}, v)])),
@@ -121,6 +121,12 @@ function comparison(cal, rig) {
     h("label", {}, "Compare with ", pick), out);
 }
 
+function heldText(o) {
+  const held = [o?.fix_principal_point ? "principal point at the centre" : null, o?.fix_aspect_ratio ? "square pixels" : null,
+    ...(o?.zero ?? []).map((t) => `${t} = 0`), ...Object.entries(o?.camera_models ?? {}).map(([r, m]) => `${r}: ${m}`)].filter(Boolean);
+  return held.length ? held.join(", ") : "nothing (all estimated)";
+}
+
 function targetText(t) {
   if (!t || !t.kind || t.kind === "unknown") return "–";
   return `${t.kind} ${t.cols} × ${t.rows}, pitch ${t.pitch_mm} mm${t.thickness_mm ? `, ${t.thickness_mm} mm thick` : ""}`;
@@ -154,6 +160,34 @@ function captureCheck(cal) {
     h("label", {}, "Image ", input), out);
 }
 
+// Guided capture: per camera, the coverage and tilts of the views so far and where the next
+// one should go (the server finds the target in each view once; pending ones follow).
+function guide(cal) {
+  const out = h("div", { id: "guide", class: "grid wide" }, h("p", { class: "muted" }, "Looking at the views…"));
+  async function load() {
+    try {
+      const cams = await api(`/calibrations/${cal.id}/guide`);
+      out.replaceChildren(...cams.filter((c) => c.views || c.pending || Object.keys(c.not_found).length).map((c) =>
+        h("div", { class: "card", dataset: { camera: c.role } }, h("h3", {}, `Capture guide: camera ${c.role}`, " ",
+          c.done ? badge("enough", "pass") : badge("more views", "warn")),
+        h("p", { class: "guide-advice" }, c.advice),
+        h("div", { class: "stats" }, stat("Views", c.views), stat("Coverage", `${Math.floor(c.coverage * 1000 + 1e-6) / 10} %`),
+          stat("Tilted > 15°", c.leans.filter(Boolean).length),
+          ...["left", "right", "up", "down"].map((d) => stat(`Facing ${d}`, c.leans.filter((l) => l === d).length))),
+        figure("Target points per image cell so far; the dashed box: where the next view should go",
+          coverageMap(c.coverage_grid, c.done ? null : c.next_box)),
+        c.tilts_deg.length ? h("p", { class: "muted" }, `Tilts: ${c.tilts_deg.map((t) => `${Math.round(t)}°`).join(", ")}`) : null,
+        Object.keys(c.not_found).length ? h("p", { class: "field-error" }, "Target not found in: ",
+          Object.entries(c.not_found).map(([v, why]) => `${v} (${why})`).join("; ")) : null)));
+      if (out.isConnected && cams.some((c) => c.pending)) setTimeout(load, 500);
+    } catch (err) {
+      out.replaceChildren(h("p", { class: "field-error", role: "alert" }, `No capture guide: ${err.message}`));
+    }
+  }
+  load();
+  return out;
+}
+
 function views(cal, rig, refresh) {
   const zones = rig.cameras.map((c) => ({ role: c.role, zone: dropZone(c.role, {
     hint: `${c.width} × ${c.height} px${cal.mode === "reference_plane" ? "; name the board-on-plane views ref*.png" : ""}`,
@@ -183,7 +217,7 @@ function views(cal, rig, refresh) {
       run.disabled = false;
     }
   } }, "Run calibration");
-  return h("section", { class: "card" }, h("h2", {}, "Views"), captureCheck(cal),
+  return h("section", { class: "card" }, h("h2", {}, "Views"), captureCheck(cal), cal.views.length ? guide(cal) : null,
     cal.views.length ? table(["#", "Camera", "File", "SHA-256"], cal.views.map((v) => h("tr", {},
       h("td", {}, v.index), h("td", {}, v.camera_role), h("td", {}, v.filename), h("td", { class: "mono" }, v.blob_sha256.slice(0, 16))))) : null,
     h("div", { class: "grid" }, zones.map((z) => z.zone.el)),

@@ -40,13 +40,13 @@ function history(rigs) {
       out.replaceChildren(
         h("p", { class: `banner ${state === "ok" ? "pass" : state === "drifting" ? "fail" : "warn"}`, id: "history-state" },
           badge(state, state === "ok" ? "pass" : state === "drifting" ? "fail" : "warn"), " ", d.health.message),
-        h("p", { class: "muted" }, `Alarm limit ${fmt(d.alarm_px, 3)} px; stale after ${fmt(d.max_age_days, 3)} days without a stable check.`),
+        h("p", { class: "muted" }, `Alarm limit ${d.alarm_px} px; stale after ${d.max_age_days} days without a stable check.`),
         d.calibrations.length ? table(["#", "Name", "Created", "Age (days)", "Verdict", "Checks", "Last check"],
           [...d.calibrations].reverse().map((c) => {
             const last = c.checks.at(-1);
             return h("tr", {}, h("td", {}, h("a", { href: `#/calibrations/${c.id}` }, `#${c.id}`)),
               h("td", {}, c.name, c.is_active ? [" ", badge("active")] : null), h("td", {}, when(c.created_at)),
-              h("td", {}, fmt(c.age_days, 3)), h("td", {}, c.verdict ? badge(c.verdict) : "–"), h("td", {}, c.checks.length),
+              h("td", {}, c.age_days.toFixed(1)), h("td", {}, c.verdict ? badge(c.verdict) : "–"), h("td", {}, c.checks.length),
               h("td", {}, last ? [badge(last.verdict, driftKind(last.verdict)), ` ${fmt(last.drift_px, 3)} px, ${when(last.created_at)}`] : "–"));
           }), { id: "history-table" }) : h("p", { class: "muted" }, "No calibrations of this rig yet."),
         checks.length ? h("figure", {}, driftChart(checks, d.alarm_px, d.calibrations),
@@ -68,10 +68,12 @@ function newSession(rigs) {
     const target = { kind: d.kind, cols: Number(d.cols), rows: Number(d.rows), pitch_mm: Number(d.pitch_mm),
       thickness_mm: Number(d.thickness_mm || 0) };
     if (d.dot_radius_mm) target.dot_radius_mm = Number(d.dot_radius_mm);
+    const options = { fix_principal_point: Boolean(d.fix_principal_point), fix_aspect_ratio: Boolean(d.fix_aspect_ratio),
+      zero: ["k3", "tangential"].filter((t) => d[`zero_${t}`]) };
     errors.clear();
     try {
       const cal = await api("/calibrations", { method: "POST", json: {
-        rig_id: Number(d.rig_id), name: d.name, mode: d.mode, camera_model: d.camera_model, target } });
+        rig_id: Number(d.rig_id), name: d.name, mode: d.mode, camera_model: d.camera_model, target, options } });
       location.hash = `#/calibrations/${cal.id}`;
     } catch (err) {
       errors.show(err);
@@ -90,6 +92,11 @@ function newSession(rigs) {
     h("label", {}, "Pitch mm", num("pitch_mm", 25, { dataset: { field: "target.pitch_mm" } })),
     h("label", {}, "Thickness mm", num("thickness_mm", 0, { dataset: { field: "target.thickness_mm" } })),
     h("label", {}, "Dot radius mm (circle grids)", num("dot_radius_mm", "", { dataset: { field: "target.dot_radius_mm" } }))),
+  h("h3", {}, "Held instead of estimated"),
+  h("div", { class: "filters", dataset: { field: "options" } },
+    ...[["fix_principal_point", "Principal point at the image centre"], ["fix_aspect_ratio", "Square pixels (fy = fx)"],
+      ["zero_k3", "k3 = 0"], ["zero_tangential", "No tangential distortion (p1 = p2 = 0)"]]
+      .map(([name, text]) => h("label", { class: "inline" }, h("input", { type: "checkbox", name }), ` ${text}`))),
   h("div", { class: "actions" }, h("button", { type: "submit" }, "Create session")));
   const errors = fieldErrors(form);
   return form;
