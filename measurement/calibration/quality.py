@@ -145,7 +145,13 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         advice.append(
             f"check the target's print and flatness and the lens focus (RMS {cal.rms:.2f} px)"
         )
+    # fewer views may determine the model (FitOptions.min_views) but cannot check its sigmas
     rules_poor = [
+        (
+            n_views < 6,
+            f"only {n_views} usable views (6 or more, so that leaving one out can check the "
+            "stated sigmas)",
+        ),
         (cal.rms > 1.0, f"RMS {cal.rms:.2f} px exceeds 1 px"),
         (cover < 0.35, f"targets cover {_percent(cover)} of the image (35 % or more needed)"),
         (rel_f > 0.01, f"focal length uncertain by {rel_f:.2%} (1 % at most)"),
@@ -156,11 +162,6 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         ),
     ]
     rules_usable = [
-        (
-            n_views < 6,
-            f"only {n_views} usable views (6 or more, so that leaving one out can check the "
-            "stated sigmas)",
-        ),
         (
             cover < GOOD_COVERAGE,
             f"targets cover {_percent(cover)} of the image ({_percent(GOOD_COVERAGE)} for good)",
