@@ -475,3 +475,27 @@ def test_fit_options_are_checked_and_kept(client: TestClient, stereo_rig: int) -
         assert says in r.json()["detail"]
     r = client.post("/api/v1/calibrations", json=body | {"options": {"fix_focus": True}})
     assert r.status_code == 422 and "fix_focus" in r.text
+
+
+def test_a_bad_image_is_refused_alone(client: TestClient, stereo_rig: int, rendered) -> None:  # type: ignore[no-untyped-def]
+    """A wrong-sized or corrupt image among good ones is named and left out; the good ones
+    are added. An upload of nothing but bad images adds nothing."""
+    _, views = rendered
+    cal_id = client.post(
+        "/api/v1/calibrations", json={"rig_id": stereo_rig, "name": "mixed", "mode": "stereo"}
+    ).json()["id"]
+    good = [(f"left{k:02d}.png", png(v.frames["left"])) for k, v in enumerate(views[:2])]
+    small = ("left07.png", png(np.zeros((240, 320), np.uint8)))
+    cut = ("left08.png", good[0][1][:3000])
+    r = upload(client, cal_id, [*good, small, cut])
+    assert r.status_code == 201, r.text
+    got = r.json()
+    assert [v["filename"] for v in got["views"]] == ["left00.png", "left01.png"]
+    refused = {x["filename"]: x for x in got["refused"]}
+    assert refused["left07.png"]["code"] == "image_size_mismatch"
+    assert "320x240" in refused["left07.png"]["detail"]
+    assert refused["left08.png"]["code"] == "invalid_image"
+    r = upload(client, cal_id, [small])
+    assert r.status_code == 422 and r.json()["code"] == "image_size_mismatch"
+    assert "no image of this upload was added" in r.json()["detail"]
+    assert len(client.get(f"/api/v1/calibrations/{cal_id}").json()["views"]) == 2

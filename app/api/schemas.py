@@ -148,6 +148,9 @@ class CalibrationOut(BaseModel):
     quality: dict[str, Any] | None
     views: list[CalibrationViewOut] = []
     last_job: dict[str, Any] | None = None
+    refused: list[dict[str, str]] = Field(
+        [], description="Uploading views: the images not added (filename, code, detail)"
+    )
 
 
 class TargetCheckOut(BaseModel):

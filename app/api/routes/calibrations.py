@@ -28,7 +28,7 @@ from app.services.capture_guide import session_guide
 from app.services.rigs import get_rig
 from app.services.submission import submit_calibration_run
 from app.services.target_check import check_target, data_url
-from app.services.uploads import record_image, store_image_file
+from app.services.uploads import StoredImage, record_image, store_image_file
 
 router = APIRouter(prefix="/calibrations", tags=["calibrations"])
 
@@ -78,25 +78,50 @@ def upload_views(
         ),
     ] = None,
 ) -> CalibrationOut:
-    stored = [
-        store_image_file(ctx.blobs, ctx.settings, f.file, f.filename or f"view{k}")
-        for k, f in enumerate(images)
-    ]
+    """Add views to a draft session. An image that is not one, or is not the size of its
+    camera, is refused alone (``refused`` in the answer names it and why) and the others
+    are added; naming problems (an unknown camera, a view twice) refuse the whole upload."""
+    if roles is not None and len(roles) != len(images):
+        raise Unprocessable(f"got {len(roles)} roles for {len(images)} images", "roles_mismatch")
+    stored: list[tuple[int, StoredImage]] = []
+    refused: list[dict[str, str]] = []
+    for k, f in enumerate(images):
+        name = f.filename or f"view{k}"
+        try:
+            stored.append((k, store_image_file(ctx.blobs, ctx.settings, f.file, name)))
+        except Unprocessable as exc:
+            refused.append({"filename": name, "code": exc.code, "detail": str(exc)})
     with ctx.db.transaction() as s:
-        for img in stored:
-            record_image(s, img)
         cal = calibrations.get_calibration(s, calibration_id)
         cameras = {c.role: c for c in get_rig(s, cal.rig_id).cameras}
-        views = calibrations.add_views(s, cal, [(i.filename, i.sha256) for i in stored], roles)
-        for v, img in zip(views, stored, strict=True):
-            cam = cameras[v.camera_role]
+        accepted = []
+        for k, img in stored:
+            role = calibrations.camera_role(
+                img.filename, None if roles is None else roles[k], list(cameras)
+            )
+            cam = cameras[role]
             if (img.info.width, img.info.height) != (cam.width, cam.height):
-                raise Unprocessable(
-                    f"'{img.filename}' is {img.info.width}x{img.info.height} pixels but "
-                    f"camera '{cam.role}' is {cam.width}x{cam.height}",
-                    "image_size_mismatch",
+                refused.append(
+                    {
+                        "filename": img.filename,
+                        "code": "image_size_mismatch",
+                        "detail": f"'{img.filename}' is {img.info.width}x{img.info.height} "
+                        f"pixels but camera '{cam.role}' is {cam.width}x{cam.height}",
+                    }
                 )
-        return calibration_out(s, cal)
+                continue
+            accepted.append((img, role))
+        if not accepted:
+            raise Unprocessable(
+                "no image of this upload was added: " + "; ".join(r["detail"] for r in refused),
+                refused[0]["code"] if refused else "no_images",
+            )
+        for img, _ in accepted:
+            record_image(s, img)
+        calibrations.add_views(
+            s, cal, [(i.filename, i.sha256) for i, _ in accepted], [r for _, r in accepted]
+        )
+        return calibration_out(s, cal).model_copy(update={"refused": refused})
 
 
 @router.post("/{calibration_id}/run", status_code=status.HTTP_202_ACCEPTED)

@@ -200,8 +200,9 @@ function views(cal, rig, refresh) {
     add.disabled = true;
     error.textContent = "";
     try {
-      await upload(`/calibrations/${cal.id}/views`, data);
+      const got = await upload(`/calibrations/${cal.id}/views`, data);
       await refresh();
+      for (const r of got?.refused ?? []) showError(new Error(r.detail), `${r.filename} was not added`);
     } catch (err) {
       error.textContent = `Upload refused: ${err.message}`;
       add.disabled = false;
