@@ -141,9 +141,10 @@ def test_wrong_pattern_size_is_explained() -> None:
 def test_real_left_camera_agrees_with_opencvs_reference() -> None:
     """On the reference's own 13 views our detections agree with OpenCV's solution within
     the stated uncertainty and fit the camera model better (edge-line corners: lower RMS
-    than the reference's cornerSubPix corners); the automatic outlier rejection then drops
-    left02, whose error the reference itself lists at 1.18 px against about 0.19 px for the
-    others."""
+    than the reference's cornerSubPix corners). The reference itself lists left02's error at
+    1.18 px against about 0.19 px for the others: two of its corners are misplaced, and the
+    outlier rejection leaves out those two, not the view (which used to lose its 52 good
+    corners with them)."""
     files = sorted(glob.glob(str(REAL / "left*.jpg")))
     views = [
         View(
@@ -161,8 +162,8 @@ def test_real_left_camera_agrees_with_opencvs_reference() -> None:
     assert np.all(deviation < 3 * np.array(std)), (deviation, std)
     assert 0.5 < cal.rms / 0.3926 < 0.9
     cleaned = calibrate_mono(views, (640, 480), "pinhole_k3")
-    assert [(r.name, r.reason) for r in cleaned.rejected] == [("left02.jpg", "residual_outlier")]
-    assert cleaned.rms < 0.7 * cal.rms
+    assert not cleaned.rejected and cleaned.corner_outliers == {"left02.jpg": (18, 45)}
+    assert cleaned.rms < 0.7 * cal.rms and cleaned.std["fx"] < 0.5 * cal.std["fx"]
 
 
 def test_real_stereo_pair_rectifies() -> None:

@@ -113,5 +113,5 @@ def test_centrosymmetric_views_counted_from_the_other_end_are_turned() -> None:
     # as counted, the flipped view does not fit the shot's board pose
     as_counted = bundle_adjust(["c1", "c2", "c3"], views, mono, start)
     assert [v.name for v in as_counted.rejected] == ["c2_04"]
-    ba = bundle_adjust(["c1", "c2", "c3"], views, mono, start, centrosymmetric=True)
+    ba = bundle_adjust(["c1", "c2", "c3"], views, mono, start, board=target.object_points())
     assert ba.reordered == ("c2_04",) and not ba.rejected and ba.rms < 0.15

@@ -135,6 +135,8 @@ def quality_json(r: SessionResult) -> dict[str, Any]:
                 "sigma_px": q.projection_sigma[2].tolist(),
             },
             "rejected": [{"view": v, "reason": why, "detail": d} for v, why, d in q.rejected],
+            # by view, the target points left out as outlier corners
+            "corner_outliers": {v: list(ids) for v, ids in cal.corner_outliers.items()},
             "residuals_px": {
                 v: res.tolist() for v, res in zip(cal.views, cal.residuals, strict=True)
             },

@@ -41,18 +41,32 @@ def _board_pose(cal: MonoCalibration, view: View) -> Pose | None:
     return Pose(cal.R_cam_board[k], cal.t_cam_board[k])
 
 
-def _reversed_pose(pose: Pose, object_points: np.ndarray) -> Pose:
+def _reversed_pose(pose: Pose, board: np.ndarray) -> Pose:
     """The board's pose for the points counted from the other end: object point k becomes
     point N-1-k, which is the half turn about z plus the grid's extent (the first point's
-    position after the turn: x' = -x + W, y' = -y + H)."""
-    shift = object_points[-1] + object_points[0]
+    position after the turn: x' = -x + W, y' = -y + H); board: all the target's points."""
+    shift = board[-1] + board[0]
     return Pose(pose.R @ HALF_TURN_Z, pose.R @ shift + pose.t)
 
 
+def counted_from_the_other_end(view: View, board: np.ndarray) -> View:
+    """The view with its points counted from the board's other end: a whole view's points
+    in reverse order; a view of some of the points (outlier corners left out) relabelled,
+    point k as point N-1-k. board: all the target's points (N, 3)."""
+    if view.ids is None:
+        return View(view.name, view.image_points[::-1].copy(), view.object_points)
+    ids = len(board) - 1 - view.ids
+    return View(view.name, view.image_points, board[ids], ids)
+
+
 def order_pairs(
-    pairs: Sequence[tuple[View, View]], cal1: MonoCalibration, cal2: MonoCalibration
+    pairs: Sequence[tuple[View, View]],
+    cal1: MonoCalibration,
+    cal2: MonoCalibration,
+    board: np.ndarray,
 ) -> OrderedPairs:
-    """Each pair with its second view counted like its first (see the module's text)."""
+    """Each pair with its second view counted like its first (see the module's text);
+    board: all the target's points (N, 3)."""
     # per pair: the relative rotation as counted and with the second view reversed
     candidates: list[tuple[np.ndarray, np.ndarray] | None] = []
     for a, b in pairs:
@@ -60,7 +74,7 @@ def order_pairs(
         if pa is None or pb is None:
             candidates.append(None)
             continue
-        flipped = _reversed_pose(pb, b.object_points)
+        flipped = _reversed_pose(pb, board)
         candidates.append((pb.R @ pa.R.T, flipped.R @ pa.R.T))
     hypotheses = [r for c in candidates if c is not None for r in c]
     if not hypotheses:
@@ -80,7 +94,7 @@ def order_pairs(
         if as_counted < AGREE_DEG:
             kept.append((a, b))
         elif reversed_ < AGREE_DEG:
-            kept.append((a, View(b.name, b.image_points[::-1].copy(), b.object_points, b.ids)))
+            kept.append((a, counted_from_the_other_end(b, board)))
             reordered.append(f"{a.name}+{b.name}")
         else:
             rejected.append(

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from measurement.calibration.board_order import counted_from_the_other_end
 from measurement.calibration.covariance import projection_jacobians
 from measurement.calibration.mono import MonoCalibration, RejectedView, View
 from measurement.camera import CameraIntrinsics, CameraPose
@@ -204,7 +205,7 @@ def _observations(
     views: Mapping[str, Mapping[str, View]],
     cameras: Mapping[str, MonoCalibration],
     poses: Mapping[str, Pose],
-    centrosymmetric: bool,
+    board: np.ndarray | None,
 ) -> tuple[list[_Observation], list[Pose], list[RejectedView], list[str]]:
     """Each view as an observation of its shot's board pose (from the first camera that saw
     the shot, in the first camera's frame), outliers against those starting poses left out."""
@@ -218,15 +219,15 @@ def _observations(
     for key in keys:
         seen = [r for r in roles if key in views[r]]
         ref = seen[0]
-        board = to_first[ref].compose(_own_pose(cameras[ref], views[ref][key].name))
+        in_first = to_first[ref].compose(_own_pose(cameras[ref], views[ref][key].name))
         shot = len(boards)
-        boards.append(board)
+        boards.append(in_first)
         for r in seen:
             v = views[r][key]
-            in_cam = poses[r].compose(board) if r in poses else board
+            in_cam = poses[r].compose(in_first) if r in poses else in_first
             err = _reprojection_rms(v, in_cam, cameras[r].intrinsics)
-            if centrosymmetric and r != ref and v.ids is None:
-                turned = View(v.name, v.image_points[::-1].copy(), v.object_points)
+            if board is not None and r != ref:
+                turned = counted_from_the_other_end(v, board)
                 err_turned = _reprojection_rms(turned, in_cam, cameras[r].intrinsics)
                 if err_turned < err:
                     v, err = turned, err_turned
@@ -256,18 +257,18 @@ def bundle_adjust(
     views: Mapping[str, Mapping[str, View]],
     cameras: Mapping[str, MonoCalibration],
     poses: Mapping[str, Pose],
-    centrosymmetric: bool = False,
+    board: np.ndarray | None = None,
 ) -> BundleAdjustment:
     """roles: the first is the reference camera; views: by role, the views each camera's
     calibration kept, by shot key (the points as solved); cameras: each camera's own
     calibration (pinhole models, with covariance); poses: each further camera in the first
-    camera's frame (x_cam = R x_first + t), the starting point (the pairwise calibrations)."""
+    camera's frame (x_cam = R x_first + t), the starting point (the pairwise calibrations);
+    board: all the target's points where it is centrosymmetric (a camera may have counted a
+    shot's points from the other end)."""
     for r in roles:
         if cameras[r].intrinsics.model != "pinhole" or cameras[r].intrinsics.covariance is None:
             raise InvalidInput(f"camera '{r}': the bundle adjustment takes pinhole lenses")
-    observations, boards, rejected, reordered = _observations(
-        roles, views, cameras, poses, centrosymmetric
-    )
+    observations, boards, rejected, reordered = _observations(roles, views, cameras, poses, board)
     seen_by = [{o.role for o in observations if o.shot == k} for k in range(len(boards))]
     for r in roles[1:]:
         shared = sum(r in s and len(s) > 1 for s in seen_by)

@@ -27,6 +27,13 @@ DistortionModel = Literal["pinhole", "pinhole_k3", "rational", "fisheye"]
 REJECT_FROM_VIEWS = 5
 OUTLIER_FACTOR = 3.0  # a view whose RMS exceeds this many times the median is rejected
 OUTLIER_FLOOR_PX = 0.3  # ...unless it is below this (all views fine)
+# A corner whose residual departs from its neighbours' by more than this many times the
+# robust RMS of such departures (and the floor) is left out alone (a corner the detector
+# misplaced), rather than losing its whole view;
+# a view that would keep fewer than CORNERS_KEPT of its corners is judged as a view.
+CORNER_FACTOR, CORNER_FLOOR_PX, CORNERS_KEPT = 5.0, 0.5, 0.5
+CORNER_ROUNDS = 20  # each round leaves out the worst corner, then solves again
+NEIGHBOURS = 6  # a corner is judged against this many nearest corners of its view
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 # names of OpenCV's stdDeviationsIntrinsics entries
 STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
@@ -149,6 +156,11 @@ class MonoCalibration:
     R_cam_board: tuple[np.ndarray, ...]
     t_cam_board: tuple[np.ndarray, ...]
     points: tuple[np.ndarray, ...] = ()  # image points as solved (circle grids: corrected)
+    # per kept view, the target points solved with and their ids (None: all, in order); a
+    # view loses its outlier corners (corner_outliers: by view, the ids left out)
+    object_points: tuple[np.ndarray, ...] = ()
+    ids: tuple[np.ndarray | None, ...] = ()
+    corner_outliers: dict[str, tuple[int, ...]] = field(default_factory=dict)
     std: dict[str, float] = field(default_factory=dict)
     rejected: tuple[RejectedView, ...] = ()
     jackknife: ViewJackknife | None = None  # the leave-one-view-out check (cross_check)
@@ -234,7 +246,9 @@ def _solve(
         tuple(Rs),
         tuple(ts),
         tuple(v.image_points for v in views),
-        std,
+        tuple(v.object_points for v in views),
+        tuple(v.ids for v in views),
+        std=std,
         options=options,
     )
 
@@ -347,6 +361,79 @@ def _cross_checked(
     return replace(cal, intrinsics=intr, std=std, jackknife=jack)
 
 
+def _local_deviation(object_points: np.ndarray, residuals: np.ndarray) -> np.ndarray:
+    """(N,) px: how far each corner's residual is from the median residual of its nearest
+    NEIGHBOURS on the target. A lens the model cannot follow moves neighbours alike (that
+    is the model check's to see); a misplaced corner moves alone."""
+    d = np.linalg.norm(object_points[:, None, :2] - object_points[None, :, :2], axis=2)
+    near = np.argsort(d, axis=1)[:, 1 : NEIGHBOURS + 1]
+    local = np.median(residuals[near], axis=1)
+    return np.linalg.norm(residuals - local, axis=1)
+
+
+def _flexible_residuals(
+    views: Sequence[View], size: tuple[int, int], model: DistortionModel
+) -> list[np.ndarray]:
+    """Each view's residuals (N, 2) px under the most flexible model of the lens's family
+    (rational for pinhole lenses): what is left is the corners' own error, not a
+    distortion the calibration's model cannot follow (which is the model check's)."""
+    obj = [v.object_points.astype(np.float32) for v in views]
+    img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
+    if model == "fisheye":
+        flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(  # type: ignore[call-overload]
+            [o.reshape(-1, 1, 3) for o in obj],
+            img,
+            size,
+            None,
+            None,
+            flags=flags,
+            criteria=CRITERIA,
+        )
+        proj = [
+            cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), r, t, K, d)[0]
+            for o, r, t in zip(obj, rvecs, tvecs, strict=True)
+        ]
+    else:
+        _, K, d, rvecs, tvecs = cv2.calibrateCamera(
+            obj, img, size, None, None, flags=cv2.CALIB_RATIONAL_MODEL, criteria=CRITERIA
+        )
+        proj = [
+            cv2.projectPoints(o, r, t, K, d)[0] for o, r, t in zip(obj, rvecs, tvecs, strict=True)
+        ]
+    return [v.image_points - p.reshape(-1, 2) for v, p in zip(views, proj, strict=True)]
+
+
+def _without_outlier_corners(
+    views: Sequence[View], residuals: Sequence[np.ndarray]
+) -> tuple[list[View], dict[str, tuple[int, ...]]]:
+    """The views without the worst corner of all where it is an outlier (see CORNER_FACTOR),
+    and by view the id of the corner left out: one corner a round, as a misplaced corner
+    pulls its view's pose (and the flexible model) and with them other corners' residuals.
+    The robust RMS is the median's: for 2-D Gaussian residuals the median squared norm is
+    ln 2 times the mean."""
+    norms = [_local_deviation(v.object_points, r) for v, r in zip(views, residuals, strict=True)]
+    rms = float(np.sqrt(np.median(np.concatenate(norms) ** 2) / np.log(2)))
+    limit = max(CORNER_FACTOR * rms, CORNER_FLOOR_PX)
+    # the worst corner of all views that may lose one (over half their corners fine)
+    fine = [(n > limit).mean() <= 1 - CORNERS_KEPT for n in norms]
+    worst = (
+        max((float(n.max()), k) for k, (n, ok) in enumerate(zip(norms, fine, strict=True)) if ok)
+        if any(fine)
+        else (0.0, -1)
+    )
+    out, dropped = [], {}
+    for k, (v, n) in enumerate(zip(views, norms, strict=True)):
+        bad = (n == n.max()) & (n > limit) & (k == worst[1])
+        if not bad.any():
+            out.append(v)
+            continue
+        ids = v.ids if v.ids is not None else np.arange(len(v.image_points))
+        out.append(View(v.name, v.image_points[~bad], v.object_points[~bad], ids[~bad]))
+        dropped[v.name] = tuple(int(i) for i in ids[bad])
+    return out, dropped
+
+
 def calibrate_mono(
     views: Sequence[View],
     image_size: tuple[int, int],
@@ -357,8 +444,9 @@ def calibrate_mono(
     cross_check: bool = True,
     options: FitOptions = ESTIMATE_ALL,
 ) -> MonoCalibration:
-    """Calibrate, then (with reject_outliers) drop the worst view while it is a residual
-    outlier (RMS above OUTLIER_FACTOR x the median and above OUTLIER_FLOOR_PX) and re-solve.
+    """Calibrate, then (with reject_outliers) leave out outlier corners alone (CORNER_FACTOR)
+    and drop the worst view while it is a residual outlier (RMS above OUTLIER_FACTOR x the
+    median and above OUTLIER_FLOOR_PX), re-solving each time.
 
     image_size: (width, height). rejected: views already refused at detection, carried into
     the result so the report lists every view. dot_radius_mm (circle grids): the observed
@@ -374,6 +462,7 @@ def calibrate_mono(
     least = options.min_views
     kept = list(views)
     out = list(rejected)
+    corners: dict[str, tuple[int, ...]] = {}
     while True:
         if len(kept) < least:
             why = "; ".join(f"{r.name}: {r.detail}" for r in out[:4])
@@ -382,6 +471,14 @@ def calibrate_mono(
                 f"only {len(kept)} usable views (at least {least} needed)"
                 + (f"; rejected {why}{more}" if out else ": add views")
             )
+        for _ in range(CORNER_ROUNDS if reject_outliers else 0):
+            kept, dropped = _without_outlier_corners(
+                kept, _flexible_residuals(kept, image_size, model)
+            )
+            if not dropped:
+                break
+            for name, ids in dropped.items():
+                corners[name] = tuple(sorted(corners.get(name, ()) + ids))
         cal = _solve(kept, image_size, model, options)
         rms = np.array(cal.view_rms)
         worst = int(np.argmax(rms))
@@ -395,13 +492,16 @@ def calibrate_mono(
                         v.name,
                         v.image_points - _ellipse_offsets(v, cal, k, radius),
                         v.object_points,
+                        v.ids,
                     )
                     for k, v in enumerate(observed)
                 ]
                 cal = _solve(kept, image_size, model, options)
             if cross_check:
                 cal = _model_checked(_cross_checked(cal, kept, model), kept, model)
-            return replace(cal, rejected=tuple(out))
+            kept_names = set(cal.views)
+            dropped = {n: ids for n, ids in corners.items() if n in kept_names}
+            return replace(cal, rejected=tuple(out), corner_outliers=dropped)
         out.append(
             RejectedView(
                 kept[worst].name,

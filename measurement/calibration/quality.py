@@ -18,6 +18,7 @@ TILTED_DEG = 15.0
 SCATTER_POOR = 4.0
 GOOD_VIEWS = 10
 GOOD_COVERAGE = 0.65  # of the GRID cells, for a good verdict
+CORNERS_DROPPED_USABLE = 0.02  # outlier corners beyond this share: the target or detection
 EXTRAPOLATES_PX = 0.5  # a ray's sigma beyond this (and 3 times the middle's): advice
 REGIONS = (
     "upper-left",
@@ -102,6 +103,15 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
             f"add views: {n_views} were usable; 6 let leaving one out check the stated "
             f"sigmas and {GOOD_VIEWS} or more (tilted, reaching the edges) let it hold"
         )
+    n_corners = sum(len(r) for r in cal.residuals)
+    n_dropped = sum(len(ids) for ids in cal.corner_outliers.values())
+    dropped = n_dropped / max(n_corners + n_dropped, 1)
+    if n_dropped:
+        advice.append(
+            f"{n_dropped} corners of {len(cal.corner_outliers)} views were left out as "
+            f"outliers ({', '.join(sorted(cal.corner_outliers))}): check those views for "
+            "glare, dirt or damage on the target"
+        )
     blurred = [r.name for r in cal.rejected if r.reason == "blurred"]
     if blurred:
         advice.append(f"retake the blurred views ({', '.join(blurred)})")
@@ -179,6 +189,11 @@ def assess(cal: MonoCalibration, size: tuple[int, int], points: Sequence[np.ndar
         (
             n_rejected > 0.3 * (n_views + n_rejected),
             f"{n_rejected} of {n_views + n_rejected} views rejected",
+        ),
+        (
+            dropped > CORNERS_DROPPED_USABLE,
+            f"{_percent(dropped)} of the corners were outliers "
+            f"({_percent(CORNERS_DROPPED_USABLE)} at most for good)",
         ),
     ]
     verdict, rule = (

@@ -157,22 +157,15 @@ def _as_solved(views: dict[str, View], cal: MonoCalibration) -> dict[str, View]:
     (circle grids: corrected to the dot centres), keyed like ``views``."""
     index = {name: k for k, name in enumerate(cal.views)}
     return {
-        key: View(v.name, cal.points[index[v.name]], v.object_points, v.ids)
+        key: View(
+            v.name,
+            cal.points[index[v.name]],
+            cal.object_points[index[v.name]],
+            cal.ids[index[v.name]],
+        )
         for key, v in views.items()
         if v.name in index
     }
-
-
-def common_points(a: View, b: View) -> tuple[View, View]:
-    """The two views restricted to the target points both cameras saw (all of them, for
-    targets that must be seen whole)."""
-    if a.ids is None or b.ids is None:
-        return a, b
-    shared, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
-    return (
-        View(a.name, a.image_points[ia], a.object_points[ia], shared),
-        View(b.name, b.image_points[ib], b.object_points[ib], shared),
-    )
 
 
 def _grade(
@@ -259,6 +252,8 @@ def run_session(
     take no part in the intrinsics. options: what every camera holds instead of estimating;
     models: a camera's own model where it is not ``model``."""
     roles = list(shots)
+    # a board that looks the same turned by half a turn: its points, to count views alike
+    board = target.object_points() if target.centrosymmetric else None
     # circle grids: correct ellipse centres to dot centres (needs the printed dot radius)
     dot_radius = target.dot_radius_mm if target.kind in ("circles", "asymmetric_circles") else None
     if mode in ("stereo", "multi") and len(roles) < 2:
@@ -324,13 +319,11 @@ def run_session(
             )
             keys = sorted(set(used_a) & set(used_b))
             unpaired[(a, b)] = _unpaired(shots[a], shots[b])
-            pairs = [common_points(used_a[k], used_b[k]) for k in keys]
-            pairs = [p for p in pairs if len(p[0].image_points) >= 6]
             stereo[(a, b)] = calibrate_stereo(
-                pairs,
+                [(used_a[k], used_b[k]) for k in keys],
                 result_cams[a].calibration,
                 result_cams[b].calibration,
-                target.centrosymmetric,
+                board,
             )
     loop = None
     if len(roles) >= 3 and mode == "multi":
@@ -350,7 +343,7 @@ def run_session(
             {r: _as_solved(detected[r], result_cams[r].calibration) for r in roles},
             {r: c.calibration for r, c in result_cams.items()},
             {b: Pose(stereo[(roles[0], b)].R, stereo[(roles[0], b)].t) for b in roles[1:]},
-            target.centrosymmetric,
+            board,
         )
     verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle)
     progress(1.0, "done")

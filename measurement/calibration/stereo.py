@@ -2,6 +2,7 @@
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import reduce
 
 import cv2
 import numpy as np
@@ -15,6 +16,7 @@ from measurement.pose import Pose, rotation_angle_deg
 
 PAIR_OUTLIER_FACTOR = 4.0
 PAIR_OUTLIER_FLOOR_PX = 1.0
+MIN_PAIR_POINTS = 6  # target points both views share, for a pair to count
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +70,39 @@ def _rectified_rows(
         r2 = rectify_points(v2.image_points, cal2.intrinsics, R2, P2)
         dy.append(r1[:, 1] - r2[:, 1])
     return np.concatenate(dy)
+
+
+def common_points(a: View, b: View) -> tuple[View, View]:
+    """The two views restricted to the target points both cameras saw and kept (all of
+    them, for whole views)."""
+    if a.ids is None and b.ids is None:
+        return a, b
+    ids_a = a.ids if a.ids is not None else np.arange(len(a.image_points))
+    ids_b = b.ids if b.ids is not None else np.arange(len(b.image_points))
+    shared, ia, ib = np.intersect1d(ids_a, ids_b, return_indices=True)
+    return (
+        View(a.name, a.image_points[ia], a.object_points[ia], shared),
+        View(b.name, b.image_points[ib], b.object_points[ib], shared),
+    )
+
+
+def _the_same_points(pairs: list[tuple[View, View]]) -> list[tuple[View, View]]:
+    """The pairs restricted to the target points every pair has: OpenCV's fisheye stereo
+    calibration takes the same number of points in every view."""
+    if len({len(a.image_points) for a, _ in pairs}) <= 1:
+        return pairs
+    every = reduce(
+        np.intersect1d,
+        [a.ids if a.ids is not None else np.arange(len(a.image_points)) for a, _ in pairs],
+    )
+    if len(every) < MIN_PAIR_POINTS:
+        raise DegenerateFit(
+            f"the pairs share {len(every)} target points (at least {MIN_PAIR_POINTS}): OpenCV's "
+            "fisheye stereo calibration needs the same points in every pair; take views of "
+            "the whole target"
+        )
+    whole = View("", np.zeros((len(every), 2)), np.zeros((len(every), 3)), every)
+    return [(common_points(a, whole)[0], common_points(b, whole)[0]) for a, b in pairs]
 
 
 def epipolar_errors(
@@ -150,19 +185,24 @@ def calibrate_stereo(
     pairs: Sequence[tuple[View, View]],
     cal1: MonoCalibration,
     cal2: MonoCalibration,
-    centrosymmetric: bool = False,
+    board: np.ndarray | None = None,
 ) -> StereoCalibration:
-    """Extrinsics between two calibrated cameras from views of the target seen by both.
+    """Extrinsics between two calibrated cameras from views of the target seen by both
+    (each pair restricted to the points both views kept, MIN_PAIR_POINTS or more).
 
     Intrinsics stay fixed (each camera's own calibration is better conditioned). A
-    centrosymmetric board's pairs are first counted alike (board_order.order_pairs). Pairs
+    centrosymmetric board's pairs (``board``: all its points) are first counted alike
+    (board_order.order_pairs). Pairs
     whose epipolar error is far above the others' (a mixed-up image order, a moved target)
     are rejected with the reason and the pair solved again.
     """
-    ordered = order_pairs(pairs, cal1, cal2) if centrosymmetric else None
-    kept = list(ordered.pairs if ordered is not None else pairs)
+    ordered = order_pairs(pairs, cal1, cal2, board) if board is not None else None
+    shared = [common_points(a, b) for a, b in (ordered.pairs if ordered is not None else pairs)]
+    kept = [p for p in shared if len(p[0].image_points) >= MIN_PAIR_POINTS]
     rejected: list[RejectedView] = list(ordered.rejected if ordered is not None else ())
     i1, i2 = cal1.intrinsics, cal2.intrinsics
+    if i1.model == "fisheye":
+        kept = _the_same_points(kept)
     while True:
         if len(kept) < 3:
             raise DegenerateFit(f"only {len(kept)} usable view pairs (at least 3 needed)")
