@@ -115,3 +115,15 @@ def test_centrosymmetric_views_counted_from_the_other_end_are_turned() -> None:
     assert [v.name for v in as_counted.rejected] == ["c2_04"]
     ba = bundle_adjust(["c1", "c2", "c3"], views, mono, start, board=target.object_points())
     assert ba.reordered == ("c2_04",) and not ba.rejected and ba.rms < 0.15
+
+
+def test_the_first_cameras_odd_image_is_the_one_left_out() -> None:
+    """The shot's board pose comes from the view the others agree with, so a wrong image of
+    the reference camera does not cost the other cameras theirs."""
+    _, views, mono = _solve(5)
+    views["c1"]["s03"] = View(
+        "c1_03", views["c1"]["s07"].image_points, views["c1"]["s07"].object_points
+    )
+    mono["c1"] = calibrate_mono(list(views["c1"].values()), (640, 480), "pinhole")
+    ba = _adjust(views, mono)
+    assert [v.name for v in ba.rejected] == ["c1_03"]

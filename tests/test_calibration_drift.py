@@ -102,3 +102,34 @@ def test_a_wrong_alarm_limit_or_camera_is_refused() -> None:
         check_drift(views, TRUTH, alarm_px=float("nan"))
     with pytest.raises(InvalidInput, match="no camera 'c9'"):
         check_drift({"c9": views["left"]}, TRUTH)
+
+
+def test_both_cameras_refocused_alike_show_in_the_board_size() -> None:
+    """The epipolar lines hardly move when both cameras change focal length together; the
+    board triangulated with the old calibration comes out the wrong size."""
+    views = _views([_refocused(c, 1.01) for c in CAMS], 3, 7)
+    check = check_drift(views, TRUTH)
+    pair = check.pairs[("left", "right")]
+    assert pair.epipolar_rms_px < 0.25 and abs(pair.scale_error) > 0.005
+    assert check.verdict == "drifting" and "board size" in check.rule
+
+
+def test_a_baseline_that_changed_length_drifts() -> None:
+    shifted = [CAMS[0], replace(CAMS[1], t_world_cam=CAMS[1].t_world_cam * (125 / 120))]
+    check = check_drift(_views(shifted, 4, 8), TRUTH)
+    pair = check.pairs[("left", "right")]
+    assert pair.translation_mm > 3 and pair.scale_error < -0.02
+    assert check.verdict == "drifting"
+
+
+def test_partial_and_missing_views_are_checked_for_what_they_show() -> None:
+    views = _views(CAMS, 4, 9)
+    v = views["right"]["s1"]
+    keep = np.arange(len(v.image_points)) != 7
+    views["right"]["s1"] = View(
+        v.name, v.image_points[keep], v.object_points[keep], np.nonzero(keep)[0]
+    )
+    check = check_drift(views, TRUTH)
+    assert check.pairs[("left", "right")].shots == 4 and check.verdict == "stable", check.rule
+    only_left = check_drift({"left": views["left"]}, TRUTH)
+    assert only_left.verdict == "inconclusive" and "right: no view of the board" in only_left.rule

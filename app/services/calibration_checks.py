@@ -5,6 +5,8 @@ from dataclasses import dataclass, replace
 from datetime import datetime
 from typing import Any, BinaryIO, Literal
 
+import cv2
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -21,7 +23,7 @@ from app.settings import Settings
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.drift import DriftCheck, check_drift
 from measurement.calibration.mono import View
-from measurement.errors import InvalidInput, MeasurementError
+from measurement.errors import MeasurementError
 
 RigState = Literal["ok", "watch", "drifting", "stale", "uncalibrated"]
 MAX_CHECK_IMAGES = 16  # a check is a few views per camera, not a calibration
@@ -43,14 +45,18 @@ def _views(
     obj = spec.object_points()
     views: dict[str, dict[str, View]] = {}
     refused = []
+    uploaded: dict[str, int] = {}
     for img, role in stored:
         mine = views.setdefault(role, {})
+        # the shot's key by the upload order of the role's images, found or not, so that a
+        # failed detection does not shift the pairing of the later ones
+        key = view_key(img.filename, role, uploaded.setdefault(role, 0))
+        uploaded[role] += 1
         try:
             det = detect_target(load_pixels(blobs.path(img.sha256)), spec)
         except (TargetRejected, MeasurementError) as exc:
             refused.append({"image": img.filename, "detail": str(exc)})
             continue
-        key = view_key(img.filename, role, len(mine))
         pts = obj if det.ids is None else obj[det.ids]
         mine[key] = View(img.filename, det.points, pts, det.ids)
     return views, refused
@@ -101,19 +107,26 @@ def run_check(
             record_image(session, img)
             stored.append((img, role))
         views, refused = _views(stored, cal.target, blobs)
+        if not any(views.values()):
+            raise Unprocessable(
+                "the target was found in none of the images: "
+                + "; ".join(f"{r['image']}: {r['detail']}" for r in refused),
+                "target_not_found",
+            )
+        rms = {role: c["rms_px"] for role, c in (cal.quality or {}).get("cameras", {}).items()}
+        spec = target_spec(cal.target)
+        board = spec.object_points() if spec.centrosymmetric else None
+        try:
+            drift = check_drift(
+                views, to_measurement(cal.result), rms, settings.drift_alarm_px, board
+            )
+        except (MeasurementError, cv2.error, np.linalg.LinAlgError, ValueError) as exc:
+            raise Unprocessable(
+                f"the views could not be checked against calibration {cal.id}: {exc}",
+                "check_failed",
+            ) from exc
     finally:
         CHECKS_AT_ONCE.release()
-    if not any(views.values()):
-        raise Unprocessable(
-            "the target was found in none of the images: "
-            + "; ".join(f"{r['image']}: {r['detail']}" for r in refused),
-            "target_not_found",
-        )
-    rms = {role: c["rms_px"] for role, c in (cal.quality or {}).get("cameras", {}).items()}
-    try:
-        drift = check_drift(views, to_measurement(cal.result), rms, settings.drift_alarm_px)
-    except InvalidInput as exc:
-        raise Unprocessable(str(exc), "check_failed") from exc
     check = CalibrationCheck(
         calibration_id=cal.id,
         verdict=drift.verdict,
@@ -203,7 +216,9 @@ def rig_health(
     checks = checks_of(session, [active.id])[active.id]
     age = _days(active.created_at, now)
     base = RigHealth(rig.id, rig.name, "ok", "", active.id, age)
-    last = checks[-1] if checks else None
+    # an inconclusive check neither raises nor clears an alarm
+    conclusive = [c for c in checks if c.verdict != "inconclusive"]
+    last = conclusive[-1] if conclusive else None
     if last is not None and last.verdict in ("drifting", "watch"):
         return replace(
             base,

@@ -7,7 +7,9 @@ each point alike: a pair counted from opposite ends gives a relative pose turned
 180 degrees. The other pairs tell which count agrees: each pair's relative pose, from the two
 cameras' own per-view poses, is compared with the pose most pairs agree on, as counted and
 with the second view's count reversed. A pair that agrees neither way is left out with the
-reason (the board moved between the two images, or the views are not of one pose).
+reason (the board moved between the two images, or the views are not of one pose). Pairs of
+any board get the same check, as counted: a pair of two different shots would otherwise
+pull the pair's solution until no pair looks worse than the others.
 """
 
 from collections.abc import Sequence
@@ -63,10 +65,11 @@ def order_pairs(
     pairs: Sequence[tuple[View, View]],
     cal1: MonoCalibration,
     cal2: MonoCalibration,
-    board: np.ndarray,
+    board: np.ndarray | None,
 ) -> OrderedPairs:
     """Each pair with its second view counted like its first (see the module's text);
-    board: all the target's points (N, 3)."""
+    board: all the target's points (N, 3) where it is centrosymmetric, else None (the pairs
+    are only checked against the relative pose most of them agree on)."""
     # per pair: the relative rotation as counted and with the second view reversed
     candidates: list[tuple[np.ndarray, np.ndarray] | None] = []
     for a, b in pairs:
@@ -74,8 +77,11 @@ def order_pairs(
         if pa is None or pb is None:
             candidates.append(None)
             continue
-        flipped = _reversed_pose(pb, board)
-        candidates.append((pb.R @ pa.R.T, flipped.R @ pa.R.T))
+        as_counted = pb.R @ pa.R.T
+        if board is None:
+            candidates.append((as_counted, as_counted))
+            continue
+        candidates.append((as_counted, _reversed_pose(pb, board).R @ pa.R.T))
     hypotheses = [r for c in candidates if c is not None for r in c]
     if not hypotheses:
         return OrderedPairs(tuple(pairs), (), ())
@@ -93,7 +99,7 @@ def order_pairs(
         as_counted, reversed_ = (rotation_angle_deg(r @ consensus.T) for r in c)
         if as_counted < AGREE_DEG:
             kept.append((a, b))
-        elif reversed_ < AGREE_DEG:
+        elif reversed_ < AGREE_DEG and board is not None:
             kept.append((a, counted_from_the_other_end(b, board)))
             reordered.append(f"{a.name}+{b.name}")
         else:

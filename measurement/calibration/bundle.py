@@ -207,8 +207,9 @@ def _observations(
     poses: Mapping[str, Pose],
     board: np.ndarray | None,
 ) -> tuple[list[_Observation], list[Pose], list[RejectedView], list[str]]:
-    """Each view as an observation of its shot's board pose (from the first camera that saw
-    the shot, in the first camera's frame), outliers against those starting poses left out."""
+    """Each view as an observation of its shot's board pose (in the first camera's frame,
+    from the camera the shot's other views agree with best), outliers against those
+    starting poses left out."""
     to_first = {
         r: poses[r].inverse() if r in poses else Pose(np.eye(3), np.zeros(3)) for r in roles
     }
@@ -218,8 +219,23 @@ def _observations(
     reordered: list[str] = []
     for key in keys:
         seen = [r for r in roles if key in views[r]]
-        ref = seen[0]
-        in_first = to_first[ref].compose(_own_pose(cameras[ref], views[ref][key].name))
+        # the shot's board pose from the camera whose view the others agree with best (its
+        # own image may be the odd one out)
+        ref, in_first = min(
+            ((r, to_first[r].compose(_own_pose(cameras[r], views[r][key].name))) for r in seen),
+            key=lambda c: float(
+                np.median(
+                    [
+                        _reprojection_rms(
+                            views[o][key],
+                            poses[o].compose(c[1]) if o in poses else c[1],
+                            cameras[o].intrinsics,
+                        )
+                        for o in seen
+                    ]
+                )
+            ),
+        )
         shot = len(boards)
         boards.append(in_first)
         for r in seen:

@@ -7,15 +7,18 @@ the focal lengths and principal point are then fitted again to the new views (di
 held: a few views cannot pin it down), and the refit's projection difference against the
 calibration (measurement.calibration.compare: the best-fitting rotation taken out) is the
 camera's drift in pixels, with its sigma from the refit's own uncertainty. Per camera pair,
-the shots both cameras saw give the calibrated geometry's epipolar error (px): what a
-stereo measurement suffers from a camera that moved.
+the shots both cameras saw give the calibrated geometry's epipolar error (px: a camera
+turned on its mount) and, as a scale bar would, the board triangulated with the
+calibration against its printed size: a scale error e is a disparity error of e * f * B / Z
+px at the board's depth (both cameras refocused alike, a baseline that changed), which
+the epipolar lines cannot show.
 
 The alarm limit is stated in pixels: a drift is *drifting* above it (and above three of its
-sigmas, so that noise alone does not raise it), *watch* above half of it, else *stable*; a
-camera whose refit is too uncertain to see a drift of the alarm limit (three sigmas above
-it: a few views pin a focal length to a few tenths of a percent, which moves the image's
-corners by a pixel) is *inconclusive*, and the check says how many more views it needs. A
-camera turned on its mount shows in its pair's epipolar error, not in its intrinsics.
+sigmas, so that noise alone does not raise it), *watch* above half of it, *stable* where it
+is below the limit by three sigmas, else *inconclusive*: a few views pin a focal length to
+a few tenths of a percent, which moves the image's corners by a pixel, so a single camera's
+refit is often inconclusive. A camera of a pair whose check is conclusive is judged by the
+pair; a calibrated camera without views leaves the check inconclusive.
 """
 
 from collections.abc import Mapping, Sequence
@@ -25,11 +28,12 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from measurement.calibration.board_order import counted_from_the_other_end
 from measurement.calibration.compare import projection_difference
 from measurement.calibration.covariance import intrinsics_covariance
 from measurement.calibration.mono import CRITERIA, View
-from measurement.calibration.stereo import epipolar_errors
-from measurement.camera import Calibration, CameraIntrinsics
+from measurement.calibration.stereo import MIN_PAIR_POINTS, common_points, epipolar_errors
+from measurement.camera import Calibration, CameraIntrinsics, undistort_points
 from measurement.errors import InvalidInput
 from measurement.pose import Pose, rotation_angle_deg
 
@@ -72,28 +76,31 @@ class CameraDrift:
 @dataclass(frozen=True)
 class PairDrift:
     """shots seen by both cameras; epipolar_rms_px: their points' RMS distance to the
-    calibrated epipolar lines; rotation_deg, translation_mm: the pair's relative pose from
-    the two cameras' board poses, against the calibrated one (median over shots)."""
+    calibrated epipolar lines; scale_error: the board triangulated with the calibration
+    against its printed size (median over shots, 0.001 = 0.1 % too large), scale_px: that
+    as a disparity error at the board's depth, with its sigma (spread over shots; None for
+    one shot); rotation_deg, translation_mm: the pair's relative pose from the two cameras'
+    board poses against the calibrated one (median over shots, for information)."""
 
     shots: int
     epipolar_rms_px: float
+    scale_error: float
+    scale_px: float
+    scale_sigma_px: float | None
     rotation_deg: float
     translation_mm: float
 
 
 @dataclass(frozen=True)
 class DriftCheck:
+    """drift_px: the largest drift among the measurements that decided the verdict."""
+
     cameras: dict[str, CameraDrift]
     pairs: dict[tuple[str, str], PairDrift]
     alarm_px: float
     verdict: DriftVerdict
     rule: str
-
-    @property
-    def drift_px(self) -> float:
-        """The largest drift found: a camera's projection shift or a pair's epipolar error."""
-        shifts = [c.shift_px for c in self.cameras.values() if c.shift_px is not None]
-        return max([*shifts, *(p.epipolar_rms_px for p in self.pairs.values())], default=0.0)
+    drift_px: float
 
 
 def _pose(view: View, camera: CameraIntrinsics) -> tuple[Pose, np.ndarray]:
@@ -184,29 +191,94 @@ def _shift_sigma(camera: CameraIntrinsics, cov: np.ndarray) -> float:
 
 def _camera_drift(
     views: Sequence[View], camera: CameraIntrinsics, calibration_rms: float | None
-) -> tuple[CameraDrift, list[Pose]]:
-    poses, residuals = zip(*(_pose(v, camera) for v in views), strict=True)
-    r = np.concatenate(residuals)
+) -> CameraDrift:
+    r = np.concatenate([_pose(v, camera)[1] for v in views])
     rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
     if len(views) < MIN_VIEWS_REFIT:
-        return CameraDrift(len(views), rms, calibration_rms), list(poses)
+        return CameraDrift(len(views), rms, calibration_rms)
     refit, cov = _refit(views, camera)
     diff = projection_difference(camera, refit)
     sigma = None if cov is None else _shift_sigma(camera, cov)
     fitted = dict(
         zip(REFIT_PARAMS, (float(v) for v in refit.parameters(REFIT_PARAMS)), strict=True)
     )
-    drift = CameraDrift(len(views), rms, calibration_rms, diff.rms_px, sigma, diff.max_px, fitted)
-    return drift, list(poses)
+    return CameraDrift(len(views), rms, calibration_rms, diff.rms_px, sigma, diff.max_px, fitted)
 
 
 def _level(value: float, sigma: float | None, alarm: float) -> DriftVerdict:
-    noise = SIGNIFICANT * (sigma or 0.0)
+    """drifting / watch above the alarm / half of it (and above three sigmas); stable below
+    the alarm by three sigmas; else inconclusive (also without a sigma)."""
+    if sigma is None or not np.isfinite(sigma) or not np.isfinite(value):
+        return "inconclusive"
+    noise = SIGNIFICANT * sigma
     if value > alarm and value > noise:
         return "drifting"
     if value > alarm / 2 and value > noise:
         return "watch"
-    return "inconclusive" if noise > alarm else "stable"
+    return "stable" if value + noise <= alarm else "inconclusive"
+
+
+def _scale_error(
+    v1: View, v2: View, i1: CameraIntrinsics, i2: CameraIntrinsics, pose: Pose
+) -> tuple[float, float]:
+    """The board's points triangulated with the calibration: (its size against the printed
+    one less 1, the disparity in px that a unit scale error makes at its depth, f B / Z)."""
+    x1, x2 = undistort_points(v1.image_points, i1), undistort_points(v2.image_points, i2)
+    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    P2 = np.hstack([pose.R, pose.t.reshape(3, 1)])
+    X = cv2.triangulatePoints(P1, P2, x1.T, x2.T)
+    X = (X[:3] / X[3]).T
+    obj = v1.object_points
+    s = np.sqrt(
+        np.mean(np.sum((X - X.mean(0)) ** 2, 1)) / np.mean(np.sum((obj - obj.mean(0)) ** 2, 1))
+    )
+    depth = float(np.median(X[:, 2]))
+    return float(s - 1.0), float(i1.camera_matrix[0, 0] * np.linalg.norm(pose.t) / depth)
+
+
+def _pair_drift(
+    first: dict[str, View],
+    second: dict[str, View],
+    i1: CameraIntrinsics,
+    i2: CameraIntrinsics,
+    pose: Pose,
+    board: np.ndarray | None,
+) -> PairDrift | None:
+    """The pair's check over the shots both cameras saw (each shot restricted to the points
+    both views have; a centrosymmetric board's second view counted the way that fits)."""
+    pairs = []
+    for key in sorted(set(first) & set(second)):
+        a, b = common_points(first[key], second[key])
+        if board is not None:
+            ta, tb = common_points(first[key], counted_from_the_other_end(second[key], board))
+            as_counted = epipolar_errors([a], [b], i1, i2, pose.R, pose.t)[0]
+            if epipolar_errors([ta], [tb], i1, i2, pose.R, pose.t)[0] < as_counted:
+                a, b = ta, tb
+        if len(a.image_points) >= MIN_PAIR_POINTS:
+            pairs.append((a, b))
+    if not pairs:
+        return None
+    errors = epipolar_errors([a for a, _ in pairs], [b for _, b in pairs], i1, i2, pose.R, pose.t)
+    scale = [_scale_error(a, b, i1, i2, pose) for a, b in pairs]
+    e = float(np.median([s for s, _ in scale]))
+    per_px = float(np.median([d for _, d in scale]))
+    spread = (
+        np.std([s * d for s, d in scale], ddof=1) / np.sqrt(len(scale)) if len(scale) > 1 else None
+    )
+    rel = []
+    for a, b in pairs:
+        pa, _ = _pose(a, i1)
+        pb, _ = _pose(b, i2)
+        rel.append(pb.compose(pa.inverse()))
+    return PairDrift(
+        len(pairs),
+        float(np.sqrt(np.mean(errors**2))),
+        e,
+        abs(e) * per_px,
+        None if spread is None else float(spread),
+        float(np.median([rotation_angle_deg(p.R @ pose.R.T) for p in rel])),
+        float(np.median([np.linalg.norm(p.t - pose.t) for p in rel])),
+    )
 
 
 def check_drift(
@@ -214,87 +286,103 @@ def check_drift(
     calibration: Calibration,
     calibration_rms: Mapping[str, float] | None = None,
     alarm_px: float = ALARM_PX,
+    board: np.ndarray | None = None,
 ) -> DriftCheck:
     """views: by camera role, by shot key (a shot's images of several cameras taken
     together), the board as detected; calibration: the one to check; calibration_rms: each
-    camera's RMS when it was calibrated."""
+    camera's RMS when it was calibrated; board: all the target's points where it is
+    centrosymmetric."""
     if not np.isfinite(alarm_px) or alarm_px <= 0:
         raise InvalidInput(f"the alarm limit must be a positive number of pixels, not {alarm_px}")
     rms_of = calibration_rms or {}
     cameras: dict[str, CameraDrift] = {}
-    board: dict[str, dict[str, Pose]] = {}
     for role, by_key in views.items():
         if role not in calibration.cameras:
             raise InvalidInput(f"the calibration has no camera '{role}'")
         if by_key:
-            keys = sorted(by_key)
-            drift, poses = _camera_drift(
-                [by_key[k] for k in keys], calibration.cameras[role], rms_of.get(role)
+            cameras[role] = _camera_drift(
+                [by_key[k] for k in sorted(by_key)], calibration.cameras[role], rms_of.get(role)
             )
-            cameras[role], board[role] = drift, dict(zip(keys, poses, strict=True))
     if not cameras:
         raise InvalidInput("no view of the board to check the calibration with")
     pairs: dict[tuple[str, str], PairDrift] = {}
-    for role, pose in calibration.poses.items():
-        ref = pose.reference
-        keys = sorted(set(board.get(ref, {})) & set(board.get(role, {})))
-        if not keys:
-            continue
-        i1, i2 = calibration.cameras[ref], calibration.cameras[role]
-        errors = epipolar_errors(
-            [views[ref][k] for k in keys],
-            [views[role][k] for k in keys],
-            i1,
-            i2,
-            pose.R_cam_ref,
-            pose.t_cam_ref,
+    for role, cam_pose in calibration.poses.items():
+        ref = cam_pose.reference
+        found = _pair_drift(
+            dict(views.get(ref, {})),
+            dict(views.get(role, {})),
+            calibration.cameras[ref],
+            calibration.cameras[role],
+            Pose(cam_pose.R_cam_ref, cam_pose.t_cam_ref),
+            board,
         )
-        rel = [board[role][k].compose(board[ref][k].inverse()) for k in keys]
-        pairs[(ref, role)] = PairDrift(
-            len(keys),
-            float(np.sqrt(np.mean(errors**2))),
-            float(np.median([rotation_angle_deg(p.R @ pose.R_cam_ref.T) for p in rel])),
-            float(np.median([np.linalg.norm(p.t - pose.t_cam_ref) for p in rel])),
-        )
-    return _graded(cameras, pairs, alarm_px)
+        if found is not None:
+            pairs[(ref, role)] = found
+    unseen = [r for r in calibration.cameras if r not in cameras]
+    return _graded(cameras, pairs, alarm_px, unseen)
 
 
 def _graded(
-    cameras: dict[str, CameraDrift], pairs: dict[tuple[str, str], PairDrift], alarm: float
+    cameras: dict[str, CameraDrift],
+    pairs: dict[tuple[str, str], PairDrift],
+    alarm: float,
+    unseen: list[str],
 ) -> DriftCheck:
     verdict: DriftVerdict = "stable"
-    rules = []
+    rules, counted = [], []
+
+    def worse(level: DriftVerdict) -> None:
+        nonlocal verdict
+        verdict = max(verdict, level, key=DRIFT_VERDICTS.index)
+
+    judged = set()  # cameras of a pair whose check is conclusive
+    for (a, b), p in pairs.items():
+        epi = _level(p.epipolar_rms_px, 0.0, alarm)
+        scale = _level(p.scale_px, p.scale_sigma_px, alarm)
+        worse(epi)
+        worse(scale)
+        counted += [p.epipolar_rms_px, p.scale_px]
+        sigma = "" if p.scale_sigma_px is None else f" ± {p.scale_sigma_px:.3f}"
+        rules.append(
+            f"{a}-{b}: epipolar error {p.epipolar_rms_px:.3f} px ({epi}); board size "
+            f"{100 * p.scale_error:+.3f} %, {p.scale_px:.3f}{sigma} px of disparity ({scale}"
+            f"{', one shot: take two or more' if p.scale_sigma_px is None else ''})"
+        )
+        if "inconclusive" not in (epi, scale):
+            judged |= {a, b}
     for role, c in cameras.items():
         if c.calibration_rms_px is not None and c.rms_px > max(
             MISFIT_FACTOR * c.calibration_rms_px, MISFIT_FLOOR_PX
         ):
-            verdict = "drifting"
+            worse("drifting")
+            counted.append(c.rms_px)
             rules.append(
                 f"{role}: the views reproject to {c.rms_px:.3f} px against "
                 f"{c.calibration_rms_px:.3f} px when calibrated (drifting: refocused or "
                 "another lens?)"
             )
         if c.shift_px is None:
+            level: DriftVerdict = "inconclusive"
             rules.append(f"{role}: {c.views} views, too few to refit (at least {MIN_VIEWS_REFIT})")
-            if not any(role in pair for pair in pairs):
-                verdict = max(verdict, "inconclusive", key=DRIFT_VERDICTS.index)
+        else:
+            level = _level(c.shift_px, c.shift_sigma_px, alarm)
+            sigma = "" if c.shift_sigma_px is None else f" ± {c.shift_sigma_px:.3f}"
+            rules.append(f"{role}: pixels moved {c.shift_px:.3f}{sigma} px RMS ({level})")
+        if level == "inconclusive" and role in judged:
+            rules.append(f"{role}: its pair's check decides")
             continue
-        level = _level(c.shift_px, c.shift_sigma_px, alarm)
-        sigma = "" if c.shift_sigma_px is None else f" ± {c.shift_sigma_px:.3f}"
-        rules.append(f"{role}: pixels moved {c.shift_px:.3f}{sigma} px RMS ({level})")
-        if level == "inconclusive" and any(role in pair for pair in pairs):
-            rules.append(f"{role}: too few views to see the limit; its pair's check counts")
-            continue
-        if level == "inconclusive":
+        if level == "inconclusive" and c.shift_px is not None:
+            resolve = SIGNIFICANT * (c.shift_sigma_px or np.inf)
             rules.append(
-                f"{role}: these views resolve {SIGNIFICANT * (c.shift_sigma_px or 0):.2f} px, "
-                f"not the {alarm:g} px limit: add views tilted by 45 degrees or more that "
-                "reach the image's corners, or recalibrate and compare"
+                f"{role}: these views resolve {resolve:.2f} px, not the {alarm:g} px limit: add "
+                "views tilted by 45 degrees or more that reach the image's corners, or "
+                "recalibrate and compare"
             )
-        verdict = max(verdict, level, key=DRIFT_VERDICTS.index)
-    for (a, b), p in pairs.items():
-        level = _level(p.epipolar_rms_px, None, alarm)
-        verdict = max(verdict, level, key=DRIFT_VERDICTS.index)
-        rules.append(f"{a}-{b}: epipolar error {p.epipolar_rms_px:.3f} px ({level})")
+        if c.shift_px is not None and level != "inconclusive":
+            counted.append(c.shift_px)
+        worse(level)
+    for role in unseen:
+        worse("inconclusive")
+        rules.append(f"{role}: no view of the board, not checked")
     rule = f"alarm limit {alarm:g} px; " + "; ".join(rules)
-    return DriftCheck(cameras, pairs, alarm, verdict, rule)
+    return DriftCheck(cameras, pairs, alarm, verdict, rule, max(counted, default=0.0))

@@ -4,7 +4,7 @@ Distortion models: ``pinhole`` (k1, k2, p1, p2), ``pinhole_k3`` (+ k3), ``ration
 (k1..k6, p1, p2) and ``fisheye`` (Kannala-Brandt k1..k4).
 """
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -33,6 +33,7 @@ OUTLIER_FLOOR_PX = 0.3  # ...unless it is below this (all views fine)
 # a view that would keep fewer than CORNERS_KEPT of its corners is judged as a view.
 CORNER_FACTOR, CORNER_FLOOR_PX, CORNERS_KEPT = 5.0, 0.5, 0.5
 CORNER_ROUNDS = 20  # each round leaves out the worst corner, then solves again
+MIN_CORNERS = 6  # a view keeps at least this many (PnP and the flexible model need them)
 NEIGHBOURS = 6  # a corner is judged against this many nearest corners of its view
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 # names of OpenCV's stdDeviationsIntrinsics entries
@@ -381,6 +382,7 @@ def _flexible_residuals(
     img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
     if model == "fisheye":
         flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        # a fisheye solve that fails here fails in _solve too, with the reason
         _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(  # type: ignore[call-overload]
             [o.reshape(-1, 1, 3) for o in obj],
             img,
@@ -405,7 +407,7 @@ def _flexible_residuals(
 
 
 def _without_outlier_corners(
-    views: Sequence[View], residuals: Sequence[np.ndarray]
+    views: Sequence[View], residuals: Sequence[np.ndarray], detected: Mapping[str, int]
 ) -> tuple[list[View], dict[str, tuple[int, ...]]]:
     """The views without the worst corner of all where it is an outlier (see CORNER_FACTOR),
     and by view the id of the corner left out: one corner a round, as a misplaced corner
@@ -415,8 +417,12 @@ def _without_outlier_corners(
     norms = [_local_deviation(v.object_points, r) for v, r in zip(views, residuals, strict=True)]
     rms = float(np.sqrt(np.median(np.concatenate(norms) ** 2) / np.log(2)))
     limit = max(CORNER_FACTOR * rms, CORNER_FLOOR_PX)
-    # the worst corner of all views that may lose one (over half their corners fine)
-    fine = [(n > limit).mean() <= 1 - CORNERS_KEPT for n in norms]
+    # the worst corner of all views that may lose one: over half their corners as detected
+    # (detected: by view name) would stay, counting those left out already
+    fine = [
+        len(n) - int((n > limit).sum()) >= CORNERS_KEPT * detected[v.name] and len(n) > MIN_CORNERS
+        for v, n in zip(views, norms, strict=True)
+    ]
     worst = (
         max((float(n.max()), k) for k, (n, ok) in enumerate(zip(norms, fine, strict=True)) if ok)
         if any(fine)
@@ -463,6 +469,7 @@ def calibrate_mono(
     kept = list(views)
     out = list(rejected)
     corners: dict[str, tuple[int, ...]] = {}
+    detected = {v.name: len(v.image_points) for v in views}
     while True:
         if len(kept) < least:
             why = "; ".join(f"{r.name}: {r.detail}" for r in out[:4])
@@ -472,9 +479,11 @@ def calibrate_mono(
                 + (f"; rejected {why}{more}" if out else ": add views")
             )
         for _ in range(CORNER_ROUNDS if reject_outliers else 0):
-            kept, dropped = _without_outlier_corners(
-                kept, _flexible_residuals(kept, image_size, model)
-            )
+            try:
+                flexible = _flexible_residuals(kept, image_size, model)
+            except cv2.error:
+                break  # the calibration's own solve below says why
+            kept, dropped = _without_outlier_corners(kept, flexible, detected)
             if not dropped:
                 break
             for name, ids in dropped.items():

@@ -25,7 +25,7 @@ from measurement.calibration.reference import reference_plane
 from measurement.calibration.stereo import StereoCalibration, calibrate_stereo, loop_closure
 from measurement.calibration.target import TargetSpec
 from measurement.camera import CameraIntrinsics, CameraPose, PlanePose
-from measurement.errors import InvalidInput
+from measurement.errors import DegenerateFit, InvalidInput
 from measurement.pose import Pose, rotation_angle_deg
 from measurement.progress import Progress
 
@@ -333,19 +333,27 @@ def run_session(
             stereo[(roles[1], roles[2])],
         )
         loop = loop_closure(s12.R, s12.t, s23.R, s23.t, s13.R, s13.t)
-    bundle = None
+    bundle, not_bundled = None, ""
     if loop is not None and all(
         c.calibration.intrinsics.model == "pinhole" for c in result_cams.values()
     ):
         progress(0.95, "bundle adjustment of all cameras")
-        bundle = bundle_adjust(
-            roles,
-            {r: _as_solved(detected[r], result_cams[r].calibration) for r in roles},
-            {r: c.calibration for r, c in result_cams.items()},
-            {b: Pose(stereo[(roles[0], b)].R, stereo[(roles[0], b)].t) for b in roles[1:]},
-            board,
-        )
+        try:
+            bundle = bundle_adjust(
+                roles,
+                {r: _as_solved(detected[r], result_cams[r].calibration) for r in roles},
+                {r: c.calibration for r, c in result_cams.items()},
+                {b: Pose(stereo[(roles[0], b)].R, stereo[(roles[0], b)].t) for b in roles[1:]},
+                board,
+            )
+        except (DegenerateFit, np.linalg.LinAlgError) as exc:
+            not_bundled = (
+                f"the bundle adjustment failed ({exc}): the pairwise calibrations are stored"
+            )
     verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle)
+    if not_bundled:
+        verdict, advice = _worse(verdict, "usable"), (*advice, not_bundled)
+        rule += f"; {not_bundled}"
     progress(1.0, "done")
     return SessionResult(
         result_cams,

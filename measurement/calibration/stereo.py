@@ -190,16 +190,16 @@ def calibrate_stereo(
     """Extrinsics between two calibrated cameras from views of the target seen by both
     (each pair restricted to the points both views kept, MIN_PAIR_POINTS or more).
 
-    Intrinsics stay fixed (each camera's own calibration is better conditioned). A
-    centrosymmetric board's pairs (``board``: all its points) are first counted alike
-    (board_order.order_pairs). Pairs
+    Intrinsics stay fixed (each camera's own calibration is better conditioned). Pairs are
+    first checked against the relative pose most agree on, and a centrosymmetric board's
+    pairs (``board``: all its points) counted alike (board_order.order_pairs). Pairs
     whose epipolar error is far above the others' (a mixed-up image order, a moved target)
     are rejected with the reason and the pair solved again.
     """
-    ordered = order_pairs(pairs, cal1, cal2, board) if board is not None else None
-    shared = [common_points(a, b) for a, b in (ordered.pairs if ordered is not None else pairs)]
+    ordered = order_pairs(pairs, cal1, cal2, board)
+    shared = [common_points(a, b) for a, b in ordered.pairs]
     kept = [p for p in shared if len(p[0].image_points) >= MIN_PAIR_POINTS]
-    rejected: list[RejectedView] = list(ordered.rejected if ordered is not None else ())
+    rejected: list[RejectedView] = list(ordered.rejected)
     i1, i2 = cal1.intrinsics, cal2.intrinsics
     if i1.model == "fisheye":
         kept = _the_same_points(kept)
@@ -251,7 +251,7 @@ def calibrate_stereo(
             R,
             t,
         ),
-        ordered.reordered if ordered is not None else (),
+        ordered.reordered,
     )
 
 
