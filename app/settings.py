@@ -8,6 +8,8 @@ from pathlib import Path
 from pydantic import Field, PositiveFloat
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from measurement.calibration import drift
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CELLGAUGE_")
@@ -23,7 +25,10 @@ class Settings(BaseSettings):
     max_request_mb: float = Field(2000.0, gt=0, description="Largest request body")
     max_image_pixels: int = Field(100_000_000, gt=0)
     drift_alarm_px: float = Field(
-        0.5, gt=0, allow_inf_nan=False, description="Drift checks: the alarm limit in pixels"
+        drift.ALARM_PX,
+        gt=0,
+        allow_inf_nan=False,
+        description="Drift checks: the alarm limit in pixels",
     )
     calibration_max_age_days: float = Field(
         30.0,

@@ -102,16 +102,19 @@ class FitOptionsIn(BaseModel):
     )
 
 
-class CalibrationIn(BaseModel):
+class CalibrationDescription(BaseModel):
     rig_id: int
     name: str = Field(min_length=1, max_length=200)
     mode: CalibrationMode = "mono"
     camera_model: CameraModelName = "pinhole_k3"
     target: TargetIn = TargetIn()
+
+
+class CalibrationIn(CalibrationDescription):
     options: FitOptionsIn = FitOptionsIn()
 
 
-class CalibrationImport(CalibrationIn):
+class CalibrationImport(CalibrationDescription):
     result: CalibrationResult
     activate: bool = False
 

@@ -26,6 +26,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from measurement.calibration.drift import DriftVerdict
+
 # What the status and verdict columns hold: strings in the database, checked by mypy here and
 # stated as enumerations in the API's schema.
 JobKind = Literal["measurement", "calibration"]
@@ -35,7 +37,6 @@ FINAL: tuple[JobStatus, ...] = ("succeeded", "failed", "cancelled")
 CalibrationStatus = Literal["draft", "queued", "running", "succeeded", "failed"]
 JobVerdict = Literal["pass", "fail"]
 CalibrationVerdict = Literal["good", "usable", "poor"]
-DriftVerdict = Literal["stable", "inconclusive", "watch", "drifting"]
 
 NAMING = {
     "ix": "ix_%(column_0_label)s",
@@ -139,7 +140,7 @@ class CalibrationSession(Base):
     camera_model: Mapped[str] = mapped_column(String(32))  # pinhole | rational | fisheye
     target: Mapped[dict[str, Any]] = mapped_column(default=dict)
     # what the calibration holds instead of estimating, and models by camera (FitOptionsIn)
-    options: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    options: Mapped[dict[str, Any]] = mapped_column(default=dict, server_default=text("'{}'"))
     source: Mapped[str] = mapped_column(String(16))  # computed | imported
     status: Mapped[CalibrationStatus] = mapped_column(String(16))
     result: Mapped[dict[str, Any] | None]

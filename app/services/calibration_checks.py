@@ -12,12 +12,12 @@ from sqlalchemy.orm import Session
 
 from app.blobs import BlobStore
 from app.db.models import CalibrationCheck, CalibrationSession, Rig, utcnow
-from app.errors import Busy, Conflict, Unprocessable
+from app.errors import Conflict, Unprocessable
 from app.images import load_pixels
 from app.services.calibration_codec import to_measurement
 from app.services.calibrations import camera_role, get_calibration, target_spec, view_key
 from app.services.rigs import get_rig
-from app.services.target_check import CHECK_MAX_PIXELS, CHECKS_AT_ONCE
+from app.services.target_check import CHECK_MAX_PIXELS, detection_slot
 from app.services.uploads import StoredImage, record_image, store_image_file
 from app.settings import Settings
 from measurement.calibration.detect import TargetRejected, detect_target
@@ -84,28 +84,26 @@ def run_check(
             "check_image_count",
         )
     cameras = {c.role: c for c in get_rig(session, cal.rig_id).cameras}
-    if not CHECKS_AT_ONCE.acquire(blocking=False):
-        raise Busy("two captures are being checked already: try again in a moment", "busy")
-    try:
-        stored = []
-        for u in uploads:
-            role = camera_role(u.filename, u.role, list(cameras))
-            img = store_image_file(blobs, settings, u.source, u.filename)
-            cam = cameras[role]
-            if (img.info.width, img.info.height) != (cam.width, cam.height):
-                raise Unprocessable(
-                    f"'{img.filename}' is {img.info.width}x{img.info.height} pixels but "
-                    f"camera '{role}' is {cam.width}x{cam.height}",
-                    "image_size_mismatch",
-                )
-            if img.info.width * img.info.height > CHECK_MAX_PIXELS:
-                raise Unprocessable(
-                    f"'{img.filename}' has more than {CHECK_MAX_PIXELS // 1_000_000} MP: "
-                    "check large cameras with a calibration session instead",
-                    "image_too_large",
-                )
-            record_image(session, img)
-            stored.append((img, role))
+    stored = []
+    for u in uploads:
+        role = camera_role(u.filename, u.role, list(cameras))
+        img = store_image_file(blobs, settings, u.source, u.filename)
+        cam = cameras[role]
+        if (img.info.width, img.info.height) != (cam.width, cam.height):
+            raise Unprocessable(
+                f"'{img.filename}' is {img.info.width}x{img.info.height} pixels but "
+                f"camera '{role}' is {cam.width}x{cam.height}",
+                "image_size_mismatch",
+            )
+        if img.info.width * img.info.height > CHECK_MAX_PIXELS:
+            raise Unprocessable(
+                f"'{img.filename}' has more than {CHECK_MAX_PIXELS // 1_000_000} MP: "
+                "check large cameras with a calibration session instead",
+                "image_too_large",
+            )
+        record_image(session, img)
+        stored.append((img, role))
+    with detection_slot():
         views, refused = _views(stored, cal.target, blobs)
         if not any(views.values()):
             raise Unprocessable(
@@ -125,8 +123,6 @@ def run_check(
                 f"the views could not be checked against calibration {cal.id}: {exc}",
                 "check_failed",
             ) from exc
-    finally:
-        CHECKS_AT_ONCE.release()
     check = CalibrationCheck(
         calibration_id=cal.id,
         verdict=drift.verdict,

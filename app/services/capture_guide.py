@@ -9,11 +9,10 @@ from sqlalchemy.orm import Session
 
 from app.blobs import BlobStore
 from app.db.models import CalibrationSession, CalibrationView
-from app.errors import Busy
 from app.images import load_pixels
 from app.services.calibrations import target_spec
 from app.services.rigs import get_rig
-from app.services.target_check import CHECK_MAX_PIXELS, CHECKS_AT_ONCE
+from app.services.target_check import CHECK_MAX_PIXELS, detection_slot
 from app.services.uploads import get_blob
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.guidance import CaptureGuide, capture_guide
@@ -58,16 +57,12 @@ def session_guide(
     (the detections are kept on the views)."""
     todo = [v for v in cal.views if v.points is None and v.not_found is None]
     if todo:
-        if not CHECKS_AT_ONCE.acquire(blocking=False):
-            raise Busy("two captures are being checked already: try again in a moment", "busy")
-        try:
+        with detection_slot():
             start = time.monotonic()
             for view in todo:
                 if time.monotonic() - start > BUDGET_S:
                     break
                 _detect(view, cal, blobs, session)
-        finally:
-            CHECKS_AT_ONCE.release()
     obj = target_spec(cal.target).object_points()
     out = {}
     for cam in get_rig(session, cal.rig_id).cameras:

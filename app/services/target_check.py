@@ -2,6 +2,8 @@
 
 import base64
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, BinaryIO
 
@@ -25,6 +27,17 @@ CHECK_MAX_PIXELS = 25_000_000
 CHECKS_AT_ONCE = threading.BoundedSemaphore(2)
 
 
+@contextmanager
+def detection_slot() -> Iterator[None]:
+    """One of the CHECKS_AT_ONCE slots for detection in the web process, or 429 ``busy``."""
+    if not CHECKS_AT_ONCE.acquire(blocking=False):
+        raise Busy("two captures are being checked already: try again in a moment", "busy")
+    try:
+        yield
+    finally:
+        CHECKS_AT_ONCE.release()
+
+
 @dataclass(frozen=True, eq=False)
 class TargetCheck:
     """found: the target's points (N, 2) px in the target's order, or None with the reason
@@ -42,9 +55,7 @@ def check_target(
 ) -> TargetCheck:
     """Detect ``target`` in one uploaded image, as a calibration would; nothing is stored."""
     spec = target_spec(target)
-    if not CHECKS_AT_ONCE.acquire(blocking=False):
-        raise Busy("two captures are being checked already: try again in a moment", "busy")
-    try:
+    with detection_slot():
         with staged_image(blobs, settings, source, filename, CHECK_MAX_PIXELS) as staged:
             pixels = load_pixels(staged[2])
         try:
@@ -56,8 +67,6 @@ def check_target(
         return TargetCheck(
             found.points, found.sharpness, None, None, _overlay(pixels, found.points)
         )
-    finally:
-        CHECKS_AT_ONCE.release()
 
 
 def _overlay(pixels: np.ndarray, points: np.ndarray | None) -> bytes:

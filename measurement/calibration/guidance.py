@@ -6,8 +6,8 @@ Each view's tilt comes from a rough camera: the focal length that the views' hom
 imply with the principal point at the image centre (OpenCV's initCameraMatrix2D, or a
 normal lens's width-sized focal length for a single view) and a pose by PnP without
 distortion; a few degrees off is good enough to say "tilt more". The next view goes to the
-third of the image that holds the fewest target points (corners before edges before the
-middle, where distortion is largest), tilted towards the direction fewest views lean in.
+third of the image whose grid cells are least covered (corners before edges before the
+middle: distortion is largest there), tilted towards the direction fewest views lean in.
 The same rules as the quality report: coverage counted on its grid (GOOD_COVERAGE), a view
 counts as tilted beyond TILTED_DEG, GOOD_VIEWS views, and two views facing each of four
 directions before calling it enough.

@@ -89,9 +89,10 @@ class FitOptions:
 
     @property
     def min_views(self) -> int:
-        """The fewest views that determine the estimated focal lengths and principal point:
-        each view's homography gives two constraints on them (Zhang), distortion is pinned
-        by the points within the views. More views are needed for a good verdict."""
+        """The fewest views a solve can take at all: each view's homography gives two
+        constraints on the focal lengths and principal point (Zhang). That many views solve,
+        they do not determine the camera well (two fully free views may miss fx by half);
+        the quality report rates fewer than six poor."""
         core = 2 if self.fix_principal_point else 4
         core -= 1 if self.fix_aspect_ratio else 0
         return max(1, -(-core // 2))

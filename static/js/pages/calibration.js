@@ -181,6 +181,7 @@ function guide(cal) {
           Object.entries(c.not_found).map(([v, why]) => `${v} (${why})`).join("; ")) : null)));
       if (out.isConnected && cams.some((c) => c.pending)) setTimeout(load, 500);
     } catch (err) {
+      if (err.status === 429 && out.isConnected) return void setTimeout(load, 1500); // detections busy
       out.replaceChildren(h("p", { class: "field-error", role: "alert" }, `No capture guide: ${err.message}`));
     }
   }
