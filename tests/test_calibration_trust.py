@@ -248,3 +248,28 @@ def test_too_few_views_are_advised_and_a_near_miss_reads_as_a_miss(board_views: 
     assert quality.rule.startswith("only 4 usable views")
     assert any(a.startswith("add views: 4 were usable") for a in quality.advice)
     assert _percent(0.646) == "64.6 %" and _percent(0.65) == "65 %" and _percent(0.57) == "57 %"
+
+
+def test_two_cameras_mixed_in_one_session_are_rated_poor() -> None:
+    """OpenCV's left and right images calibrated as one camera: the views disagree beyond
+    what their residuals say (leaving one out moves the result over 4 times its formal
+    sigma against 2.5 for the left images alone), so the set is rated poor. (Two cameras
+    whose focal lengths differ by a percent or so can hide in the views' distances: each
+    view's pose takes the difference up.)"""
+    target = TargetSpec()
+    views = {
+        side: [
+            View(
+                p.name, detect_target(cv2.imread(str(p), 0), target).points, target.object_points()
+            )
+            for p in sorted(REAL.glob(f"{side}*.jpg"))
+        ]
+        for side in ("left", "right")
+    }
+    alone = calibrate_mono(views["left"], (640, 480), "pinhole_k3")
+    mixed = calibrate_mono(views["left"] + views["right"], (640, 480), "pinhole_k3")
+    assert assess(alone, (640, 480), list(alone.points)).verdict == "usable"
+    quality = assess(mixed, (640, 480), list(mixed.points))
+    assert quality.verdict == "poor" and "leaving one view out moves" in quality.rule
+    assert mixed.jackknife is not None and alone.jackknife is not None
+    assert mixed.jackknife.ratio > 1.5 * (alone.jackknife.ratio or 0)
