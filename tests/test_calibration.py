@@ -185,6 +185,9 @@ def test_real_stereo_pair_rectifies() -> None:
     s = res.stereo[("left", "right")]
     assert 80 < s.baseline_mm < 87  # about 83.6 mm for 25 mm squares
     assert s.row_error_rms < 0.5
+    # 13 views of a chessboard pin the principal point to about 1 px: the advice says how
+    # to do better
+    assert any(a.startswith("left: the principal point is known to") for a in res.advice)
 
 
 def test_reference_plane_with_target_thickness() -> None:

@@ -37,6 +37,10 @@ LOOP_USABLE_DEG, LOOP_USABLE_MM = 0.1, 1.0
 # the joint fit may fit each camera a little worse than its own calibration; much worse means
 # the cameras did not see one rigid scene (a camera or the board moved between the images)
 BUNDLE_RMS_USABLE = 1.5
+# what a measurement wants of the principal point; chessboard corners often miss it (the
+# rendered benchmark: errors up to 0.5 px, consistent with the stated sigma; circle grids
+# under 0.1 px)
+PRINCIPAL_POINT_GOAL_PX = 0.3
 VERDICTS = ("good", "usable", "poor")
 
 
@@ -174,6 +178,7 @@ def _grade(
     loop: tuple[float, float] | None,
     unpaired: Mapping[tuple[str, str], tuple[str, ...]],
     bundle: BundleAdjustment | None,
+    target: TargetSpec,
 ) -> tuple[str, str, tuple[str, ...]]:
     """The session's verdict (the worst of its parts), the rules that decided it, advice."""
     verdict, rules, advice = "good", [], []
@@ -181,6 +186,15 @@ def _grade(
         verdict = _worse(verdict, cam.quality.verdict)
         rules.append(f"{role}: {cam.quality.verdict} ({cam.quality.rule})")
         advice += [f"{role}: {a}" for a in cam.quality.advice]
+        sigma = max(cam.quality.std.get("cx", 0.0), cam.quality.std.get("cy", 0.0))
+        if target.kind == "chessboard" and sigma > PRINCIPAL_POINT_GOAL_PX:
+            advice.append(
+                f"{role}: the principal point is known to {sigma:.2f} px (1 sigma; the goal is "
+                f"{PRINCIPAL_POINT_GOAL_PX} px): add views tilted 40-45 degrees whose board "
+                "reaches the image's corners, or calibrate with a circle grid, whose dot "
+                "centres are found about three times more precisely than chessboard corners "
+                "(`python -m bench calibration`)"
+            )
     for (a, b), s in stereo.items():
         level = (
             "poor"
@@ -350,7 +364,7 @@ def run_session(
             not_bundled = (
                 f"the bundle adjustment failed ({exc}): the pairwise calibrations are stored"
             )
-    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle)
+    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle, target)
     if not_bundled:
         verdict, advice = _worse(verdict, "usable"), (*advice, not_bundled)
         rule += f"; {not_bundled}"
