@@ -379,32 +379,7 @@ def _flexible_residuals(
     """Each view's residuals (N, 2) px under the most flexible model of the lens's family
     (rational for pinhole lenses): what is left is the corners' own error, not a
     distortion the calibration's model cannot follow (which is the model check's)."""
-    obj = [v.object_points.astype(np.float32) for v in views]
-    img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
-    if model == "fisheye":
-        flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
-        # a fisheye solve that fails here fails in _solve too, with the reason
-        _, K, d, rvecs, tvecs = cv2.fisheye.calibrate(  # type: ignore[call-overload]
-            [o.reshape(-1, 1, 3) for o in obj],
-            img,
-            size,
-            None,
-            None,
-            flags=flags,
-            criteria=CRITERIA,
-        )
-        proj = [
-            cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), r, t, K, d)[0]
-            for o, r, t in zip(obj, rvecs, tvecs, strict=True)
-        ]
-    else:
-        _, K, d, rvecs, tvecs = cv2.calibrateCamera(
-            obj, img, size, None, None, flags=cv2.CALIB_RATIONAL_MODEL, criteria=CRITERIA
-        )
-        proj = [
-            cv2.projectPoints(o, r, t, K, d)[0] for o, r, t in zip(obj, rvecs, tvecs, strict=True)
-        ]
-    return [v.image_points - p.reshape(-1, 2) for v, p in zip(views, proj, strict=True)]
+    return list(_solve(views, size, "fisheye" if model == "fisheye" else "rational").residuals)
 
 
 def _without_outlier_corners(
@@ -482,7 +457,7 @@ def calibrate_mono(
         for _ in range(CORNER_ROUNDS if reject_outliers else 0):
             try:
                 flexible = _flexible_residuals(kept, image_size, model)
-            except cv2.error:
+            except (DegenerateFit, np.linalg.LinAlgError):
                 break  # the calibration's own solve below says why
             kept, dropped = _without_outlier_corners(kept, flexible, detected)
             if not dropped:
