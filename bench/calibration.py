@@ -11,10 +11,17 @@ import numpy as np
 from measurement.calibration.bundle import bundle_adjust
 from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import detect_target
+from measurement.calibration.drift import DRIFT_VERDICTS, check_drift
 from measurement.calibration.mono import MonoCalibration, View, calibrate_mono
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
-from measurement.camera import CameraIntrinsics, project_points, undistort_points
+from measurement.camera import (
+    Calibration,
+    CameraIntrinsics,
+    CameraPose,
+    project_points,
+    undistort_points,
+)
 from measurement.pose import rotation_angle_deg
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.catalog import calibration_rig
@@ -349,6 +356,71 @@ def bundle(seeds: int, n_views: int) -> None:
     )
 
 
+def drift_checks(trials: int) -> None:
+    """Drift checks of a 1280 x 960 stereo pair with 4 shots of exact corners and 0.1 px
+    noise, against the calibration of the rig as built: how often each verdict comes out
+    for the rig unchanged, refocused, turned on its mount, or with a longer baseline."""
+    cams = calibration_rig(2)
+    truth = Calibration(
+        {c.role: c.intrinsics for c in cams},
+        {},
+        {
+            "right": CameraPose(
+                "left", cams[1].R_world_cam.T, -cams[1].R_world_cam.T @ cams[1].t_world_cam
+            )
+        },
+    )
+
+    def refocused(cam: RigCamera, factor: float) -> RigCamera:
+        K = cam.intrinsics.camera_matrix.copy()
+        K[:2, :2] *= factor
+        return replace(cam, intrinsics=replace(cam.intrinsics, camera_matrix=K))
+
+    def turned(cam: RigCamera, deg: float) -> RigCamera:
+        R = cv2.Rodrigues(np.array([np.radians(deg), 0.0, 0.0]))[0]
+        return replace(cam, R_world_cam=cam.R_world_cam @ R)
+
+    changes = {
+        "unchanged": cams,
+        "both refocused +0.2 %": [refocused(c, 1.002) for c in cams],
+        "both refocused +1 %": [refocused(c, 1.01) for c in cams],
+        "right turned 0.02 deg": [cams[0], turned(cams[1], 0.02)],
+        "right turned 0.05 deg": [cams[0], turned(cams[1], 0.05)],
+        "baseline +1 mm": [cams[0], replace(cams[1], t_world_cam=cams[1].t_world_cam * 121 / 120)],
+    }
+    obj = TARGET.object_points()
+    print(f"\nDrift checks: stereo pair 1280x960, 4 shots, 0.1 px noise, {trials} trials each")
+    print(f"{'rig':>24} {'stable':>7} {'inconcl.':>8} {'watch':>6} {'drifting':>8} {'drift px':>9}")
+    for label, rig in changes.items():
+        counts = dict.fromkeys(DRIFT_VERDICTS, 0)
+        drift = []
+        for seed in range(trials):
+            rng = np.random.default_rng(seed)
+            poses = [
+                random_board_pose(TARGET, rig, rng, fill=(0.45, 0.7), tilt_max_deg=40)
+                for _ in range(4)
+            ]
+            views = {
+                c.role: {
+                    f"s{k}": View(
+                        f"{c.role}{k}",
+                        _project(c, R, t, obj)[0] + rng.normal(0, 0.1, (len(obj), 2)),
+                        obj,
+                    )
+                    for k, (R, t) in enumerate(poses)
+                }
+                for c in rig
+            }
+            check = check_drift(views, truth)
+            counts[check.verdict] += 1
+            drift.append(check.drift_px)
+        print(
+            f"{label:>24} {counts['stable']:7d} {counts['inconclusive']:8d} {counts['watch']:6d} "
+            f"{counts['drifting']:8d} {np.median(drift):9.3f}"
+        )
+    print("  alarm limit 0.5 px; drift px: the median over trials of the drift that decided")
+
+
 def _kept(res, role: str) -> list[View]:  # type: ignore[no-untyped-def]
     """The views camera ``role``'s calibration kept, with the points it solved with."""
     cal = res.cameras[role].calibration
@@ -363,3 +435,4 @@ def main(quick: bool) -> None:
     fisheye(3 if quick else 8, 12 if quick else 16)
     self_checks(20 if quick else 40)
     bundle(1 if quick else 4, 10 if quick else 14)
+    drift_checks(10 if quick else 40)
