@@ -8,7 +8,7 @@ from pathlib import Path
 from pydantic import Field, PositiveFloat
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from measurement.calibration import drift
+from measurement.calibration import drift_limits
 
 
 class Settings(BaseSettings):
@@ -25,7 +25,7 @@ class Settings(BaseSettings):
     max_request_mb: float = Field(2000.0, gt=0, description="Largest request body")
     max_image_pixels: int = Field(100_000_000, gt=0)
     drift_alarm_px: float = Field(
-        drift.ALARM_PX,
+        drift_limits.ALARM_PX,
         gt=0,
         allow_inf_nan=False,
         description="Drift checks: the alarm limit in pixels",

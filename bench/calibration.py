@@ -11,7 +11,8 @@ import numpy as np
 from measurement.calibration.bundle import bundle_adjust
 from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import detect_target
-from measurement.calibration.drift import DRIFT_VERDICTS, check_drift
+from measurement.calibration.drift import check_drift
+from measurement.calibration.drift_limits import DRIFT_VERDICTS
 from measurement.calibration.mono import MonoCalibration, View, calibrate_mono
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
@@ -387,17 +388,30 @@ def drift_checks(trials: int) -> None:
         "right turned 0.02 deg": [cams[0], turned(cams[1], 0.02)],
         "right turned 0.05 deg": [cams[0], turned(cams[1], 0.05)],
         "baseline +1 mm": [cams[0], replace(cams[1], t_world_cam=cams[1].t_world_cam * 121 / 120)],
+        "parallel, both +2 %": [
+            refocused(cams[0], 1.02),
+            refocused(replace(cams[1], R_world_cam=np.eye(3)), 1.02),
+        ],
     }
+    parallel = Calibration(
+        truth.cameras, {}, {"right": CameraPose("left", np.eye(3), -cams[1].t_world_cam)}
+    )
     obj = TARGET.object_points()
     print(f"\nDrift checks: stereo pair 1280x960, 4 shots, 0.1 px noise, {trials} trials each")
-    print(f"{'rig':>24} {'stable':>7} {'inconcl.':>8} {'watch':>6} {'drifting':>8} {'drift px':>9}")
+    print(
+        f"{'rig':>24} {'stable':>7} {'inconcl.':>8} {'watch':>6} {'drifting':>8} {'drift px':>9} "
+        "focus resp. px"
+    )
     for label, rig in changes.items():
         counts = dict.fromkeys(DRIFT_VERDICTS, 0)
-        drift = []
+        drift, response = [], []
         for seed in range(trials):
             rng = np.random.default_rng(seed)
+            flat = label.startswith("parallel")  # boards tilted 5 degrees at most
             poses = [
-                random_board_pose(TARGET, rig, rng, fill=(0.45, 0.7), tilt_max_deg=40)
+                random_board_pose(
+                    TARGET, rig, rng, fill=(0.45, 0.7), tilt_max_deg=5 if flat else 40
+                )
                 for _ in range(4)
             ]
             views = {
@@ -411,14 +425,20 @@ def drift_checks(trials: int) -> None:
                 }
                 for c in rig
             }
-            check = check_drift(views, truth)
+            check = check_drift(views, parallel if flat else truth)
             counts[check.verdict] += 1
             drift.append(check.drift_px)
+            response.append(check.pairs[("left", "right")].focus_response_px)
         print(
             f"{label:>24} {counts['stable']:7d} {counts['inconclusive']:8d} {counts['watch']:6d} "
-            f"{counts['drifting']:8d} {np.median(drift):9.3f}"
+            f"{counts['drifting']:8d} {np.median(drift):9.3f} {min(response):6.3f}-"
+            f"{max(response):.3f}"
         )
-    print("  alarm limit 0.5 px; drift px: the median over trials of the drift that decided")
+    print(
+        "  alarm limit 0.5 px; drift px: the median over trials of the drift that decided; focus "
+        "resp.: how far the board's size moves for a common refocus that moves the pixels by "
+        "the limit (the parallel rig's boards are tilted 5 degrees at most)"
+    )
 
 
 def _kept(res, role: str) -> list[View]:  # type: ignore[no-untyped-def]

@@ -133,3 +133,57 @@ def test_partial_and_missing_views_are_checked_for_what_they_show() -> None:
     assert check.pairs[("left", "right")].shots == 4 and check.verdict == "stable", check.rule
     only_left = check_drift({"left": views["left"]}, TRUTH)
     assert only_left.verdict == "inconclusive" and "right: no view of the board" in only_left.rule
+
+
+def test_a_pair_that_cannot_see_a_common_refocus_does_not_vouch_for_it() -> None:
+    """Parallel cameras and boards seen nearly flat on: both focal lengths 2 % longer give
+    images of the same board a little nearer, which neither the epipolar lines nor the
+    board's size show, and a few views cannot refit. Not stable."""
+    parallel = [CAMS[0], replace(CAMS[1], R_world_cam=np.eye(3))]
+    truth = Calibration(
+        {c.role: c.intrinsics for c in CAMS},
+        {},
+        {"right": CameraPose("left", np.eye(3), -parallel[1].t_world_cam)},
+    )
+    rng = np.random.default_rng(10)
+    obj = TARGET.object_points()
+    refocused = [_refocused(c, 1.02) for c in parallel]
+    poses = [
+        random_board_pose(TARGET, parallel, rng, fill=(0.45, 0.7), tilt_max_deg=5) for _ in range(4)
+    ]
+    views = {
+        c.role: {
+            f"s{k}": View(
+                f"{c.role}{k}", _project(c, R, t, obj)[0] + rng.normal(0, 0.1, (len(obj), 2)), obj
+            )
+            for k, (R, t) in enumerate(poses)
+        }
+        for c in refocused
+    }
+    check = check_drift(views, truth)
+    assert check.verdict != "stable", check.rule
+    assert check.pairs[("left", "right")].focus_response_px < 0.1
+    assert "hardly shows a common refocus" in check.rule
+
+
+def test_noisier_corners_raise_no_alarm_on_an_unchanged_pair() -> None:
+    """Real chessboard corners are 0.3-0.5 px off: the epipolar test allows for the noise
+    the views themselves show."""
+    rng = np.random.default_rng(11)
+    obj = TARGET.object_points()
+    poses = [
+        random_board_pose(TARGET, CAMS, rng, fill=(0.45, 0.7), tilt_max_deg=40) for _ in range(4)
+    ]
+    views = {
+        c.role: {
+            f"s{k}": View(
+                f"{c.role}{k}", _project(c, R, t, obj)[0] + rng.normal(0, 0.4, (len(obj), 2)), obj
+            )
+            for k, (R, t) in enumerate(poses)
+        }
+        for c in CAMS
+    }
+    check = check_drift(views, TRUTH)
+    pair = check.pairs[("left", "right")]
+    assert pair.epipolar_rms_px > 0.5 and pair.epipolar_excess_px < 0.25
+    assert check.verdict == "stable", check.rule

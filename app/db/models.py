@@ -26,7 +26,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-from measurement.calibration.drift import DriftVerdict
+from measurement.calibration.drift_limits import DriftVerdict
 
 # What the status and verdict columns hold: strings in the database, checked by mypy here and
 # stated as enumerations in the API's schema.

@@ -155,6 +155,11 @@ def _result_json(d: DriftCheck, refused: list[dict[str, str]]) -> dict[str, Any]
             f"{a}-{b}": {
                 "shots": p.shots,
                 "epipolar_rms_px": p.epipolar_rms_px,
+                "epipolar_excess_px": p.epipolar_excess_px,
+                "scale_error": p.scale_error,
+                "scale_px": p.scale_px,
+                "scale_sigma_px": p.scale_sigma_px,
+                "focus_response_px": p.focus_response_px,
                 "rotation_deg": p.rotation_deg,
                 "translation_mm": p.translation_mm,
             }

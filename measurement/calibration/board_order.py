@@ -23,6 +23,10 @@ from measurement.pose import Pose, rotation_angle_deg
 # Counted from opposite ends, a pair's relative pose is off by a half turn; pairs of one rig
 # agree to a fraction of a degree. Anything between is a pair that does not fit either way.
 AGREE_DEG = 5.0
+# Pairs of any board are checked too, for gross mismatches only (two different shots): a
+# camera's own pose of a small board seen flat on may be a few degrees off, which the
+# pair's epipolar check judges better.
+GROSS_DEG = 20.0
 HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0])
 
 
@@ -86,9 +90,11 @@ def order_pairs(
     if not hypotheses:
         return OrderedPairs(tuple(pairs), (), ())
 
+    agree = AGREE_DEG if board is not None else GROSS_DEG
+
     def support(h: np.ndarray) -> tuple[int, float]:
         near = [min(rotation_angle_deg(r @ h.T) for r in c) for c in candidates if c is not None]
-        return sum(d < AGREE_DEG for d in near), -sum(min(d, AGREE_DEG) for d in near)
+        return sum(d < agree for d in near), -sum(min(d, agree) for d in near)
 
     consensus = max(hypotheses, key=support)
     kept, reordered, rejected = [], [], []
@@ -97,9 +103,9 @@ def order_pairs(
             kept.append((a, b))
             continue
         as_counted, reversed_ = (rotation_angle_deg(r @ consensus.T) for r in c)
-        if as_counted < AGREE_DEG:
+        if as_counted < agree:
             kept.append((a, b))
-        elif reversed_ < AGREE_DEG and board is not None:
+        elif reversed_ < agree and board is not None:
             kept.append((a, counted_from_the_other_end(b, board)))
             reordered.append(f"{a.name}+{b.name}")
         else:

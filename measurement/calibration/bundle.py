@@ -220,7 +220,7 @@ def _observations(
     for key in keys:
         seen = [r for r in roles if key in views[r]]
         # the shot's board pose from the camera whose view the others agree with best (its
-        # own image may be the odd one out)
+        # own image may be the odd one out; of two views, neither can tell which)
         ref, in_first = min(
             ((r, to_first[r].compose(_own_pose(cameras[r], views[r][key].name))) for r in seen),
             key=lambda c: float(
@@ -232,6 +232,7 @@ def _observations(
                             cameras[o].intrinsics,
                         )
                         for o in seen
+                        if o != c[0] or len(seen) == 1
                     ]
                 )
             ),

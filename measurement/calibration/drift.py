@@ -23,7 +23,6 @@ pair; a calibrated camera without views leaves the check inconclusive.
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
 
 import cv2
 import numpy as np
@@ -31,20 +30,25 @@ import numpy as np
 from measurement.calibration.board_order import counted_from_the_other_end
 from measurement.calibration.compare import projection_difference
 from measurement.calibration.covariance import intrinsics_covariance
+from measurement.calibration.drift_limits import ALARM_PX, DRIFT_VERDICTS, DriftVerdict
 from measurement.calibration.mono import CRITERIA, View
 from measurement.calibration.stereo import MIN_PAIR_POINTS, common_points, epipolar_errors
 from measurement.camera import Calibration, CameraIntrinsics, undistort_points
 from measurement.errors import InvalidInput
 from measurement.pose import Pose, rotation_angle_deg
 
-DriftVerdict = Literal["stable", "inconclusive", "watch", "drifting"]
-DRIFT_VERDICTS: tuple[DriftVerdict, ...] = ("stable", "inconclusive", "watch", "drifting")
-ALARM_PX = 0.5  # the default alarm limit: half a pixel moves a measured edge by as much
 MIN_VIEWS_REFIT = 3  # fewer views cannot separate focal length from distance and tilt
 SIGNIFICANT = 3.0  # a shift below this many of its sigmas is noise, whatever its size
 REFIT_PARAMS = ("fx", "fy", "cx", "cy")
 # the views no longer fit the lens model at all (refocused, a different lens)
 MISFIT_FACTOR, MISFIT_FLOOR_PX = 3.0, 0.5
+MIN_SHOTS_FOR_SIGMA = 3  # fewer: the spread over shots says too little about the size's sigma
+# A pair stands in for its cameras' refits where its board size responds to a common
+# refocus that moves the pixels by the alarm limit with at least this share of the limit:
+# the size test then measures the disparity error a refocus causes, which is what stereo
+# measurements suffer. Cameras toed in by 6 degrees respond with 0.21-0.25 px, parallel
+# ones with boards flat on 0.001-0.04 px (tests/test_calibration_drift.py's rigs).
+FOCUS_RESPONSE_SHARE = 0.2
 _HOLD_DISTORTION = (
     cv2.CALIB_USE_INTRINSIC_GUESS
     | cv2.CALIB_FIX_K1
@@ -76,17 +80,25 @@ class CameraDrift:
 @dataclass(frozen=True)
 class PairDrift:
     """shots seen by both cameras; epipolar_rms_px: their points' RMS distance to the
-    calibrated epipolar lines; scale_error: the board triangulated with the calibration
+    calibrated epipolar lines, epipolar_excess_px what of it the views' own noise does not
+    explain (with its sigma); scale_error: the board triangulated with the calibration
     against its printed size (median over shots, 0.001 = 0.1 % too large), scale_px: that
     as a disparity error at the board's depth, with its sigma (spread over shots; None for
-    one shot); rotation_deg, translation_mm: the pair's relative pose from the two cameras'
-    board poses against the calibrated one (median over shots, for information)."""
+    fewer than MIN_SHOTS_FOR_SIGMA); focus_response_px: how far scale_px moves when both
+    focal lengths change by as much as moves a camera's pixels by the alarm limit (a pair
+    whose board size cannot show a common refocus, e.g. parallel cameras and flat-on
+    boards, does not stand in for its cameras' refits); rotation_deg, translation_mm: the
+    pair's relative pose from the two cameras' board poses against the calibrated one
+    (median over shots, for information)."""
 
     shots: int
     epipolar_rms_px: float
+    epipolar_excess_px: float
+    epipolar_sigma_px: float
     scale_error: float
     scale_px: float
     scale_sigma_px: float | None
+    focus_response_px: float
     rotation_deg: float
     translation_mm: float
 
@@ -233,7 +245,13 @@ def _scale_error(
         np.mean(np.sum((X - X.mean(0)) ** 2, 1)) / np.mean(np.sum((obj - obj.mean(0)) ** 2, 1))
     )
     depth = float(np.median(X[:, 2]))
-    return float(s - 1.0), float(i1.camera_matrix[0, 0] * np.linalg.norm(pose.t) / depth)
+    f = (i1.camera_matrix[0, 0] + i2.camera_matrix[0, 0]) / 2
+    return float(s - 1.0), float(f * np.linalg.norm(pose.t) / depth)
+
+
+def _refocused(camera: CameraIntrinsics, delta: float) -> CameraIntrinsics:
+    f = camera.parameters(("fx", "fy")) * (1 + delta)
+    return camera.with_parameters(("fx", "fy"), f)
 
 
 def _pair_drift(
@@ -243,27 +261,42 @@ def _pair_drift(
     i2: CameraIntrinsics,
     pose: Pose,
     board: np.ndarray | None,
+    noise_px: float,
+    refocus: float,
 ) -> PairDrift | None:
     """The pair's check over the shots both cameras saw (each shot restricted to the points
-    both views have; a centrosymmetric board's second view counted the way that fits)."""
+    both views have; a centrosymmetric board's second view counted the way that fits).
+    noise_px: the epipolar RMS the views' own noise gives; refocus: the relative change of
+    both focal lengths whose effect on the board's size is reported as focus_response_px."""
     pairs = []
     for key in sorted(set(first) & set(second)):
         a, b = common_points(first[key], second[key])
         if board is not None:
             ta, tb = common_points(first[key], counted_from_the_other_end(second[key], board))
             as_counted = epipolar_errors([a], [b], i1, i2, pose.R, pose.t)[0]
-            if epipolar_errors([ta], [tb], i1, i2, pose.R, pose.t)[0] < as_counted:
+            if len(ta.image_points) >= MIN_PAIR_POINTS and (
+                epipolar_errors([ta], [tb], i1, i2, pose.R, pose.t)[0] < as_counted
+            ):
                 a, b = ta, tb
         if len(a.image_points) >= MIN_PAIR_POINTS:
             pairs.append((a, b))
     if not pairs:
         return None
     errors = epipolar_errors([a for a, _ in pairs], [b for _, b in pairs], i1, i2, pose.R, pose.t)
-    scale = [_scale_error(a, b, i1, i2, pose) for a, b in pairs]
-    e = float(np.median([s for s, _ in scale]))
-    per_px = float(np.median([d for _, d in scale]))
+    epi = float(np.sqrt(np.mean(errors**2)))
+    n_points = sum(len(a.image_points) for a, _ in pairs)
+
+    def size(c1: CameraIntrinsics, c2: CameraIntrinsics) -> tuple[float, float, list[float]]:
+        scale = [_scale_error(a, b, c1, c2, pose) for a, b in pairs]
+        e = float(np.median([s for s, _ in scale]))
+        return e, float(np.median([d for _, d in scale])), [s * d for s, d in scale]
+
+    e, per_px, shots = size(i1, i2)
+    moved, _, _ = size(_refocused(i1, refocus), _refocused(i2, refocus))
     spread = (
-        np.std([s * d for s, d in scale], ddof=1) / np.sqrt(len(scale)) if len(scale) > 1 else None
+        float(np.std(shots, ddof=1) / np.sqrt(len(shots)))
+        if len(shots) >= MIN_SHOTS_FOR_SIGMA
+        else None
     )
     rel = []
     for a, b in pairs:
@@ -272,10 +305,13 @@ def _pair_drift(
         rel.append(pb.compose(pa.inverse()))
     return PairDrift(
         len(pairs),
-        float(np.sqrt(np.mean(errors**2))),
+        epi,
+        float(np.sqrt(max(epi**2 - noise_px**2, 0.0))),
+        noise_px / np.sqrt(n_points),
         e,
         abs(e) * per_px,
-        None if spread is None else float(spread),
+        spread,
+        abs(moved - e) * per_px,
         float(np.median([rotation_angle_deg(p.R @ pose.R.T) for p in rel])),
         float(np.median([np.linalg.norm(p.t - pose.t) for p in rel])),
     )
@@ -308,13 +344,24 @@ def check_drift(
     pairs: dict[tuple[str, str], PairDrift] = {}
     for role, cam_pose in calibration.poses.items():
         ref = cam_pose.reference
+        if ref not in cameras or role not in cameras:
+            continue
+        i1 = calibration.cameras[ref]
+        # the epipolar RMS the views' noise alone gives: each camera's 2-D RMS over root 2
+        # per axis, both cameras' across the line
+        noise = float(np.sqrt((cameras[ref].rms_px ** 2 + cameras[role].rms_px ** 2) / 2))
+        # the relative focal change that moves the reference camera's pixels by the alarm
+        # limit (RMS over its image)
+        refocus = alarm_px / float(np.hypot(i1.width, i1.height) / np.sqrt(12))
         found = _pair_drift(
-            dict(views.get(ref, {})),
-            dict(views.get(role, {})),
-            calibration.cameras[ref],
+            dict(views[ref]),
+            dict(views[role]),
+            i1,
             calibration.cameras[role],
             Pose(cam_pose.R_cam_ref, cam_pose.t_cam_ref),
             board,
+            noise,
+            refocus,
         )
         if found is not None:
             pairs[(ref, role)] = found
@@ -335,21 +382,37 @@ def _graded(
         nonlocal verdict
         verdict = max(verdict, level, key=DRIFT_VERDICTS.index)
 
-    judged = set()  # cameras of a pair whose check is conclusive
+    judged = set()  # cameras of a pair whose check is conclusive and sees a refocus
     for (a, b), p in pairs.items():
-        epi = _level(p.epipolar_rms_px, 0.0, alarm)
+        epi = _level(p.epipolar_excess_px, p.epipolar_sigma_px, alarm)
         scale = _level(p.scale_px, p.scale_sigma_px, alarm)
         worse(epi)
         worse(scale)
-        counted += [p.epipolar_rms_px, p.scale_px]
+        counted += [
+            v
+            for v, lv in ((p.epipolar_excess_px, epi), (p.scale_px, scale))
+            if lv != "inconclusive"
+        ]
         sigma = "" if p.scale_sigma_px is None else f" ± {p.scale_sigma_px:.3f}"
-        rules.append(
-            f"{a}-{b}: epipolar error {p.epipolar_rms_px:.3f} px ({epi}); board size "
-            f"{100 * p.scale_error:+.3f} %, {p.scale_px:.3f}{sigma} px of disparity ({scale}"
-            f"{', one shot: take two or more' if p.scale_sigma_px is None else ''})"
+        few = (
+            f", {p.shots} shots: take {MIN_SHOTS_FOR_SIGMA} or more"
+            if p.scale_sigma_px is None
+            else ""
         )
-        if "inconclusive" not in (epi, scale):
+        rules.append(
+            f"{a}-{b}: epipolar error {p.epipolar_rms_px:.3f} px, {p.epipolar_excess_px:.3f} px "
+            f"beyond the views' noise ({epi}); board size {100 * p.scale_error:+.3f} %, "
+            f"{p.scale_px:.3f}{sigma} px of disparity ({scale}{few})"
+        )
+        sees_focus = p.focus_response_px >= FOCUS_RESPONSE_SHARE * alarm
+        if "inconclusive" not in (epi, scale) and sees_focus:
             judged |= {a, b}
+        elif not sees_focus:
+            rules.append(
+                f"{a}-{b}: the board's size hardly shows a common refocus here "
+                f"({p.focus_response_px:.2f} px for one that moves the pixels by the limit): "
+                "each camera's own refit counts"
+            )
     for role, c in cameras.items():
         if c.calibration_rms_px is not None and c.rms_px > max(
             MISFIT_FACTOR * c.calibration_rms_px, MISFIT_FLOOR_PX

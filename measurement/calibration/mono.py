@@ -185,6 +185,7 @@ def _solve(
     size: tuple[int, int],
     model: DistortionModel,
     options: FitOptions = ESTIMATE_ALL,
+    covariance: bool = True,
 ) -> MonoCalibration:
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
@@ -229,7 +230,7 @@ def _solve(
         view_rms.append(float(np.sqrt((r**2).sum(axis=1).mean())))
         Rs.append(cv2.Rodrigues(rv)[0])
         ts.append(np.asarray(tv, dtype=np.float64).ravel())
-    if model != "fisheye":
+    if model != "fisheye" and covariance:
         free = options.estimated(free_parameters(d.size, fix_k3=model == "pinhole"))
         tied = options.fix_aspect_ratio
         cov = intrinsics_covariance(
@@ -379,7 +380,8 @@ def _flexible_residuals(
     """Each view's residuals (N, 2) px under the most flexible model of the lens's family
     (rational for pinhole lenses): what is left is the corners' own error, not a
     distortion the calibration's model cannot follow (which is the model check's)."""
-    return list(_solve(views, size, "fisheye" if model == "fisheye" else "rational").residuals)
+    flexible: DistortionModel = "fisheye" if model == "fisheye" else "rational"
+    return list(_solve(views, size, flexible, covariance=False).residuals)
 
 
 def _without_outlier_corners(
@@ -457,7 +459,7 @@ def calibrate_mono(
         for _ in range(CORNER_ROUNDS if reject_outliers else 0):
             try:
                 flexible = _flexible_residuals(kept, image_size, model)
-            except (DegenerateFit, np.linalg.LinAlgError):
+            except DegenerateFit:
                 break  # the calibration's own solve below says why
             kept, dropped = _without_outlier_corners(kept, flexible, detected)
             if not dropped:
