@@ -2,6 +2,9 @@
 forgetting what it saw once stopped, and outliving a poll that fails."""
 
 import asyncio
+import logging
+
+import pytest
 
 from app.api.job_feed import JobFeed, JobSnapshot
 from app.context import Context
@@ -59,7 +62,9 @@ def test_a_stream_opened_later_is_not_told_of_jobs_as_they_were() -> None:
     assert asyncio.run(main())[7].state[0] == "succeeded"
 
 
-def test_a_failing_poll_does_not_end_the_feed() -> None:
+def test_a_failing_poll_does_not_end_the_feed(caplog: pytest.LogCaptureFixture) -> None:
+    """...and a database away for a while is logged when it goes and when it is back, not at
+    every poll in between."""
     feed = FakeFeed()
 
     async def main() -> list[dict[int, JobSnapshot]]:
@@ -70,5 +75,9 @@ def test_a_failing_poll_does_not_end_the_feed() -> None:
         feed.fail = None
         return await reader
 
-    (jobs,) = asyncio.run(main())
+    with caplog.at_level(logging.WARNING, "app.api.job_feed"):
+        (jobs,) = asyncio.run(main())
     assert jobs[7].state[0] == "running" and feed.polls > 2
+    said = [r.getMessage() for r in caplog.records]
+    assert said[0].startswith("job feed: the poll failed") and len(said) == 2
+    assert said[1].startswith("job feed: polling again after")

@@ -100,15 +100,23 @@ class JobFeed:
             log.error("job feed: the poll loop had ended", exc_info=task.exception())
 
     async def _run(self) -> None:
+        failing = 0  # polls failed in a row: the first is logged, then its end
         while True:
             now = time.monotonic()
             recent = {j for j, t in self._last_active.items() if now - t < RETAIN_S}
             try:
                 jobs = await run_in_threadpool(self._poll, recent, set(self._followed))
             except Exception:  # the database away for a moment, a row that will not serialise
-                log.warning("job feed: the poll failed; streams wait for the next", exc_info=True)
+                if not failing:
+                    log.warning(
+                        "job feed: the poll failed; streams wait for the next", exc_info=True
+                    )
+                failing += 1
                 await asyncio.sleep(self.interval_s)
                 continue
+            if failing:
+                log.warning("job feed: polling again after %d failed polls", failing)
+                failing = 0
             self._last_active = {j: t for j, t in self._last_active.items() if j in recent}
             self._last_active.update({j: now for j, snap in jobs.items() if not snap.final})
             async with self._changed:
