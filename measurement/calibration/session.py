@@ -42,6 +42,7 @@ BUNDLE_RMS_USABLE = 1.5
 # under 0.1 px)
 PRINCIPAL_POINT_GOAL_PX = 0.3
 VERDICTS = ("good", "usable", "poor")
+CIRCLE_KINDS = ("circles", "asymmetric_circles")
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +53,7 @@ class Shot:
     key: str
     name: str
     pixels: np.ndarray
+    target: int = 0  # which of the session's targets it shows
 
 
 @dataclass(frozen=True)
@@ -124,19 +126,24 @@ class SessionResult:
 
 
 def _detect_all(
-    shots: Sequence[Shot], target: TargetSpec, progress: Progress, done: int, total: int
+    shots: Sequence[Shot],
+    targets: Sequence[TargetSpec],
+    progress: Progress,
+    done: int,
+    total: int,
 ) -> tuple[dict[str, View], list[RejectedView], dict[str, float]]:
     views: dict[str, View] = {}
     rejected: list[RejectedView] = []
     sharp: dict[str, float] = {}
-    obj = target.object_points()
     for k, shot in enumerate(shots):
         progress(0.6 * (done + k) / total, f"detecting targets ({done + k + 1}/{total})")
+        target = targets[shot.target]
         try:
             det = detect_target(shot.pixels, target)
         except TargetRejected as exc:
             rejected.append(RejectedView(shot.name, exc.reason, str(exc)))
             continue
+        obj = target.object_points()
         pts_obj = obj if det.ids is None else obj[det.ids]
         views[shot.key] = View(shot.name, det.points, pts_obj, det.ids)
         sharp[shot.key] = det.sharpness
@@ -178,7 +185,7 @@ def _grade(
     loop: tuple[float, float] | None,
     unpaired: Mapping[tuple[str, str], tuple[str, ...]],
     bundle: BundleAdjustment | None,
-    target: TargetSpec,
+    targets: Sequence[TargetSpec],
 ) -> tuple[str, str, tuple[str, ...]]:
     """The session's verdict (the worst of its parts), the rules that decided it, advice."""
     verdict, rules, advice = "good", [], []
@@ -187,7 +194,8 @@ def _grade(
         rules.append(f"{role}: {cam.quality.verdict} ({cam.quality.rule})")
         advice += [f"{role}: {a}" for a in cam.quality.advice]
         sigma = max(cam.quality.std.get("cx", 0.0), cam.quality.std.get("cy", 0.0))
-        if target.kind == "chessboard" and sigma > PRINCIPAL_POINT_GOAL_PX:
+        chessboards = any(t.kind == "chessboard" for t in targets)
+        if chessboards and sigma > PRINCIPAL_POINT_GOAL_PX:
             advice.append(
                 f"{role}: the principal point is known to {sigma:.2f} px (1 sigma; the goal is "
                 f"{PRINCIPAL_POINT_GOAL_PX} px): add views tilted 40-45 degrees whose board "
@@ -251,9 +259,104 @@ def _worse(a: str, b: str) -> str:
     return max(a, b, key=VERDICTS.index)
 
 
+def checked_targets(targets: Sequence[TargetSpec]) -> tuple[TargetSpec, ...]:
+    """The targets of one session, refused where they cannot share it: several targets
+    must each count their points one way only (no centrosymmetric one: which board a view
+    shows and which end it counted from are told by the points' order), and circle grids,
+    whose centres are corrected with the dot radius, share one radius and no session with
+    other kinds."""
+    if not targets:
+        raise InvalidInput("a calibration needs a target")
+    if len(targets) > 1:
+        turned = [k for k, t in enumerate(targets) if t.centrosymmetric]
+        if turned:
+            raise InvalidInput(
+                f"target {turned[0]} looks the same turned by half a turn (odd x odd chessboard "
+                "corners, a symmetric circle grid): with several targets in a session each "
+                "must be told apart by its points' order; use an asymmetric grid or even x "
+                "odd corners"
+            )
+        circle = [t.kind in CIRCLE_KINDS for t in targets]
+        if any(circle) and (not all(circle) or len({t.dot_radius_mm for t in targets}) > 1):
+            raise InvalidInput(
+                "circle grids share a session only with circle grids of the same dot radius "
+                "(their centres are corrected with it)"
+            )
+    return tuple(targets)
+
+
+def _pairs(
+    roles: Sequence[str],
+    solved: Mapping[str, Mapping[str, View]],
+    shown: Mapping[str, Mapping[str, int]],
+    cameras: Mapping[str, CameraResult],
+    board: np.ndarray | None,
+) -> tuple[dict[tuple[str, str], StereoCalibration], dict[tuple[str, str], tuple[str, ...]]]:
+    """The first camera with each other one (and the second with the third), from the shots
+    both saw showing the same target; and by pair, the shots whose views show two."""
+    pairs_of = [(roles[0], r) for r in roles[1:]]
+    if len(roles) >= 3:
+        pairs_of.append((roles[1], roles[2]))
+    stereo, mixed = {}, {}
+    for a, b in pairs_of:
+        keys = sorted(set(solved[a]) & set(solved[b]))
+        other = [k for k in keys if shown[a][k] != shown[b][k]]
+        if other:
+            mixed[(a, b)] = tuple(f"{solved[a][k].name}+{solved[b][k].name}" for k in other)
+        stereo[(a, b)] = calibrate_stereo(
+            [(solved[a][k], solved[b][k]) for k in keys if k not in other],
+            cameras[a].calibration,
+            cameras[b].calibration,
+            board,
+        )
+    return stereo, mixed
+
+
+def _bundled(
+    roles: Sequence[str],
+    solved: Mapping[str, Mapping[str, View]],
+    shown: Mapping[str, Mapping[str, int]],
+    cameras: Mapping[str, CameraResult],
+    stereo: Mapping[tuple[str, str], StereoCalibration],
+    board: np.ndarray | None,
+) -> tuple[BundleAdjustment | None, str]:
+    """The rig as one bundle adjustment of the shots whose views all show one target, or
+    None and why it failed (the pairwise rig stands)."""
+    one_target = {
+        r: {
+            k: v
+            for k, v in solved[r].items()
+            if len({shown[o][k] for o in roles if k in shown[o]}) == 1
+        }
+        for r in roles
+    }
+    try:
+        bundle = bundle_adjust(
+            roles,
+            one_target,
+            {r: c.calibration for r, c in cameras.items()},
+            {b: Pose(stereo[(roles[0], b)].R, stereo[(roles[0], b)].t) for b in roles[1:]},
+            board,
+        )
+    except (DegenerateFit, np.linalg.LinAlgError) as exc:
+        return None, f"the bundle adjustment failed ({exc}): the pairwise calibrations are stored"
+    return bundle, ""
+
+
+def _shown(
+    shots: Mapping[str, Sequence[Shot]], targets: Sequence[TargetSpec]
+) -> dict[str, dict[str, int]]:
+    """Which target each shot of each camera shows, by role and key."""
+    for mine in shots.values():
+        for shot in mine:
+            if not 0 <= shot.target < len(targets):
+                raise InvalidInput(f"{shot.name}: there is no target {shot.target}")
+    return {role: {shot.key: shot.target for shot in mine} for role, mine in shots.items()}
+
+
 def run_session(
     shots: Mapping[str, Sequence[Shot]],
-    target: TargetSpec,
+    target: TargetSpec | Sequence[TargetSpec],
     model: DistortionModel,
     mode: Mode,
     image_sizes: Mapping[str, tuple[int, int]],
@@ -261,15 +364,22 @@ def run_session(
     options: FitOptions = ESTIMATE_ALL,
     models: Mapping[str, DistortionModel] | None = None,
 ) -> SessionResult:
-    """shots: by camera role, first role first. In reference_plane mode, shots whose name
+    """shots: by camera role, first role first; target: the session's target, or its
+    targets (checked_targets), which each shot names by index. In reference_plane mode,
+    shots whose name
     starts with 'ref' show the target lying on the measuring plane; they give the plane and
     take no part in the intrinsics. options: what every camera holds instead of estimating;
     models: a camera's own model where it is not ``model``."""
     roles = list(shots)
+    targets = checked_targets([target] if isinstance(target, TargetSpec) else target)
+    shown = _shown(shots, targets)  # a pair's views must show the same target
+    first = targets[0]
     # a board that looks the same turned by half a turn: its points, to count views alike
-    board = target.object_points() if target.centrosymmetric else None
-    # circle grids: correct ellipse centres to dot centres (needs the printed dot radius)
-    dot_radius = target.dot_radius_mm if target.kind in ("circles", "asymmetric_circles") else None
+    # (checked_targets allows one only where it is the session's only target)
+    board = first.object_points() if first.centrosymmetric else None
+    # circle grids: correct ellipse centres to dot centres (needs the printed dot radius,
+    # which all the session's circle grids share)
+    dot_radius = first.dot_radius_mm if first.kind in CIRCLE_KINDS else None
     if mode in ("stereo", "multi") and len(roles) < 2:
         raise InvalidInput(f"{mode} calibration needs images of at least 2 cameras")
     if mode == "stereo" and len(roles) != 2:
@@ -279,7 +389,7 @@ def run_session(
     detected: dict[str, dict[str, View]] = {}
     refused: dict[str, list[RejectedView]] = {}
     for role in roles:
-        views, rejected, _ = _detect_all(shots[role], target, progress, done, total)
+        views, rejected, _ = _detect_all(shots[role], targets, progress, done, total)
         done += len(shots[role])
         detected[role], refused[role] = views, rejected
     result_cams: dict[str, CameraResult] = {}
@@ -317,28 +427,16 @@ def run_session(
                     f"'{REFERENCE_PREFIX}...' showing the target on the measuring plane"
                 )
             planes[role], plane_rms[role] = reference_plane(
-                views[ref_keys[-1]], cal.intrinsics, target.thickness_mm
+                views[ref_keys[-1]], cal.intrinsics, targets[shown[role][ref_keys[-1]]].thickness_mm
             )
     stereo: dict[tuple[str, str], StereoCalibration] = {}
     unpaired: dict[tuple[str, str], tuple[str, ...]] = {}
+    mixed: dict[tuple[str, str], tuple[str, ...]] = {}  # pairs whose views show two targets
+    solved = {r: _as_solved(detected[r], result_cams[r].calibration) for r in roles}
     if len(roles) >= 2 and mode in ("stereo", "multi"):
         progress(0.9, "calibrating camera pairs")
-        pairs_of = [(roles[0], r) for r in roles[1:]]
-        if len(roles) >= 3:
-            pairs_of.append((roles[1], roles[2]))
-        for a, b in pairs_of:
-            used_a, used_b = (
-                _as_solved(detected[a], result_cams[a].calibration),
-                _as_solved(detected[b], result_cams[b].calibration),
-            )
-            keys = sorted(set(used_a) & set(used_b))
-            unpaired[(a, b)] = _unpaired(shots[a], shots[b])
-            stereo[(a, b)] = calibrate_stereo(
-                [(used_a[k], used_b[k]) for k in keys],
-                result_cams[a].calibration,
-                result_cams[b].calibration,
-                board,
-            )
+        stereo, mixed = _pairs(roles, solved, shown, result_cams, board)
+        unpaired = {(a, b): _unpaired(shots[a], shots[b]) for a, b in stereo}
     loop = None
     if len(roles) >= 3 and mode == "multi":
         s12, s13, s23 = (
@@ -352,19 +450,15 @@ def run_session(
         c.calibration.intrinsics.model == "pinhole" for c in result_cams.values()
     ):
         progress(0.95, "bundle adjustment of all cameras")
-        try:
-            bundle = bundle_adjust(
-                roles,
-                {r: _as_solved(detected[r], result_cams[r].calibration) for r in roles},
-                {r: c.calibration for r, c in result_cams.items()},
-                {b: Pose(stereo[(roles[0], b)].R, stereo[(roles[0], b)].t) for b in roles[1:]},
-                board,
-            )
-        except (DegenerateFit, np.linalg.LinAlgError) as exc:
-            not_bundled = (
-                f"the bundle adjustment failed ({exc}): the pairwise calibrations are stored"
-            )
-    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle, target)
+        bundle, not_bundled = _bundled(roles, solved, shown, result_cams, stereo, board)
+    verdict, rule, advice = _grade(result_cams, stereo, loop, unpaired, bundle, targets)
+    for (a, b), names in mixed.items():
+        advice = (
+            *advice,
+            f"{', '.join(names)}: the two images show different targets, so they are not "
+            f"used for the pair {a}-{b}; name each shot's images alike only when they show "
+            "one target",
+        )
     if not_bundled:
         verdict, advice = _worse(verdict, "usable"), (*advice, not_bundled)
         rule += f"; {not_bundled}"
