@@ -499,3 +499,35 @@ def test_a_bad_image_is_refused_alone(client: TestClient, stereo_rig: int, rende
     assert r.status_code == 422 and r.json()["code"] == "image_size_mismatch"
     assert "no image of this upload was added" in r.json()["detail"]
     assert len(client.get(f"/api/v1/calibrations/{cal_id}").json()["views"]) == 2
+
+
+def test_views_name_their_target(client: TestClient, stereo_rig: int, rendered) -> None:  # type: ignore[no-untyped-def]
+    _, views = rendered
+    body = {"rig_id": stereo_rig, "name": "two boards", "mode": "stereo", "target": TARGET}
+    large = {"kind": "chessboard", "cols": 7, "rows": 6, "pitch_mm": 40.0}
+    r = client.post("/api/v1/calibrations", json=body | {"extra_targets": [large]})
+    assert r.status_code == 201, r.text
+    cal_id = r.json()["id"]
+    assert r.json()["extra_targets"][0]["cols"] == 7
+    images = [
+        ("images", (f"left{k:02d}.png", png(v.frames["left"]), "image/png"))
+        for k, v in enumerate(views[:2])
+    ]
+    r = client.post(
+        f"/api/v1/calibrations/{cal_id}/views", files=images, data={"targets": ["0", "1"]}
+    )
+    assert r.status_code == 201, r.text
+    assert [v["target_index"] for v in r.json()["views"]] == [0, 1]
+    guide = {g["role"]: g for g in client.get(f"/api/v1/calibrations/{cal_id}/guide").json()}
+    # the second image shows the 9 x 6 board, not the 7 x 6 one it names
+    assert guide["left"]["views"] == 1 and list(guide["left"]["not_found"]) == ["left01.png"]
+    r = client.post(
+        f"/api/v1/calibrations/{cal_id}/views",
+        files=[("images", ("left05.png", png(views[5].frames["left"]), "image/png"))],
+        data={"targets": ["2"]},
+    )
+    assert r.status_code == 422 and r.json()["code"] == "unknown_target"
+    odd = {"kind": "chessboard", "cols": 7, "rows": 5, "pitch_mm": 25.0}
+    r = client.post("/api/v1/calibrations", json=body | {"extra_targets": [odd]})
+    assert r.status_code == 422 and r.json()["code"] == "invalid_target"
+    assert "half a turn" in r.json()["detail"]

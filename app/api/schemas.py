@@ -112,6 +112,12 @@ class CalibrationDescription(BaseModel):
 
 class CalibrationIn(CalibrationDescription):
     options: FitOptionsIn = FitOptionsIn()
+    extra_targets: list[TargetIn] = Field(
+        [],
+        max_length=8,
+        description="More targets (e.g. a small board for near views, a large one for far "
+        "ones); each uploaded view names its target by index, 0 being `target`",
+    )
 
 
 class CalibrationImport(CalibrationDescription):
@@ -125,6 +131,7 @@ class CalibrationViewOut(BaseModel):
     camera_role: str
     filename: str
     blob_sha256: str
+    target_index: int = 0
 
 
 class CalibrationOut(BaseModel):
@@ -135,6 +142,7 @@ class CalibrationOut(BaseModel):
     mode: str
     camera_model: str
     target: dict[str, Any]
+    extra_targets: list[dict[str, Any]] = []
     options: dict[str, Any] = Field({}, description="What the calibration held; see FitOptionsIn")
     source: str
     status: CalibrationStatus

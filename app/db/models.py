@@ -139,6 +139,8 @@ class CalibrationSession(Base):
     mode: Mapped[str] = mapped_column(String(32))  # mono | stereo | multi | reference_plane
     camera_model: Mapped[str] = mapped_column(String(32))  # pinhole | rational | fisheye
     target: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    # more targets; a view names its target by index, 0 being ``target``
+    extra_targets: Mapped[list[Any]] = mapped_column(default=list, server_default=text("'[]'"))
     # what the calibration holds instead of estimating, and models by camera (FitOptionsIn)
     options: Mapped[dict[str, Any]] = mapped_column(default=dict, server_default=text("'{}'"))
     source: Mapped[str] = mapped_column(String(16))  # computed | imported
@@ -169,6 +171,7 @@ class CalibrationView(Base):
     camera_role: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str] = mapped_column(String(255))
     blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+    target_index: Mapped[int] = mapped_column(Integer, default=0, server_default=text("0"))
     # guided capture's detection of the session's target, once made: the points (N, 2) px,
     # or why it was not found
     points: Mapped[list[Any] | None]

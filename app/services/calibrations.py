@@ -12,6 +12,7 @@ from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibration_codec import from_measurement, to_measurement
 from app.services.rigs import get_rig
 from measurement.calibration.mono import DistortionModel, FitOptions
+from measurement.calibration.session import checked_targets
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration
 from measurement.errors import InvalidInput
@@ -229,11 +230,15 @@ def create_session(
     camera_model: str,
     target: dict[str, Any],
     options: dict[str, Any] | None = None,
+    extra_targets: list[dict[str, Any]] | None = None,
 ) -> CalibrationSession:
     """A draft session, to which views are added before it is run; options: FitOptionsIn's
     fields, checked against each camera's model."""
     rig = get_rig(session, rig_id)
-    target_spec(target)
+    try:
+        checked_targets([target_spec(t) for t in (target, *(extra_targets or []))])
+    except InvalidInput as exc:
+        raise Unprocessable(f"invalid targets: {exc}", "invalid_target") from exc
     options = options or {}
     fit_options(options, camera_model, [c.role for c in rig.cameras], mode)
     if mode in ("stereo", "multi") and len(rig.cameras) < 2:
@@ -248,6 +253,7 @@ def create_session(
         mode=mode,
         camera_model=camera_model,
         target=target,
+        extra_targets=extra_targets or [],
         options=options,
         source="computed",
         status="draft",
@@ -303,11 +309,21 @@ def view_key(filename: str, role: str, index_in_role: int) -> str:
     return rest or f"#{index_in_role}"
 
 
+def session_targets(cal: CalibrationSession) -> tuple[TargetSpec, ...]:
+    """The session's targets: ``target``, then ``extra_targets``; a view names one by index."""
+    specs = [target_spec(t) for t in (cal.target, *cal.extra_targets)]
+    try:
+        return checked_targets(specs)
+    except InvalidInput as exc:
+        raise Unprocessable(f"invalid targets: {exc}", "invalid_target") from exc
+
+
 def add_views(
     session: Session,
     cal: CalibrationSession,
     images: list[tuple[str, str]],
     roles: list[str] | None,
+    targets: list[int] | None = None,
 ) -> list[CalibrationView]:
     """images: (file name, blob hash). roles: one per image, or None to read the role from
     each file name's prefix (a one-camera rig needs neither)."""
@@ -320,6 +336,10 @@ def add_views(
     rig_roles = [c.role for c in get_rig(session, cal.rig_id).cameras]
     if roles is not None and len(roles) != len(images):
         raise Unprocessable(f"got {len(roles)} roles for {len(images)} images", "roles_mismatch")
+    if targets is not None and len(targets) != len(images):
+        raise Unprocessable(
+            f"got {len(targets)} targets for {len(images)} images", "targets_mismatch"
+        )
     start = len(cal.views)
     added = []
     seen = {v.blob_sha256: v.filename for v in cal.views}
@@ -341,8 +361,19 @@ def add_views(
                 "already has: give each view its own name",
                 "duplicate_view",
             )
+        shows = 0 if targets is None else targets[k]
+        if not 0 <= shows <= len(cal.extra_targets):
+            raise Unprocessable(
+                f"'{filename}' names target {shows}; the session has targets 0 to "
+                f"{len(cal.extra_targets)} (0: its target, then extra_targets)",
+                "unknown_target",
+            )
         view = CalibrationView(
-            index=start + k, camera_role=role, filename=filename, blob_sha256=sha
+            index=start + k,
+            camera_role=role,
+            filename=filename,
+            blob_sha256=sha,
+            target_index=shows,
         )
         cal.views.append(view)
         added.append(view)

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 from app.blobs import BlobStore
 from app.db.models import CalibrationSession, CalibrationView
 from app.images import load_pixels
-from app.services.calibrations import target_spec
+from app.services.calibrations import session_targets
 from app.services.rigs import get_rig
 from app.services.target_check import CHECK_MAX_PIXELS, detection_slot
 from app.services.uploads import get_blob
@@ -38,7 +38,9 @@ def _detect(
         view.not_found = f"larger than {CHECK_MAX_PIXELS // 1_000_000} MP: not checked here"
         return
     try:
-        det = detect_target(load_pixels(blobs.path(view.blob_sha256)), target_spec(cal.target))
+        det = detect_target(
+            load_pixels(blobs.path(view.blob_sha256)), session_targets(cal)[view.target_index]
+        )
     except (TargetRejected, MeasurementError) as exc:
         view.not_found = str(exc)
         return
@@ -63,7 +65,7 @@ def session_guide(
                 if time.monotonic() - start > BUDGET_S:
                     break
                 _detect(view, cal, blobs, session)
-    obj = target_spec(cal.target).object_points()
+    boards = [t.object_points() for t in session_targets(cal)]
     out = {}
     for cam in get_rig(session, cal.rig_id).cameras:
         # the reference plane's views show the board lying flat: no part of the intrinsics
@@ -75,9 +77,13 @@ def session_guide(
                 cal.mode == "reference_plane" and v.filename.lower().startswith(REFERENCE_PREFIX)
             )
         ]
-        found = [np.asarray(v.points, dtype=np.float64) for v in mine if v.points is not None]
-        points = [f[:, :2] for f in found]
-        objects = [obj if f.shape[1] == 2 else obj[f[:, 2].astype(int)] for f in found]
+        found = [
+            (np.asarray(v.points, dtype=np.float64), boards[v.target_index])
+            for v in mine
+            if v.points is not None
+        ]
+        points = [f[:, :2] for f, _ in found]
+        objects = [obj if f.shape[1] == 2 else obj[f[:, 2].astype(int)] for f, obj in found]
         out[cam.role] = CameraGuide(
             capture_guide(points, objects, (cam.width, cam.height)),
             sum(v.points is None and v.not_found is None for v in mine),

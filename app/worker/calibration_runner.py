@@ -11,7 +11,7 @@ from app.context import Context
 from app.db.models import CalibrationSession, CalibrationStatus
 from app.images import load_pixels
 from app.services.calibration_codec import from_measurement
-from app.services.calibrations import fit_options, get_calibration, view_key
+from app.services.calibrations import fit_options, get_calibration, session_targets, view_key
 from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.rigs import get_rig
@@ -20,7 +20,6 @@ from measurement.calibration.bundle import BundleAdjustment
 from measurement.calibration.mono import DistortionModel, MonoCalibration
 from measurement.calibration.session import Mode, SessionResult, Shot, run_session
 from measurement.calibration.stereo import rectify
-from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration
 from measurement.errors import InvalidInput
 from measurement.progress import Progress
@@ -31,26 +30,26 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         job = get_job(s, claim.job_id)
         cal = get_calibration(s, job.calibration_id or 0)
         cal_id, mode, model = cal.id, cal.mode, cal.camera_model
-        target = TargetSpec(**cal.target)  # checked when the session was created
+        targets = session_targets(cal)  # checked when the session was created
         cameras = get_rig(s, cal.rig_id).cameras
         sizes = {c.role: (c.width, c.height) for c in cameras}
         options, models = fit_options(cal.options, model, list(sizes), mode)
-        views = [(v.camera_role, v.filename, v.blob_sha256) for v in cal.views]
+        views = [(v.camera_role, v.filename, v.blob_sha256, v.target_index) for v in cal.views]
     # checked when the session was created; a row edited since is refused here
     if model not in get_args(DistortionModel) or mode not in get_args(Mode):
         raise InvalidInput(f"calibration {cal_id}: unknown model {model!r} or mode {mode!r}")
     _set_status(ctx, cal_id, "running")
     shots: dict[str, list[Shot]] = {}
     for role in sizes:  # the rig's camera order: the first camera is the reference
-        mine = [(name, sha) for r, name, sha in views if r == role]
+        mine = [(name, sha, shows) for r, name, sha, shows in views if r == role]
         if mine:
             shots[role] = [
-                Shot(view_key(name, role, k), name, load_pixels(ctx.blobs.path(sha)))
-                for k, (name, sha) in enumerate(mine)
+                Shot(view_key(name, role, k), name, load_pixels(ctx.blobs.path(sha)), shows)
+                for k, (name, sha, shows) in enumerate(mine)
             ]
     result = run_session(
         shots,
-        target,
+        targets,
         cast(DistortionModel, model),
         cast(Mode, mode),
         sizes,

@@ -1,5 +1,6 @@
 """calibration checks: drift checks of a calibration against a few views taken later;
 guided capture's detections of the target in a session's views; a session's fit options
+and further targets, and which target each view shows
 
 Revision ID: 0006
 Revises: 0005
@@ -46,16 +47,24 @@ def upgrade() -> None:
     with op.batch_alter_table("calibration_views", schema=None) as batch_op:
         batch_op.add_column(sa.Column("points", sa.JSON(), nullable=True))
         batch_op.add_column(sa.Column("not_found", sa.Text(), nullable=True))
+        batch_op.add_column(
+            sa.Column("target_index", sa.Integer(), nullable=False, server_default=sa.text("0"))
+        )
     with op.batch_alter_table("calibration_sessions", schema=None) as batch_op:
         batch_op.add_column(
             sa.Column("options", sa.JSON(), nullable=False, server_default=sa.text("'{}'"))
+        )
+        batch_op.add_column(
+            sa.Column("extra_targets", sa.JSON(), nullable=False, server_default=sa.text("'[]'"))
         )
 
 
 def downgrade() -> None:
     with op.batch_alter_table("calibration_sessions", schema=None) as batch_op:
+        batch_op.drop_column("extra_targets")
         batch_op.drop_column("options")
     with op.batch_alter_table("calibration_views", schema=None) as batch_op:
+        batch_op.drop_column("target_index")
         batch_op.drop_column("not_found")
         batch_op.drop_column("points")
     op.drop_table("calibration_checks")

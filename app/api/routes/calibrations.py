@@ -61,6 +61,7 @@ def create_calibration(body: CalibrationIn, ctx: CtxDep) -> CalibrationOut:
             camera_model=body.camera_model,
             target=body.target.model_dump(),
             options=body.options.model_dump(),
+            extra_targets=[t.model_dump() for t in body.extra_targets],
         )
         return calibration_out(s, cal)
 
@@ -77,12 +78,20 @@ def upload_views(
             "(left03.png, right03.png are one stereo view)"
         ),
     ] = None,
+    targets: Annotated[
+        list[int] | None,
+        Form(description="Target per image, by index (0: the session's target); default 0"),
+    ] = None,
 ) -> CalibrationOut:
     """Add views to a draft session. An image that is not one, or is not the size of its
     camera, is refused alone (``refused`` in the answer names it and why) and the others
     are added; naming problems (an unknown camera, a view twice) refuse the whole upload."""
     if roles is not None and len(roles) != len(images):
         raise Unprocessable(f"got {len(roles)} roles for {len(images)} images", "roles_mismatch")
+    if targets is not None and len(targets) != len(images):
+        raise Unprocessable(
+            f"got {len(targets)} targets for {len(images)} images", "targets_mismatch"
+        )
     stored: list[tuple[int, StoredImage]] = []
     refused: list[dict[str, str]] = []
     for k, f in enumerate(images):
@@ -110,16 +119,20 @@ def upload_views(
                     }
                 )
                 continue
-            accepted.append((img, role))
+            accepted.append((k, img, role))
         if not accepted:
             raise Unprocessable(
                 "no image of this upload was added: " + "; ".join(r["detail"] for r in refused),
                 refused[0]["code"] if refused else "no_images",
             )
-        for img, _ in accepted:
+        for _, img, _ in accepted:
             record_image(s, img)
         calibrations.add_views(
-            s, cal, [(i.filename, i.sha256) for i, _ in accepted], [r for _, r in accepted]
+            s,
+            cal,
+            [(i.filename, i.sha256) for _, i, _ in accepted],
+            [r for _, _, r in accepted],
+            None if targets is None else [targets[k] for k, _, _ in accepted],
         )
         return calibration_out(s, cal).model_copy(update={"refused": refused})
 
