@@ -56,6 +56,8 @@ def test_targets_that_cannot_share_a_session_are_refused() -> None:
     assert checked_targets([SMALL, LARGE]) == (SMALL, LARGE)
     with pytest.raises(InvalidInput, match="half a turn"):
         checked_targets([SMALL, TargetSpec("chessboard", 7, 5, 25.0)])
+    with pytest.raises(InvalidInput, match="same marker ids"):
+        checked_targets([TargetSpec("charuco", 8, 6, 20.0), TargetSpec("charuco", 10, 7, 15.0)])
     with pytest.raises(InvalidInput, match="circle grids share a session only"):
         checked_targets([TargetSpec("asymmetric_circles", 4, 11, 20.0, dot_radius_mm=5.0), SMALL])
     with pytest.raises(InvalidInput, match="no target 2"):

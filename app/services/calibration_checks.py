@@ -69,8 +69,8 @@ def run_check(
     calibration_id: int,
     uploads: list[Upload],
 ) -> CalibrationCheck:
-    """Check calibration ``calibration_id`` against a few new views of its target; the
-    images are stored with the check. The caller commits."""
+    """Check calibration ``calibration_id`` against a few new views of its (first) target;
+    the images are stored with the check. The caller commits."""
     cal = get_calibration(session, calibration_id)
     if cal.result is None:
         raise Conflict(

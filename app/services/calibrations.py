@@ -389,6 +389,7 @@ def start_run(session: Session, cal: CalibrationSession) -> Job:
             "calibration_not_draft",
         )
     roles = [c.role for c in get_rig(session, cal.rig_id).cameras]
+    session_targets(cal)  # a row edited since it was created is refused here, not in the job
     least = fit_options(cal.options, cal.camera_model, roles, cal.mode)[0].min_views
     counts = {r: 0 for r in roles}
     for v in cal.views:

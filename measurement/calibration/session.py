@@ -147,9 +147,13 @@ def _detect_all(
         pts_obj = obj if det.ids is None else obj[det.ids]
         views[shot.key] = View(shot.name, det.points, pts_obj, det.ids)
         sharp[shot.key] = det.sharpness
-    if sharp:
-        median = float(np.median(list(sharp.values())))
-        for key, s in sharp.items():
+    # sharpness falls with the size of the squares in the image: each target's views are
+    # judged against their own median
+    shows = {shot.key: shot.target for shot in shots}
+    for index in {shows[k] for k in sharp}:
+        mine = {k: s for k, s in sharp.items() if shows[k] == index}
+        median = float(np.median(list(mine.values())))
+        for key, s in mine.items():
             if s < BLUR_FACTOR * median:
                 v = views.pop(key)
                 rejected.append(
@@ -268,6 +272,11 @@ def checked_targets(targets: Sequence[TargetSpec]) -> tuple[TargetSpec, ...]:
     if not targets:
         raise InvalidInput("a calibration needs a target")
     if len(targets) > 1:
+        if sum(t.kind == "charuco" for t in targets) > 1:
+            raise InvalidInput(
+                "two ChArUco boards would share the same marker ids: a view of one could be "
+                "taken for the other; use one ChArUco board with other kinds of target"
+            )
         turned = [k for k, t in enumerate(targets) if t.centrosymmetric]
         if turned:
             raise InvalidInput(
@@ -303,6 +312,11 @@ def _pairs(
         other = [k for k in keys if shown[a][k] != shown[b][k]]
         if other:
             mixed[(a, b)] = tuple(f"{solved[a][k].name}+{solved[b][k].name}" for k in other)
+            if len(keys) - len(other) < 3:
+                raise DegenerateFit(
+                    f"pair {a}-{b}: only {len(keys) - len(other)} shots show one target in both "
+                    f"images (at least 3 needed); {', '.join(mixed[(a, b)])} show two"
+                )
         stereo[(a, b)] = calibrate_stereo(
             [(solved[a][k], solved[b][k]) for k in keys if k not in other],
             cameras[a].calibration,
