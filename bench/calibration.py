@@ -326,7 +326,7 @@ def bundle(seeds: int, n_views: int) -> None:
         t0 = time.perf_counter()
         bundle_adjust(
             list(shots),
-            {r: {v.name[-2:]: v for v in _kept(res, r)} for r in shots},
+            {r: {v.name[-2:]: v for v in res.cameras[r].calibration.solved_views()} for r in shots},
             {r: c.calibration for r, c in res.cameras.items()},
             {b: res.pair_pose("c1", b) for b in ("c2", "c3")},
         )
@@ -439,13 +439,6 @@ def drift_checks(trials: int) -> None:
         "resp.: how far the board's size moves for a common refocus that moves the pixels by "
         "the limit (the parallel rig's boards are tilted 5 degrees at most)"
     )
-
-
-def _kept(res, role: str) -> list[View]:  # type: ignore[no-untyped-def]
-    """The views camera ``role``'s calibration kept, with the points it solved with."""
-    cal = res.cameras[role].calibration
-    obj = TARGET.object_points()
-    return [View(name, pts, obj) for name, pts in zip(cal.views, cal.points, strict=True)]
 
 
 def main(quick: bool) -> None:

@@ -62,16 +62,8 @@ def test_a_pair_uses_the_corners_both_views_kept() -> None:
     views["right"][4] = _misplace(views["right"][4], [9, 10], -5.0)
     cal = {r: calibrate_mono(v, SIZE, "pinhole") for r, v in views.items()}
     assert cal["left"].corner_outliers == {"left02": (5,)}
-    solved = {
-        r: [
-            View(n, p, o, i)
-            for n, p, o, i in zip(c.views, c.points, c.object_points, c.ids, strict=True)
-        ]
-        for r, c in cal.items()
-    }
-    s = calibrate_stereo(
-        list(zip(solved["left"], solved["right"], strict=True)), cal["left"], cal["right"]
-    )
+    pairs = list(zip(cal["left"].solved_views(), cal["right"].solved_views(), strict=True))
+    s = calibrate_stereo(pairs, cal["left"], cal["right"])
     assert not s.rejected and abs(s.baseline_mm - 120.0) < 0.5 and s.row_error_rms < 0.2
 
 
@@ -86,15 +78,8 @@ def test_a_board_counted_from_the_other_end_keeps_its_corners_apart() -> None:
     views["right"][3] = _misplace(turned, [2], 5.0)
     cal = {r: calibrate_mono(v, SIZE, "pinhole") for r, v in views.items()}
     assert cal["right"].corner_outliers == {"right03": (2,)}
-    solved = {
-        r: [
-            View(n, p, o, i)
-            for n, p, o, i in zip(c.views, c.points, c.object_points, c.ids, strict=True)
-        ]
-        for r, c in cal.items()
-    }
     s = calibrate_stereo(
-        list(zip(solved["left"], solved["right"], strict=True)),
+        list(zip(cal["left"].solved_views(), cal["right"].solved_views(), strict=True)),
         cal["left"],
         cal["right"],
         target.object_points(),

@@ -30,16 +30,30 @@ TRUTH = Calibration(
 )
 
 
-def _views(cams: list[RigCamera], n: int, seed: int) -> dict[str, dict[str, View]]:
+def _views(
+    cams: list[RigCamera],
+    n: int,
+    seed: int,
+    noise_px: float = 0.1,
+    tilt_max_deg: float = 40,
+    posed_by: list[RigCamera] | None = None,
+) -> dict[str, dict[str, View]]:
+    """n shots of exact corners with noise, the boards placed for ``posed_by`` (default: the
+    cameras that see them)."""
     rng = np.random.default_rng(seed)
     obj = TARGET.object_points()
     poses = [
-        random_board_pose(TARGET, cams, rng, fill=(0.45, 0.7), tilt_max_deg=40) for _ in range(n)
+        random_board_pose(
+            TARGET, posed_by or cams, rng, fill=(0.45, 0.7), tilt_max_deg=tilt_max_deg
+        )
+        for _ in range(n)
     ]
     return {
         c.role: {
             f"s{k}": View(
-                f"{c.role}{k}", _project(c, R, t, obj)[0] + rng.normal(0, 0.1, (len(obj), 2)), obj
+                f"{c.role}{k}",
+                _project(c, R, t, obj)[0] + rng.normal(0, noise_px, (len(obj), 2)),
+                obj,
             )
             for k, (R, t) in enumerate(poses)
         }
@@ -145,21 +159,8 @@ def test_a_pair_that_cannot_see_a_common_refocus_does_not_vouch_for_it() -> None
         {},
         {"right": CameraPose("left", np.eye(3), -parallel[1].t_world_cam)},
     )
-    rng = np.random.default_rng(10)
-    obj = TARGET.object_points()
     refocused = [_refocused(c, 1.02) for c in parallel]
-    poses = [
-        random_board_pose(TARGET, parallel, rng, fill=(0.45, 0.7), tilt_max_deg=5) for _ in range(4)
-    ]
-    views = {
-        c.role: {
-            f"s{k}": View(
-                f"{c.role}{k}", _project(c, R, t, obj)[0] + rng.normal(0, 0.1, (len(obj), 2)), obj
-            )
-            for k, (R, t) in enumerate(poses)
-        }
-        for c in refocused
-    }
+    views = _views(refocused, 4, 10, tilt_max_deg=5, posed_by=parallel)
     check = check_drift(views, truth)
     assert check.verdict != "stable", check.rule
     assert check.pairs[("left", "right")].focus_response_px < 0.1
@@ -169,21 +170,7 @@ def test_a_pair_that_cannot_see_a_common_refocus_does_not_vouch_for_it() -> None
 def test_noisier_corners_raise_no_alarm_on_an_unchanged_pair() -> None:
     """Real chessboard corners are 0.3-0.5 px off: the epipolar test allows for the noise
     the views themselves show."""
-    rng = np.random.default_rng(11)
-    obj = TARGET.object_points()
-    poses = [
-        random_board_pose(TARGET, CAMS, rng, fill=(0.45, 0.7), tilt_max_deg=40) for _ in range(4)
-    ]
-    views = {
-        c.role: {
-            f"s{k}": View(
-                f"{c.role}{k}", _project(c, R, t, obj)[0] + rng.normal(0, 0.4, (len(obj), 2)), obj
-            )
-            for k, (R, t) in enumerate(poses)
-        }
-        for c in CAMS
-    }
-    check = check_drift(views, TRUTH)
+    check = check_drift(_views(CAMS, 4, 11, noise_px=0.4), TRUTH)
     pair = check.pairs[("left", "right")]
     assert pair.epipolar_rms_px > 0.5 and pair.epipolar_excess_px < 0.25
     assert check.verdict == "stable", check.rule

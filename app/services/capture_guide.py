@@ -17,6 +17,7 @@ from app.services.uploads import get_blob
 from measurement.calibration.detect import TargetRejected, detect_target
 from measurement.calibration.guidance import CaptureGuide, capture_guide
 from measurement.calibration.session import REFERENCE_PREFIX
+from measurement.calibration.target import TargetSpec
 from measurement.errors import MeasurementError
 
 # one request detects for this long at most; the rest is left for the next (pending)
@@ -30,17 +31,13 @@ class CameraGuide:
     not_found: dict[str, str]  # view file name -> why the target was not found
 
 
-def _detect(
-    view: CalibrationView, cal: CalibrationSession, blobs: BlobStore, session: Session
-) -> None:
+def _detect(view: CalibrationView, target: TargetSpec, blobs: BlobStore, session: Session) -> None:
     blob = get_blob(session, view.blob_sha256)
     if blob is not None and (blob.width or 0) * (blob.height or 0) > CHECK_MAX_PIXELS:
         view.not_found = f"larger than {CHECK_MAX_PIXELS // 1_000_000} MP: not checked here"
         return
     try:
-        det = detect_target(
-            load_pixels(blobs.path(view.blob_sha256)), session_targets(cal)[view.target_index]
-        )
+        det = detect_target(load_pixels(blobs.path(view.blob_sha256)), target)
     except (TargetRejected, MeasurementError) as exc:
         view.not_found = str(exc)
         return
@@ -57,6 +54,7 @@ def session_guide(
 ) -> dict[str, CameraGuide]:
     """Per camera of the rig: the guide from the views detected so far. The caller commits
     (the detections are kept on the views)."""
+    targets = session_targets(cal)
     todo = [v for v in cal.views if v.points is None and v.not_found is None]
     if todo:
         with detection_slot():
@@ -64,8 +62,8 @@ def session_guide(
             for view in todo:
                 if time.monotonic() - start > BUDGET_S:
                     break
-                _detect(view, cal, blobs, session)
-    boards = [t.object_points() for t in session_targets(cal)]
+                _detect(view, targets[view.target_index], blobs, session)
+    boards = [t.object_points() for t in targets]
     out = {}
     for cam in get_rig(session, cal.rig_id).cameras:
         # the reference plane's views show the board lying flat: no part of the intrinsics

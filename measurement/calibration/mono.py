@@ -90,8 +90,8 @@ class FitOptions:
     @property
     def min_views(self) -> int:
         """The fewest views a solve can take at all: each view's homography gives two
-        constraints on the focal lengths and principal point (Zhang). That many views solve,
-        they do not determine the camera well (two fully free views may miss fx by half);
+        constraints on the focal lengths and principal point (Zhang). That many views solve;
+        they do not determine the camera well (two fully free views may miss fx badly), and
         the quality report rates fewer than six poor."""
         core = 2 if self.fix_principal_point else 4
         core -= 1 if self.fix_aspect_ratio else 0
@@ -168,6 +168,16 @@ class MonoCalibration:
     jackknife: ViewJackknife | None = None  # the leave-one-view-out check (cross_check)
     model_check: "ModelCheck | None" = None  # against the next richer model (cross_check)
     options: FitOptions = ESTIMATE_ALL  # what was held instead of estimated
+
+    def solved_views(self) -> tuple[View, ...]:
+        """The kept views as solved: their names, image points (circle grids: corrected),
+        target points and ids (outlier corners left out)."""
+        return tuple(
+            View(n, p, o, i)
+            for n, p, o, i in zip(
+                self.views, self.points, self.object_points, self.ids, strict=True
+            )
+        )
 
 
 def _flags(model: DistortionModel, options: FitOptions = ESTIMATE_ALL) -> int:

@@ -170,17 +170,8 @@ def _detect_all(
 def _as_solved(views: dict[str, View], cal: MonoCalibration) -> dict[str, View]:
     """The views the camera's calibration kept, with the image points it solved with
     (circle grids: corrected to the dot centres), keyed like ``views``."""
-    index = {name: k for k, name in enumerate(cal.views)}
-    return {
-        key: View(
-            v.name,
-            cal.points[index[v.name]],
-            cal.object_points[index[v.name]],
-            cal.ids[index[v.name]],
-        )
-        for key, v in views.items()
-        if v.name in index
-    }
+    by_name = {v.name: v for v in cal.solved_views()}
+    return {key: by_name[v.name] for key, v in views.items() if v.name in by_name}
 
 
 def _grade(
