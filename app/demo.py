@@ -105,7 +105,7 @@ def _seed_holes(ctx: Context, dispatch: Dispatch | None) -> list[int]:
             params={"polarity": "dark_on_light"},
             features=[
                 {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05, "upper_tol": 0.05},
-                {"name": "roundness", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.05},
+                {"name": "roundness", "nominal": 0.0, "upper_tol": 0.05},  # one-sided
             ],
             description="A 16 mm hole, diameter to +-0.05 mm",
         )
@@ -212,7 +212,8 @@ def _seed_gauge_cell(ctx: Context, dispatch: Dispatch | None) -> list[int]:
             pipeline="planar_gauge",
             params=cell.recipe_params(),
             features=[dict(f) for f in FEATURES],
-            description="A 60 mm gauge block: length to +-0.01 mm, squareness, end flatness",
+            description="A 60 mm gauge block: length to +-0.05 mm, squareness to +-0.3 deg, "
+            "end flatness to 0.5 mm",
         )
         requests = _one_camera_jobs(recipe.id, rig.id, truth.id, images, "GB")
     job_ids = [submit_calibration_run(ctx.db, session.id, dispatch)]
@@ -222,17 +223,17 @@ def _seed_gauge_cell(ctx: Context, dispatch: Dispatch | None) -> list[int]:
 
 
 def _plate_features() -> list[dict[str, object]]:
-    def tol(name: str, nominal: float, lower: float, upper: float) -> dict[str, object]:
+    def tol(name: str, nominal: float, lower: float | None, upper: float) -> dict[str, object]:
         return {"name": name, "nominal": nominal, "lower_tol": lower, "upper_tol": upper}
 
     holes = [f"{k:02d}" for k in range(1, 13)]
     return (
-        [tol(f"hole_{h}.position", 0.0, 0.0, 0.2) for h in holes]
-        + [tol(f"hole_{h}.diameter", hole_plate.HOLE_DIAMETER, -0.05, 0.05) for h in holes]
+        [tol(f"hole_{h}.position", 0.0, None, 0.2) for h in holes]  # one-sided: at most 0.2
+        + [tol(f"hole_{h}.diameter", hole_plate.HOLE_DIAMETER, -0.1, 0.1) for h in holes]
         + [
             tol("pitch_01_02", 65.0, -0.05, 0.05),
             tol("pitch_01_07", 55.0, -0.05, 0.05),
-            tol("flatness", 0.0, 0.0, 0.1),
+            tol("flatness", 0.0, None, 0.5),  # u about 0.06 mm from twelve centres
         ]
     )
 

@@ -25,12 +25,14 @@ SCALE = 0.25
 SUPERSAMPLE = 4
 BOARD_SUPERSAMPLE = 2
 BLOCK = gauging.GaugeBlock(60.0, 2.0, -4.0, 0.3, 2.9)
-LONG_BLOCK = replace(BLOCK, length_mm=60.03)  # out of the recipe's +-0.01 mm
+LONG_BLOCK = replace(BLOCK, length_mm=60.1)  # out of the recipe's +-0.05 mm
 TARGET = gauging.CALIBRATION_TARGET
+# Tolerances this cell's gauge is capable of (2U/T: length about 0.2, squareness 0.25); the
+# end's flatness (u about 0.05 mm) takes 0.4 of its 0.5 mm, which the job page flags.
 FEATURES = (
-    {"name": "length", "nominal": 60.0, "lower_tol": -0.01, "upper_tol": 0.01},
-    {"name": "squareness", "nominal": 90.0, "lower_tol": -0.1, "upper_tol": 0.1},
-    {"name": "flatness_left", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.1},
+    {"name": "length", "nominal": 60.0, "lower_tol": -0.05, "upper_tol": 0.05},
+    {"name": "squareness", "nominal": 90.0, "lower_tol": -0.3, "upper_tol": 0.3},
+    {"name": "flatness_left", "nominal": 0.0, "upper_tol": 0.5},  # one-sided: at most 0.5
 )
 
 

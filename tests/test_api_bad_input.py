@@ -261,3 +261,34 @@ def test_pipelines_declare_what_they_need(client: TestClient) -> None:
     }
     assert needs["planar_gauge"]["calibration"] == ["intrinsics", "reference_plane"]
     assert needs["test_sleepy"]["calibration"] == []
+
+
+def test_one_sided_tolerances_are_written_and_read_as_such(client: TestClient) -> None:
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "one-sided",
+            "pipeline": "circle_gauge",
+            "features": [
+                {"name": "diameter", "nominal": 16.0, "lower_tol": -0.05},  # at least 15.95
+                {"name": "roundness", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.05},
+            ],
+        },
+    )
+    assert r.status_code == 201, r.text
+    got = {f["name"]: (f["lower_tol"], f["upper_tol"]) for f in r.json()["features"]}
+    # zero is roundness's natural bound, no limit: stored as an upper limit alone
+    assert got == {"diameter": (-0.05, None), "roundness": (None, 0.05)}
+    pipe = client.get("/api/v1/pipelines").json()
+    circle = next(p for p in pipe if p["name"] == "circle_gauge")
+    assert circle["features"]["roundness"]["natural_zero"] is True
+    assert circle["features"]["diameter"]["natural_zero"] is False
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "no-limit",
+            "pipeline": "circle_gauge",
+            "features": [{"name": "diameter", "nominal": 16.0, "lower_tol": None}],
+        },
+    )
+    assert_error(r, 422, "validation_error", "lower_tol, upper_tol or both")

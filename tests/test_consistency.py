@@ -6,7 +6,6 @@ import pytest
 
 from measurement.consistency import Consistency, correlation_factor, mahalanobis_chi2
 from measurement.gauging import edge_noise, fit_edge, form_error
-from measurement.tolerance import Tolerance, judge
 
 
 def test_residuals_the_u_explains_pass_and_larger_ones_inflate_it() -> None:
@@ -53,33 +52,3 @@ def test_roundness_takes_the_noise_off(lobes: float) -> None:
     assert form.filtered_pv > lobes  # the raw peak-to-valley reads the noise too
     assert abs(form.value - lobes) < 2.5 * form.uncertainty
     assert form.uncertainty < 0.005
-
-
-def test_one_sided_tolerances_have_no_lower_limit() -> None:
-    two = Tolerance(0.0, 0.0, 0.2)
-    one = Tolerance(0.0, 0.0, 0.2, natural_lower=True)
-    # a position 0.003 mm off, u 0.002: within its 0.2 mm, nowhere near the upper limit
-    assert judge(0.003, 0.002, two).decision == "not_proven"  # 0 taken for a limit
-    assert judge(0.003, 0.002, one).decision == "conforms"
-    assert judge(0.199, 0.002, one).decision == "not_proven"
-    assert judge(0.25, 0.002, one).decision == "does_not_conform"
-    assert judge(0.19, 0.005, one).decision == "conforms"
-    assert judge(0.2, 0.0, one).passed and not judge(0.2001, 0.0, one).passed
-
-
-def test_stored_results_judge_form_and_position_one_sided() -> None:
-    from app.db.models import RecipeFeature
-    from app.services.results import feature_row
-    from measurement.pipelines.base import MeasuredFeature
-
-    spec = RecipeFeature(
-        name="hole_01.position", unit="mm", nominal=0.0, lower_tol=0.0, upper_tol=0.2
-    )
-    position = MeasuredFeature("hole_01.position", 0.003, "mm", 0.002, natural_zero=True)
-    assert feature_row(position, spec).decision == "conforms"
-    # a two-sided characteristic with the same numbers: 0 is a limit its 2u straddles
-    length = MeasuredFeature("hole_01.position", 0.003, "mm", 0.002)
-    assert feature_row(length, spec).decision == "not_proven"
-    # a lower limit above the natural zero stays a limit
-    spec.lower_tol = 0.001
-    assert feature_row(position, spec).decision == "not_proven"

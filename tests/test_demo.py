@@ -29,14 +29,22 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         assert all({a["name"] for a in j["artifacts"]} >= {"scene.npz"} for j in measured)
         too_long = [j for j in measured if j["verdict"] == "fail"]
         assert [j["inputs"][0]["filename"] for j in too_long] == ["block-long.png"]
+        # a capable gauge: every block of nominal length conforms, uncertainty included
+        assert {j["decision"] for j in measured if j not in too_long} == {"conforms"}
+        assert too_long[0]["decision"] == "does_not_conform"
+        length = next(r for r in measured[0]["results"] if r["name"] == "length")
+        assert length["uncertainty_ratio"] < 0.3
         plate, covered = by_serial["PLATE-001"], by_serial["PLATE-002"]
         assert plate["verdict"] == "pass", plate["error"]
+        # true position and flatness are one-sided: a hole 0.003 mm off conforms to 0.2 mm
+        assert plate["decision"] == "conforms"
         assert {a["name"] for a in plate["artifacts"]} >= {"scene.npz", "station0_holes.png"}
         result = {r["name"]: r for r in covered["results"]}
         assert result["station_2.holes"]["details"]["status"] == "incomplete"
         assert result["hole_06.position"]["measured"] is None
         assert result["hole_01.position"]["passed"] is True
         assert covered["verdict"] == "fail"
+        assert covered["decision"] == "incomplete"  # a covered hole is not measured, not out
         cals = {cal["name"]: cal for cal in c.get("/api/v1/calibrations").json()}
         computed = cals["weekly board check"]
         assert computed["status"] == "succeeded" and computed["quality"]["advice"]

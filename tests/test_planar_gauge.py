@@ -126,7 +126,7 @@ def test_cylinder_diameter(cell) -> None:
     # a perfect cylinder's roundness conforms to 0.02 mm (1/12 px here; one-sided: zero is
     # the best it can be, no limit): the noise's share of the peak-to-valley comes off
     roundness = f["roundness"]
-    tolerance = Tolerance(0.0, 0.0, 0.02, natural_lower=True)
+    tolerance = Tolerance(0.0, None, 0.02, natural_bound=0.0)
     assert judge(roundness.value, roundness.uncertainty, tolerance).decision == "conforms"
     assert roundness.value < roundness.details["form_filtered_pv"]
     assert roundness.value < 2 * roundness.uncertainty

@@ -11,6 +11,7 @@ from pydantic import (
     HttpUrl,
     computed_field,
     field_validator,
+    model_validator,
 )
 
 from app.db.models import (
@@ -25,6 +26,7 @@ from app.services.calibration_checks import RigState
 from app.services.calibration_codec import CalibrationResult
 from app.services.trends import Capability, TrendPoint
 from measurement.pipelines.base import ResultSection
+from measurement.tolerance import JobDecision
 
 Role = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Camera role: c1, left, right, c2...")
 
@@ -281,8 +283,21 @@ class ActivateIn(BaseModel):
 class FeatureIn(BaseModel):
     name: str
     nominal: float
-    lower_tol: float = Field(description="Lower deviation limit, <= 0 usually (same unit)")
-    upper_tol: float = Field(description="Upper deviation limit")
+    lower_tol: float | None = Field(
+        default=None,
+        description="Lower deviation limit, <= 0 usually (same unit); null or left out: no "
+        "lower limit. For a form or position error (the pipeline's feature has natural_zero) "
+        "a lower limit at or below zero is its natural bound and is stored as null",
+    )
+    upper_tol: float | None = Field(
+        default=None, description="Upper deviation limit; null or left out: no upper limit"
+    )
+
+    @model_validator(mode="after")
+    def _a_limit(self) -> "FeatureIn":
+        if self.lower_tol is None and self.upper_tol is None:
+            raise ValueError("give lower_tol, upper_tol or both")
+        return self
 
 
 class FeatureOut(FeatureIn):
@@ -314,6 +329,9 @@ class RecipeOut(BaseModel):
 class PipelineFeatureOut(BaseModel):
     unit: str
     description: str
+    natural_zero: bool = Field(
+        description="a form or position error, zero at best: its tolerance is an upper limit"
+    )
 
 
 class PipelineNeedsOut(BaseModel):
@@ -416,8 +434,17 @@ class FeatureResultOut(BaseModel):
     upper_tol: float | None
     passed: bool | None
     decision: str | None
+    uncertainty_ratio: float | None = Field(
+        description="2U/T: the share of the tolerance the expanded uncertainty (k = 2) takes "
+        "(VDA 5; 0.3 or less: a capable measurement); T runs from the natural bound to the "
+        "upper limit for a one-sided tolerance"
+    )
     not_measured: str | None = Field(description="why the feature was not measured")
-    details: dict[str, Any]
+    details: dict[str, Any] = Field(
+        description="the pipeline's particulars; every pipeline that separates it gives "
+        "u_calibration (number, the feature's unit): the calibration's share of the standard "
+        "uncertainty, or u_calibration_missing (text) saying why it is not known"
+    )
 
 
 class VectorResultOut(BaseModel):
@@ -451,7 +478,16 @@ class JobOut(BaseModel):
     progress: float
     stage: str
     attempts: int
-    verdict: JobVerdict | None
+    verdict: JobVerdict | None = Field(
+        description="pass: every toleranced feature's value lies within its limits; fail: one "
+        "does not (a feature not measured fails)"
+    )
+    decision: JobDecision | None = Field(
+        description="the conformance decision with the uncertainty taken into account (ISO "
+        "14253-1, k = 2): does_not_conform if a feature's interval lies outside its limits, "
+        "else incomplete if a feature was not measured, else not_proven if an interval "
+        "straddles a limit, else conforms; null: no toleranced feature"
+    )
     error: str | None
     error_code: str | None
     recipe_id: int | None

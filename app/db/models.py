@@ -27,6 +27,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from measurement.calibration.drift_limits import DriftVerdict
+from measurement.tolerance import JobDecision
 
 # What the status and verdict columns hold: strings in the database, checked by mypy here and
 # stated as enumerations in the API's schema.
@@ -216,7 +217,8 @@ class Recipe(Base):
 
 
 class RecipeFeature(Base):
-    """A feature of a recipe with its nominal and deviation limits (lower <= 0 <= upper)."""
+    """A feature of a recipe with its nominal and deviation limits (lower <= 0 <= upper usually);
+    a limit left null: none on that side (an upper limit only, for a form or position error)."""
 
     __tablename__ = "recipe_features"
     __table_args__ = (UniqueConstraint("recipe_id", "name"),)
@@ -225,8 +227,8 @@ class RecipeFeature(Base):
     name: Mapped[str] = mapped_column(String(100))
     unit: Mapped[str] = mapped_column(String(16))
     nominal: Mapped[float]
-    lower_tol: Mapped[float]
-    upper_tol: Mapped[float]
+    lower_tol: Mapped[float | None]
+    upper_tol: Mapped[float | None]
 
 
 class Job(Base):
@@ -262,6 +264,7 @@ class Job(Base):
     error: Mapped[str | None] = mapped_column(Text)
     error_code: Mapped[str | None] = mapped_column(String(64))
     verdict: Mapped[JobVerdict | None] = mapped_column(String(16))
+    decision: Mapped[JobDecision | None] = mapped_column(String(20))
     pipeline_version: Mapped[str | None] = mapped_column(String(32))
     stage_ms: Mapped[dict[str, Any] | None]
     requester: Mapped[str] = mapped_column(String(200), default="")
@@ -327,6 +330,7 @@ class FeatureResult(Base):
     upper_tol: Mapped[float | None]
     passed: Mapped[bool | None]
     decision: Mapped[str | None] = mapped_column(String(20))
+    uncertainty_ratio: Mapped[float | None]
     not_measured: Mapped[str | None] = mapped_column(Text)
     details: Mapped[dict[str, Any]] = mapped_column(default=dict)
 

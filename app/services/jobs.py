@@ -283,6 +283,7 @@ def job_summary(job: Job) -> dict[str, Any]:
         "job_id": job.id,
         "status": job.status,
         "verdict": job.verdict,
+        "decision": job.decision,
         "error": job.error,
         "part_serial": job.part_serial,
         "lot": job.lot,

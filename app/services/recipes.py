@@ -68,12 +68,23 @@ def create_recipe(
                 f"(it measures: {', '.join(measured)})",
                 [{"field": f"features.{i}.name", "message": "unknown feature"}],
             )
-        if not f["lower_tol"] <= f["upper_tol"]:
+        lower, upper = f.get("lower_tol"), f.get("upper_tol")
+        if lower is not None and upper is not None and not lower <= upper:
             raise InvalidParams(
                 f"feature '{f['name']}': lower_tol must not exceed upper_tol",
                 [{"field": f"features.{i}.lower_tol", "message": "exceeds upper_tol"}],
             )
-        rows.append(RecipeFeature(unit=spec.unit, **f))
+        if spec.natural_zero and lower is not None and f["nominal"] + lower <= 0:
+            lower = None  # zero is the natural bound of a form or position error, no limit
+        rows.append(
+            RecipeFeature(
+                name=f["name"],
+                unit=spec.unit,
+                nominal=f["nominal"],
+                lower_tol=lower,
+                upper_tol=upper,
+            )
+        )
     if len({r.name for r in rows}) != len(rows):
         raise Unprocessable("a feature is listed twice", "duplicate_feature")
     latest = session.scalar(select(func.max(Recipe.version)).where(Recipe.name == name))

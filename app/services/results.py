@@ -1,12 +1,12 @@
 """A pipeline's results as stored rows: each feature judged against the recipe's tolerance,
-each vector with its covariance, and the job's verdict."""
+each vector with its covariance, and the job's verdict and decision."""
 
 import math
 from collections.abc import Sequence
 
 from app.db.models import FeatureResult, JobVerdict, RecipeFeature, VectorResult
 from measurement.pipelines.base import MeasuredFeature, MeasuredVector
-from measurement.tolerance import Tolerance, judge
+from measurement.tolerance import JobDecision, Tolerance, job_decision, judge, uncertainty_ratio
 
 
 def _json_safe(value: float | str) -> float | str:
@@ -32,11 +32,21 @@ def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult
     u = None if f.uncertainty is None or not math.isfinite(f.uncertainty) else float(f.uncertainty)
     row.measured, row.uncertainty = float(f.value), u
     if spec is not None:
-        natural = f.natural_zero and spec.nominal + spec.lower_tol <= 0
-        tolerance = Tolerance(spec.nominal, spec.lower_tol, spec.upper_tol, natural)
+        tolerance = feature_tolerance(spec, f.natural_zero)
+        row.lower_tol = tolerance.lower
         j = judge(float(f.value), u, tolerance)
         row.deviation, row.passed, row.decision = j.deviation, j.passed, j.decision
+        row.uncertainty_ratio = uncertainty_ratio(u, tolerance)
     return row
+
+
+def feature_tolerance(spec: RecipeFeature, natural_zero: bool) -> Tolerance:
+    """The recipe's tolerance; for a form or position error (zero at best) a lower limit at or
+    below zero is its natural bound, no limit (recipes written before one-sided limits)."""
+    lower = spec.lower_tol
+    if natural_zero and lower is not None and spec.nominal + lower <= 0:
+        lower = None
+    return Tolerance(spec.nominal, lower, spec.upper_tol, 0.0 if natural_zero else None)
 
 
 def vector_row(v: MeasuredVector) -> VectorResult:
@@ -54,3 +64,7 @@ def verdict(rows: Sequence[FeatureResult]) -> JobVerdict | None:
     """pass when every toleranced feature passed, fail when one did; None: none toleranced."""
     toleranced = [r.passed for r in rows if r.passed is not None]
     return None if not toleranced else ("pass" if all(toleranced) else "fail")
+
+
+def decision(rows: Sequence[FeatureResult]) -> JobDecision | None:
+    return job_decision(r.decision for r in rows)

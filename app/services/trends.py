@@ -32,6 +32,7 @@ class TrendPoint:
 class Capability:
     """Over the measured values: mean, sample sigma, and Cp / Cpk against the limits of the
     newest point (LSL = nominal + lower_tol, USL = nominal + upper_tol); None where undefined
+    (a one-sided tolerance has one limit, its Cpk that limit's index and no Cp)
     (fewer than 2 values, no spread, no tolerance)."""
 
     n: Annotated[int, Field(description="values in the window (measured)")]
@@ -93,10 +94,15 @@ def capability(points: list[TrendPoint]) -> Capability:
     last = points[-1] if points else None
     lsl = usl = None
     if last is not None and last.nominal is not None:
-        lsl, usl = last.nominal + (last.lower_tol or 0.0), last.nominal + (last.upper_tol or 0.0)
+        lsl = None if last.lower_tol is None else last.nominal + last.lower_tol
+        usl = None if last.upper_tol is None else last.nominal + last.upper_tol
     cp = cpk = None
-    if sigma and mean is not None and lsl is not None and usl is not None:
-        cp = (usl - lsl) / (6 * sigma)
-        cpk = min(usl - mean, mean - lsl) / (3 * sigma)
+    if sigma and mean is not None:
+        # one-sided (ISO 22514-2): Cpk is the one limit's index, Cp is undefined
+        margins = [usl - mean] if usl is not None else []
+        margins += [mean - lsl] if lsl is not None else []
+        cpk = min(margins) / (3 * sigma) if margins else None
+        if lsl is not None and usl is not None:
+            cp = (usl - lsl) / (6 * sigma)
     finite = [v if v is None or math.isfinite(v) else None for v in (cp, cpk)]
     return Capability(n, len(points) - n, mean, sigma, lsl, usl, *finite)

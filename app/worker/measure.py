@@ -16,7 +16,7 @@ from app.services.calibrations import get_calibration
 from app.services.job_lifecycle import Claim
 from app.services.jobs import get_job
 from app.services.recipes import validate_params
-from app.services.results import feature_row, vector_row, verdict
+from app.services.results import decision, feature_row, vector_row, verdict
 from app.viewer.artifacts import scene_artifact
 from app.worker.outcome import Outcome
 from measurement.errors import MeasurementError
@@ -73,6 +73,7 @@ def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
     return Outcome(
         {
             "verdict": verdict(features),
+            "decision": decision(features),
             "pipeline_version": pipeline.version,
             "stage_ms": {k: float(v) for k, v in result.stage_ms.items()},
         },

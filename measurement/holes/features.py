@@ -135,18 +135,17 @@ def job_features(
             continue
         value, u, u_cal = values[name]
         details: dict[str, float | str] = {"datum": params.datum}
-        if u_cal is not None:
-            details["u_calibration"] = (
-                float(u_cal)
-                if shared is not None
-                else "not known: the calibration has no pose covariance"
-            )
+        if u_cal is not None and shared is not None:
+            details["u_calibration"] = float(u_cal)
+        elif u_cal is not None:
+            details["u_calibration_missing"] = "the calibration has no pose covariance"
         hole = name.split(".")[0][5:] if name.startswith("hole_") else None
         if hole is not None:
             details["stations"] = " ".join(str(s) for s in seen[hole])
         details.update(checks.of(name))
-        natural = name.endswith(".position") or name == "flatness"
-        out.append(MeasuredFeature(name, float(value), spec.unit, float(u), details, natural))
+        out.append(
+            MeasuredFeature(name, float(value), spec.unit, float(u), details, spec.natural_zero)
+        )
     centres = tuple(
         MeasuredVector(
             f"hole_{h}.centre", ("x", "y", "z"), ("mm",) * 3, *computed.centre(h), "part"

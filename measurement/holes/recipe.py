@@ -141,14 +141,18 @@ def features_of(params: HoleArrayParams) -> Mapping[str, FeatureSpec]:
     out = {}
     for h in params.holes:
         out[f"hole_{h.id}.position"] = FeatureSpec(
-            "mm", f"true position of hole {h.id} (2 x radial XY deviation from nominal)"
+            "mm",
+            f"true position of hole {h.id} (2 x radial XY deviation from nominal)",
+            natural_zero=True,
         )
         for axis in "xyz":
             out[f"hole_{h.id}.{axis}"] = FeatureSpec("mm", f"hole {h.id} centre {axis}, part frame")
         out[f"hole_{h.id}.diameter"] = FeatureSpec("mm", f"diameter of hole {h.id}")
     for a, b in params.pitch_pairs():
         out[f"pitch_{a}_{b}"] = FeatureSpec("mm", f"distance between holes {a} and {b}")
-    out["flatness"] = FeatureSpec("mm", "peak-to-valley of the hole centres about their plane")
+    out["flatness"] = FeatureSpec(
+        "mm", "peak-to-valley of the hole centres about their plane", natural_zero=True
+    )
     for s in params.stations:
         out[f"station_{s.station}.holes"] = FeatureSpec(
             "count", f"holes station {s.station} contributed (0: the station failed)"

@@ -57,10 +57,12 @@ def check_image_size(image: InputImage, grey: np.ndarray, camera: CameraIntrinsi
 
 @dataclass(frozen=True)
 class FeatureSpec:
-    """A feature a pipeline can measure, for recipes to put a nominal and tolerance on."""
+    """A feature a pipeline can measure, for recipes to put a nominal and tolerance on.
+    natural_zero: a form or position error, zero at best (its tolerance is an upper limit)."""
 
     unit: str
     description: str
+    natural_zero: bool = False
 
 
 @dataclass(frozen=True)
@@ -183,12 +185,15 @@ class Column:
 class ResultSection:
     """A block of the job page, so the page needs no pipeline's name: ``table``: one row per
     feature whose name matches ``match`` (a regular expression; its first group is the
-    row's key, in the first column ``key``); ``vectors``: the vector results whose names
-    match, each with its components and their standard uncertainties."""
+    row's key, in the first column ``key``); ``grouped``: toleranced features grouped, a row
+    per first group of ``match`` and a column per second (a column's first key), each cell
+    the feature's value, deviation and decision (those features leave the flat feature
+    table); ``vectors``: the vector results whose names match, each with its components and
+    their standard uncertainties."""
 
     id: str
     title: str
-    kind: Literal["table", "vectors"]
+    kind: Literal["table", "grouped", "vectors"]
     match: str
     key: str = ""
     columns: tuple[Column, ...] = ()
@@ -197,8 +202,11 @@ class ResultSection:
         # the page runs it as a JavaScript RegExp: no Python-only syntax
         if re.search(r"\(\?P|\(\?[aiLmsux]|\\[AZ]", self.match):
             raise ValueError(f"section {self.id!r}: match must also be a JavaScript RegExp")
-        if re.compile(self.match).groups < (1 if self.kind == "table" else 0):
-            raise ValueError(f"section {self.id!r}: a table's match needs a group for its key")
+        if re.compile(self.match).groups < {"table": 1, "grouped": 2, "vectors": 0}[self.kind]:
+            raise ValueError(
+                f"section {self.id!r}: a table's match needs a group for its key (grouped: "
+                "and one for its column)"
+            )
 
 
 CalibrationPart = Literal["intrinsics", "reference_plane", "camera_poses"]

@@ -224,7 +224,9 @@ FEATURES = {
     "diameter": FeatureSpec("mm", "Diameter of the fitted circle on the measuring plane"),
     "centre_x": FeatureSpec("mm", "Circle centre X in the reference-plane frame"),
     "centre_y": FeatureSpec("mm", "Circle centre Y in the reference-plane frame"),
-    "roundness": FeatureSpec("mm", "Peak-to-valley radial deviation from the fit"),
+    "roundness": FeatureSpec(
+        "mm", "Peak-to-valley radial deviation from the fit", natural_zero=True
+    ),
 }
 
 PIPELINE = register(

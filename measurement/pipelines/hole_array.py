@@ -117,11 +117,11 @@ PIPELINE = register(
         run=run,
         features={
             "hole_<id>.position": FeatureSpec(
-                "mm", "true position of a hole (named by the recipe)"
+                "mm", "true position of a hole (named by the recipe)", natural_zero=True
             ),
             "hole_<id>.diameter": FeatureSpec("mm", "diameter of a hole"),
             "pitch_<a>_<b>": FeatureSpec("mm", "distance between two holes"),
-            "flatness": FeatureSpec("mm", "flatness of the hole centres"),
+            "flatness": FeatureSpec("mm", "flatness of the hole centres", natural_zero=True),
             "station_<k>.holes": FeatureSpec("count", "holes a station contributed"),
         },
         features_of=features_of,
@@ -145,6 +145,23 @@ PIPELINE = register(
                     Column("Shared holes", ("shared_holes",)),
                     Column("Reprojection RMS px", ("reprojection_rms_px",), "number", 3),
                     Column("Problem", ("error",), "problem"),
+                ),
+            ),
+            ResultSection(
+                "holes",
+                "Holes (part frame, mm)",
+                "grouped",
+                r"^hole_(.+)\.(position|x|y|z|diameter)$",
+                "Hole",
+                tuple(
+                    Column(label, (key,), "number")
+                    for label, key in (
+                        ("True position", "position"),
+                        ("X", "x"),
+                        ("Y", "y"),
+                        ("Z", "z"),
+                        ("Diameter", "diameter"),
+                    )
                 ),
             ),
             ResultSection("centres", "Hole centres (part frame)", "vectors", r"^hole_.*\.centre$"),

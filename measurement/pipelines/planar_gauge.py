@@ -14,7 +14,7 @@ import numpy as np
 
 from measurement.camera import Calibration, CameraIntrinsics, PlanePose, image_to_plane
 from measurement.errors import InvalidInput
-from measurement.gauging import ROUND_KINDS
+from measurement.gauging import FORM_KINDS, ROUND_KINDS
 from measurement.pipelines.base import (
     FeatureSpec,
     InputImage,
@@ -128,7 +128,11 @@ PIPELINE = register(
         params_type=PlanarGaugeParams,
         run=run,
         features={
-            kind: FeatureSpec("deg" if kind == "angle" else "mm", f"{kind} (named by the recipe)")
+            kind: FeatureSpec(
+                "deg" if kind == "angle" else "mm",
+                f"{kind} (named by the recipe)",
+                natural_zero=kind in FORM_KINDS,
+            )
             for kind in ("distance", "angle", "straightness", *ROUND_KINDS)
         },
         features_of=features_of,

@@ -9,7 +9,7 @@ import numpy as np
 from annotated_types import Ge, Gt, Interval, Len
 
 from measurement.errors import InvalidInput
-from measurement.gauging import DimensionKind, check_dimension
+from measurement.gauging import FORM_KINDS, DimensionKind, check_dimension
 from measurement.pipelines.base import FeatureSpec
 
 
@@ -142,6 +142,8 @@ class PlanarGaugeParams:
 
 def features_of(params: PlanarGaugeParams) -> Mapping[str, FeatureSpec]:
     return {
-        m.feature: FeatureSpec(m.unit, f"{m.kind} of {' and '.join(m.regions)}")
+        m.feature: FeatureSpec(
+            m.unit, f"{m.kind} of {' and '.join(m.regions)}", natural_zero=m.kind in FORM_KINDS
+        )
         for m in params.measurements
     }

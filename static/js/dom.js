@@ -56,11 +56,16 @@ export function badge(text, kind = text) {
   return h("span", { class: `badge ${kind ?? ""}` }, text ?? "–");
 }
 
+// A job's conformance decision (its features' decisions, uncertainty included) as a badge.
+const DECISION_KIND = { conforms: "pass", does_not_conform: "fail", incomplete: "warn", not_proven: "warn" };
+
 export function verdictBadge(job) {
   if (job.status === "failed") return badge("error", "fail");
-  if (!job.verdict) return badge(job.status === "succeeded" ? "no tolerance" : "–", "");
-  return badge(job.verdict.toUpperCase(), job.verdict);
+  if (!job.decision) return badge(job.status === "succeeded" ? "no tolerance" : "–", "");
+  return badge(job.decision.replaceAll("_", " "), DECISION_KIND[job.decision]);
 }
+
+export const decisionKind = (job) => DECISION_KIND[job.decision] ?? (job.status === "failed" ? "fail" : "");
 
 export function progressBar(job) {
   const pct = Math.round((job.progress ?? 0) * 100);

@@ -32,7 +32,9 @@ def list_pipelines() -> list[PipelineOut]:
                 max_images=p.needs.images[1],
             ),
             features={
-                k: PipelineFeatureOut(unit=v.unit, description=v.description)
+                k: PipelineFeatureOut(
+                    unit=v.unit, description=v.description, natural_zero=v.natural_zero
+                )
                 for k, v in p.features.items()
             },
             params_schema=TypeAdapter(p.params_type).json_schema(),

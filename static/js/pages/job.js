@@ -39,7 +39,7 @@ function draw(main, job) {
       h("section", { class: "card" }, h("h2", {}, "What was measured"), provenance(job)),
       h("section", { class: "card" }, h("h2", {}, "Stage timings"), timings(job))),
     sections(job),
-    h("h2", {}, "Features"), features(job),
+    h("h2", {}, grouped(job).size ? "Other features" : "Features"), features(job),
     overlays.length ? [h("h2", {}, "Annotated images"), h("div", { class: "grid wide" }, overlays.map((a) =>
       h("figure", {}, h("a", { href: a.url, target: "_blank" }, h("img", { src: a.url, alt: `overlay ${a.name}`, loading: "lazy" })),
         h("figcaption", {}, a.name))))] : null,
@@ -62,16 +62,48 @@ function outcome(job) {
   }
   if (job.status === "cancelled") return h("div", { class: "banner warn", id: "outcome" }, "Cancelled: ", job.error ?? "");
   if (!FINAL.has(job.status)) return h("div", { class: "banner info", id: "outcome" }, `${job.status}…`, h("p", {}, job.stage || "waiting for a worker"));
-  if (!job.verdict) return h("div", { class: "banner info", id: "outcome" }, "Measured (no toleranced features)");
-  const failed = job.results.filter((r) => r.passed === false).map((r) => r.name);
-  return h("div", { class: `banner ${job.verdict}`, id: "outcome" }, h("span", { class: "big" }, job.verdict.toUpperCase()),
-    failed.length ? `Out of tolerance: ${failed.join(", ")}` : "Every feature is within its tolerance.");
+  if (!job.decision) return h("div", { class: "banner info", id: "outcome" }, "Measured (no toleranced features)");
+  const named = (decision) => job.results.filter((r) => r.decision === decision).map((r) => r.name);
+  const lines = [
+    ["does_not_conform", "Out of tolerance (with its uncertainty)"],
+    ["not_measured", "Not measured"],
+    ["not_proven", "Within tolerance but not proven (the uncertainty interval, k = 2, straddles a limit)"],
+  ].map(([decision, text]) => [text, named(decision)]).filter(([, names]) => names.length);
+  return h("div", { class: `banner ${DECISION[job.decision].kind}`, id: "outcome", dataset: { decision: job.decision } },
+    h("span", { class: "big" }, DECISION[job.decision].title),
+    lines.length ? lines.map(([text, names]) => h("p", {}, `${text}: ${names.join(", ")}`))
+      : h("p", {}, "Every feature conforms: its value and its uncertainty interval (k = 2) lie within its tolerance."));
 }
 
+const DECISION = {
+  conforms: { title: "CONFORMS", kind: "pass" },
+  does_not_conform: { title: "DOES NOT CONFORM", kind: "fail" },
+  incomplete: { title: "INCOMPLETE", kind: "warn" },
+  not_proven: { title: "NOT PROVEN", kind: "warn" },
+};
+
+// A feature's tolerance as the table shows it: both limits, or the one limit there is.
+function tolerance(r) {
+  if (r.nominal === null) return "–";
+  if (r.lower_tol === null) return `≤ ${signed(r.upper_tol)}`;
+  if (r.upper_tol === null) return `≥ ${signed(r.lower_tol)}`;
+  return `${signed(r.lower_tol)} / ${signed(r.upper_tol)}`;
+}
+
+const CAPABLE = 0.3;  // VDA 5's largest 2U/T for a capable measurement process
+const ratio = (r) => (r.uncertainty_ratio === null ? "–" : `${Math.round(r.uncertainty_ratio * 100)} %`);
+const decided = (r) => (r.decision ? r.decision.replaceAll("_", " ") : "");
+
 function features(job) {
-  if (!job.results.length) return h("p", { class: "muted" }, job.status === "succeeded" ? "No features." : "No results (yet).");
-  const rows = job.results.map((r) => {
-    const tol = r.lower_tol === null ? "–" : `${signed(r.lower_tol)} / ${signed(r.upper_tol)}`;
+  if (!job.results.length) {
+    const why = { succeeded: "No features.", failed: "No results: the job failed (see above).", cancelled: "No results: the job was cancelled." };
+    return h("p", { class: "muted" }, why[job.status] ?? "No results yet.");
+  }
+  const shown = grouped(job);
+  const rest = job.results.filter((r) => !shown.has(r.name));
+  if (!rest.length) return h("p", { class: "muted" }, "Every feature is in the table above.");
+  const rows = rest.map((r) => {
+    const tol = tolerance(r);
     const verdict = r.passed === null ? badge("–", "") : badge(r.passed ? "PASS" : "FAIL", r.passed ? "pass" : "fail");
     const note = r.not_measured ?? r.details?.warning ?? r.details?.error;
     const digits = r.unit === "count" ? 0 : 4;
@@ -82,12 +114,14 @@ function features(job) {
       h("td", { class: "num" }, signed(r.deviation)),
       h("td", { class: "num" }, tol),
       h("td", { class: "num" }, r.uncertainty === null ? "–" : `±${fmt(r.uncertainty)}`),
+      h("td", { class: `num ${r.uncertainty_ratio > CAPABLE ? "cell warn" : ""}`,
+        title: "2U/T: the share of the tolerance the expanded uncertainty takes (VDA 5: 30 % or less is capable)" }, ratio(r)),
       h("td", {}, r.unit),
-      h("td", {}, verdict, r.decision ? h("span", { class: "muted" }, ` ${r.decision.replaceAll("_", " ")}`) : null));
+      h("td", {}, verdict, r.decision ? h("span", { class: "muted" }, ` ${decided(r)}`) : null));
   });
   return table(["Feature", h("th", { class: "num" }, "Nominal"), h("th", { class: "num" }, "Measured"),
     h("th", { class: "num" }, "Deviation"), h("th", { class: "num" }, "Tolerance"), h("th", { class: "num" }, "Uncertainty (k=1)"),
-    "Unit", "Result"], rows, { id: "features" });
+    h("th", { class: "num", title: "2U/T (VDA 5)" }, "2U/T"), "Unit", "Result"], rows, { id: "features" });
 }
 
 // What the pipeline says to show beyond the feature table (GET /jobs/{id}: sections): tables
@@ -95,7 +129,54 @@ function features(job) {
 const BADGE = { ok: "pass", incomplete: "warn", failed: "fail" };
 
 function sections(job) {
-  return (job.sections ?? []).map((s) => (s.kind === "table" ? resultTable(job, s) : vectors(job, s)));
+  const draw = { table: resultTable, grouped: groupedTable, vectors };
+  return (job.sections ?? []).map((s) => draw[s.kind]?.(job, s) ?? null);
+}
+
+// The names of the features that grouped sections show (the flat table leaves them out).
+function grouped(job) {
+  const names = new Set();
+  for (const s of job.sections ?? []) {
+    const match = s.kind === "grouped" ? pattern(s) : null;
+    if (match) job.results.filter((r) => match.test(r.name)).forEach((r) => names.add(r.name));
+  }
+  return names;
+}
+
+const WORST = ["does_not_conform", "not_measured", "not_proven", "conforms"];
+
+function featureCell(r, digits) {
+  if (!r) return h("td", { class: "muted" }, "–");
+  const kind = r.passed === false ? "fail" : r.decision === "not_proven" ? "warn" : r.passed ? "pass" : "";
+  const title = [`nominal ${fmt(r.nominal)}`, `tolerance ${tolerance(r)}`, `u ±${fmt(r.uncertainty)}`,
+    `2U/T ${ratio(r)}`, decided(r)].join(", ");
+  if (r.measured === null) return h("td", { class: "cell fail", title: r.not_measured ?? "" }, "not measured");
+  return h("td", { class: `num cell ${kind}`, title, dataset: { feature: r.name } }, fmt(r.measured, digits),
+    r.deviation === null ? null : h("div", { class: "muted" }, signed(r.deviation, digits)));
+}
+
+function groupedTable(job, section) {
+  const match = pattern(section);
+  if (!match) return null;
+  const rows = new Map();
+  for (const r of job.results) {
+    const m = r.name.match(match);
+    if (!m) continue;
+    if (!rows.has(m[1])) rows.set(m[1], {});
+    rows.get(m[1])[m[2]] = r;
+  }
+  if (!rows.size) return null;
+  return [h("h2", {}, section.title), h("p", { class: "muted" }, "Each cell: the measured value, under it its deviation from nominal; hover for the tolerance, uncertainty and decision."),
+    table([section.key, ...section.columns.map((c) => h("th", { class: "num" }, c.label)), "Result"],
+      [...rows].map(([key, cells]) => {
+        const found = Object.values(cells);
+        const worst = WORST.find((d) => found.some((r) => r.decision === d));
+        const note = found.map((r) => r.not_measured).find(Boolean);
+        return h("tr", { dataset: { key }, class: found.some((r) => r.passed === false) ? "row-fail" : "" },
+          h("th", { scope: "row" }, key, note ? h("div", { class: "field-error" }, note) : null),
+          section.columns.map((c) => featureCell(cells[c.keys[0]], c.digits)),
+          h("td", {}, worst ? badge(worst.replaceAll("_", " "), worst === "conforms" ? "pass" : worst === "not_proven" ? "warn" : "fail") : "–"));
+      }), { id: section.id, class: "grouped" })];
 }
 
 function cell(r, column) {

@@ -1,6 +1,6 @@
 // Jobs: a live list with filters and paging; each row links to its detail.
 import { api, qs } from "../api.js";
-import { add, badge, h, progressBar, table, verdictBadge, when } from "../dom.js";
+import { add, badge, decisionKind, h, progressBar, table, verdictBadge, when } from "../dom.js";
 import { watchJobs } from "../live.js";
 
 const LIMIT = 25;
@@ -71,7 +71,7 @@ export async function render(main, { query }) {
 function row(job) {
   const recipe = job.kind === "calibration" ? h("span", { class: "muted" }, `calibration ${job.calibration_id}`)
     : `${job.recipe_name} v${job.recipe_version}`;
-  return h("tr", { class: job.verdict ? `row-${job.verdict}` : job.status === "failed" ? "row-fail" : "", dataset: { job: job.id } },
+  return h("tr", { class: decisionKind(job) ? `row-${decisionKind(job)}` : "", dataset: { job: job.id } },
     h("td", {}, h("a", { href: job.kind === "calibration" ? `#/calibrations/${job.calibration_id}` : `#/jobs/${job.id}` }, `#${job.id}`)),
     h("td", {}, when(job.created_at)),
     h("td", {}, recipe),

@@ -30,7 +30,8 @@ function detail(r) {
       " · ", h("a", { href: `#/trends?recipe=${encodeURIComponent(r.name)}` }, "trends")),
     table(["Feature", h("th", { class: "num" }, "Nominal"), h("th", { class: "num" }, "Lower"), h("th", { class: "num" }, "Upper"), "Unit"],
       r.features.map((f) => h("tr", {}, h("th", { scope: "row" }, f.name), h("td", { class: "num" }, fmt(f.nominal)),
-        h("td", { class: "num" }, signed(f.lower_tol)), h("td", { class: "num" }, signed(f.upper_tol)), h("td", {}, f.unit))),
+        h("td", { class: "num" }, f.lower_tol === null ? "none" : signed(f.lower_tol)),
+        h("td", { class: "num" }, f.upper_tol === null ? "none" : signed(f.upper_tol)), h("td", {}, f.unit))),
       { id: "recipe-features" }),
     h("h3", {}, "Parameters"), h("pre", { class: "mono card params" }, compactJson(r.params))];
 }
@@ -40,7 +41,7 @@ function editor(base, pipelines) {
   const addFeature = (f = { name: "", nominal: 0, lower_tol: 0, upper_tol: 0 }) => {
     const i = features.children.length;
     const cell = (key, type = "number") => h("td", {}, h("input", {
-      name: key, type, step: "any", value: f[key], "aria-label": `feature ${i + 1} ${key}`, dataset: { field: `features.${i}.${key}` },
+      name: key, type, step: "any", value: f[key] ?? "", placeholder: type === "number" ? "none" : "", "aria-label": `feature ${i + 1} ${key}`, dataset: { field: `features.${i}.${key}` },
     }));
     features.append(h("tr", {}, cell("name", "text"), cell("nominal"), cell("lower_tol"), cell("upper_tol"),
       h("td", {}, h("button", { type: "button", class: "secondary", onclick: (e) => e.target.closest("tr").remove() }, "Remove"))));
@@ -63,7 +64,8 @@ function editor(base, pipelines) {
       name: d.get("name"), pipeline: d.get("pipeline"), description: d.get("description"), params: parsed,
       features: [...features.children].map((tr) => {
         const v = (k) => tr.querySelector(`[name=${k}]`).value;
-        return { name: v("name"), nominal: Number(v("nominal")), lower_tol: Number(v("lower_tol")), upper_tol: Number(v("upper_tol")) };
+        const limit = (k) => (v(k).trim() === "" ? null : Number(v(k)));  // empty: no limit on that side
+        return { name: v("name"), nominal: Number(v("nominal")), lower_tol: limit("lower_tol"), upper_tol: limit("upper_tol") };
       }),
     };
     try {
