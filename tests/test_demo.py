@@ -23,7 +23,7 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
             assert job["verdict"] == ("pass" if abs(diameter - 16.0) <= 0.05 else "fail")
         blocks = [j for s, j in by_serial.items() if s and s.startswith("GB-")]
         failed = [j for j in blocks if j["status"] == "failed"]
-        assert len(failed) == 1 and "edge" in failed[0]["error"]
+        assert len(failed) == 1 and "no part found" in failed[0]["error"]
         measured = [j for j in blocks if j["status"] == "succeeded"]
         assert len(measured) == GAUGE_PARTS + 1
         assert all({a["name"] for a in j["artifacts"]} >= {"scene.npz"} for j in measured)

@@ -111,6 +111,7 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
     block = [write("block.png", png(block_frames(CELL, BLOCK, [11])[0]))]
     empty = [write("no-part.png", png(blank_frame(CELL, 12)))]
     corrupt = [write("corrupt.png", png(blank_frame(CELL, 13))[:4000])]  # truncated
+    text = [write("notes.png", b"line 1: not an image\n")]  # a text file named .png
     flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
     sensor, rng = SensorModel(noise_sigma_dn=2.0), np.random.default_rng(4)
     plate = {c.role: [] for c in PLATE_CAMS}
@@ -118,7 +119,14 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
         radiance = hole_plate.station_radiances(k, PLATE_CAMS, flaws, turn, supersample=4)
         for role, r in radiance.items():
             plate[role].append(write(f"s{k}-{role}.png", png(exposure(r, sensor, rng))))
-    return {"views": views, "block": block, "empty": empty, "corrupt": corrupt, **plate}
+    return {
+        "views": views,
+        "block": block,
+        "empty": empty,
+        "corrupt": corrupt,
+        "text": text,
+        **plate,
+    }
 
 
 def submit_and_wait(page) -> int:  # type: ignore[no-untyped-def]
@@ -310,21 +318,30 @@ def test_failed_job_and_corrupt_upload_show_their_errors(page, app_url, images) 
     url, _, _ = app_url
     page.goto(f"{url}/#/new")
     page.locator("#recipe").select_option(label="gauge-block-60 v1 (planar_gauge)")
+    # a text file named .png is refused in the browser: no thumbnail, nothing to upload
+    page.locator("#files-c1").set_input_files([str(p) for p in images["text"]])
+    page.locator(".dropzone.bad").wait_for()
+    assert "notes.png does not decode as an image" in page.locator("#zones").inner_text()
+    assert page.locator(".thumb").count() == 0 and page.locator("#submit").is_disabled()
+    shot(page, "new-job-not-an-image")
+    # a truncated PNG: the browser or, past it, the server refuses it by name
     page.locator("#files-c1").set_input_files([str(p) for p in images["corrupt"]])
-    page.locator("#submit").click()
-    error = page.locator("#form-error")
-    error.get_by_text("Upload refused").wait_for()
-    assert "corrupt.png" in error.inner_text()
+    page.locator("#zones").get_by_text("corrupt.png").first.wait_for()
+    if page.locator(".thumb").count():
+        page.locator("#submit").click()
+        page.locator("#form-error").get_by_text("Upload refused").wait_for()
+    assert "corrupt.png" in page.locator("#new-job").inner_text()
     assert page.locator(".dropzone.bad").count() == 1  # marked on the camera it came with
     shot(page, "new-job-corrupt-image")
 
-    page.locator(".thumb button").click()  # remove it, measure an empty backlight instead
+    if page.locator(".thumb").count():
+        page.locator(".thumb button").click()  # remove it, measure an empty backlight instead
     page.locator("#files-c1").set_input_files([str(p) for p in images["empty"]])
     page.locator("#submit").click()
     page.wait_for_url("**/#/jobs/*")
     page.locator("#outcome.fail").wait_for(timeout=LONG_WAIT_MS)
     assert "FAILED" in page.locator("#outcome").inner_text()
-    assert "edge" in page.locator("#outcome").inner_text()
+    assert "no part found" in page.locator("#outcome").inner_text()
     shot(page, "job-failed")
 
 

@@ -235,3 +235,17 @@ def test_a_recipe_stored_before_regions_were_a_union_still_loads() -> None:
     rect, ring = validate_params(PIPE, stored).regions
     assert rect == RectangleRegion("r", (0.0, 0.0), (5.0, 2.0), 10.0)
     assert ring == AnnulusRegion("c", (1.0, 2.0), radius_mm=5.0, band_mm=1.0)
+
+
+def test_an_image_without_a_part_says_so() -> None:
+    from measurement.errors import PatternNotFound
+    from measurement.planar.edges import contour_pixels
+
+    rng = np.random.default_rng(0)
+    backlight = rng.normal(230.0, 2.0, (120, 160))
+    with pytest.raises(PatternNotFound, match="no part found in the image"):
+        contour_pixels(backlight)
+    part = backlight.copy()
+    part[40:80, 50:110] -= 200.0  # a dark part on it, its edges found
+    px, _ = contour_pixels(part)
+    assert len(px) > 100

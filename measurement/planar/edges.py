@@ -27,6 +27,7 @@ from measurement.planar.recipe import AnnulusRegion, PlanarGaugeParams, Rectangl
 EDGE_SYSTEMATIC_PX = 0.004
 MIN_EDGE_POINTS = 10
 MIN_CONTOUR_PX = 20  # shorter contours are specks of dust or noise
+MIN_CONTRAST = 8.0  # Otsu's classes of a backlight alone lie about 3 noise sigmas apart
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +58,7 @@ def contour_pixels(filtered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixel contours of the Otsu-thresholded image and their normals: (N, 2) px, (N, 2)."""
     g8 = cv2.normalize(filtered, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     _, mask = cv2.threshold(g8, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    _check_a_part_shows(filtered, mask > 0)
     # every boundary (outer and hole), since the part sits inside the backlight's frame
     contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     pts, normals = [], []
@@ -69,6 +71,22 @@ def contour_pixels(filtered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if not pts:
         raise PatternNotFound("no edges found: is the backlight on and the part in view?")
     return np.vstack(pts).astype(np.float64), np.vstack(normals)
+
+
+def _check_a_part_shows(filtered: np.ndarray, light_mask: np.ndarray) -> None:
+    """PatternNotFound where the image holds no part: Otsu's two classes (part and backlight)
+    lie closer than MIN_CONTRAST times their own spread, as a backlight alone splits its noise."""
+    dark, light = filtered[~light_mask], filtered[light_mask]
+    if dark.size == 0 or light.size == 0:
+        raise PatternNotFound("no part found in the image: it is uniform (is the camera live?)")
+    spread = np.sqrt(0.5 * (dark.var() + light.var()))
+    contrast = float(light.mean() - dark.mean())
+    if contrast < MIN_CONTRAST * spread:
+        raise PatternNotFound(
+            f"no part found in the image: its dark and light differ by {contrast:.1f} grey "
+            f"levels, {contrast / max(spread, 1e-12):.1f} times their noise (at least "
+            f"{MIN_CONTRAST:.0f} needed): is the part in place and the backlight on?"
+        )
 
 
 def edge_contours(stacked: np.ndarray, params: PlanarGaugeParams) -> tuple[np.ndarray, np.ndarray]:
@@ -119,7 +137,8 @@ def locate_edges(
         if found.valid.sum() < MIN_EDGE_POINTS:
             raise PatternNotFound(
                 f"region '{region.name}': only {int(found.valid.sum())} of {int(inside.sum())} "
-                "edge profiles show a clean edge (out of focus, or another edge nearby?)"
+                "edge profiles show a clean edge: is the part's edge in the region (not "
+                "another edge beside it), and in focus?"
             )
         pts = found.points[found.valid]
         if isinstance(region, AnnulusRegion):

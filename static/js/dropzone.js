@@ -4,6 +4,26 @@ import { h } from "./dom.js";
 const IMAGE = /\.(png|jpe?g|tiff?|bmp|pgm|ppm)$/i;
 const PREVIEWABLE = /\.(png|jpe?g|bmp)$/i;
 
+// Why a file cannot be offered for upload (its name, type or content), or "" when it can: the
+// browser decodes what it can show (PNG, JPEG, BMP), and TIFF, PGM and PPM must start with
+// their signature. The server checks every image again.
+const SIGNATURES = { tif: ["II*\0", "MM\0*"], tiff: ["II*\0", "MM\0*"], pgm: ["P5", "P2"], ppm: ["P6", "P3"] };
+
+async function unreadable(file) {
+  if (!IMAGE.test(file.name)) return `${file.name} is not an image file (PNG, JPEG, TIFF, BMP or PGM/PPM)`;
+  const ext = file.name.split(".").pop().toLowerCase();
+  if (PREVIEWABLE.test(file.name)) {
+    try {
+      (await createImageBitmap(file)).close();
+      return "";
+    } catch {
+      return `${file.name} does not decode as an image (damaged, or another file renamed .${ext})`;
+    }
+  }
+  const head = new TextDecoder("latin1").decode(await file.slice(0, 4).arrayBuffer());
+  return SIGNATURES[ext].some((sig) => head.startsWith(sig)) ? "" : `${file.name} is not a ${ext.toUpperCase()} file (its first bytes say otherwise)`;
+}
+
 // onChange(files) after every change; returns { el, files(), setError(text), clear() }.
 export function dropZone(role, { multiple = true, onChange = () => {}, hint = "" } = {}) {
   let files = [];
@@ -24,10 +44,11 @@ export function dropZone(role, { multiple = true, onChange = () => {}, hint = ""
   hint ? h("div", { class: "muted" }, hint) : null, thumbs);
   input.addEventListener("change", () => { add([...input.files]); input.value = ""; });
 
-  function add(list) {
-    const rejected = list.filter((f) => !IMAGE.test(f.name));
-    files = multiple ? [...files, ...list.filter((f) => IMAGE.test(f.name))] : list.filter((f) => IMAGE.test(f.name)).slice(0, 1);
-    setError(rejected.length ? `Not an image file: ${rejected.map((f) => f.name).join(", ")} (PNG, JPEG, TIFF, BMP or PGM/PPM)` : "");
+  async function add(list) {
+    const problems = await Promise.all(list.map(unreadable));
+    const good = list.filter((f, i) => !problems[i]);
+    files = multiple ? [...files, ...good] : good.slice(0, 1);
+    setError(problems.filter(Boolean).join("; "));
     draw();
   }
 
