@@ -10,6 +10,7 @@ from measurement.errors import InvalidInput, PatternNotFound
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
 from measurement.planar.edges import EDGE_SYSTEMATIC_PX
+from measurement.planar.overlay import MIN_WIDTH_PX, feature_text
 from measurement.planar.recipe import AnnulusRegion, Measurement, PlanarGaugeParams, RectangleRegion
 from measurement.synthetic.capture import exposure, shoot
 from measurement.synthetic.cells import gauging
@@ -59,7 +60,10 @@ def test_gauge_block_length_with_the_exact_calibration(cell) -> None:
     # 0.24 mm pixels: the paper's 0.008 mm is 1/30 px here; the pipeline does much better
     assert np.abs(errors).max() < 0.003, errors
     assert np.all(np.abs(errors) < 4 * np.array(stated)), (errors, stated)
-    assert res.overlays[0].image.ndim == 3
+    # the overlay is enlarged to be read on the job page, its legend from the features
+    overlay = res.overlays[0].image
+    assert overlay.ndim == 3 and overlay.shape[1] >= MIN_WIDTH_PX
+    assert feature_text(f["length"]).startswith(f"length = {f['length'].value:.4f} mm")
     assert set(res.stage_ms) == {"stack", "edges", "fit", "repeat", "uncertainty", "overlay"}
 
 
@@ -238,7 +242,6 @@ def test_a_recipe_stored_before_regions_were_a_union_still_loads() -> None:
 
 
 def test_an_image_without_a_part_says_so() -> None:
-    from measurement.errors import PatternNotFound
     from measurement.planar.edges import contour_pixels
 
     rng = np.random.default_rng(0)

@@ -79,24 +79,25 @@ def run(
             params.part_height_mm,
             params.part_height_uncertainty_mm,
         )
-    with clock.stage("overlay"):
-        overlay = draw_overlay(stacked, params, found, values, camera, measuring)
-    progress(1.0, "done")
     warnings = side_wall_warnings(
         params, edges, plane, bores(stacked, params, edges, camera, measuring)
     )
+    features = report.features(
+        params,
+        found,
+        values,
+        u_fit,
+        u_cal,
+        frames=len(images),
+        with_covariance=with_cov,
+        repeat=repeat,
+        warnings=warnings,
+    )
+    with clock.stage("overlay"):
+        overlay = draw_overlay(stacked, params, found, features, camera, measuring)
+    progress(1.0, "done")
     return PipelineResult(
-        features=report.features(
-            params,
-            found,
-            values,
-            u_fit,
-            u_cal,
-            frames=len(images),
-            with_covariance=with_cov,
-            repeat=repeat,
-            warnings=warnings,
-        ),
+        features=features,
         overlays=(overlay,),
         stage_ms=clock.ms,
         scene=build_scene(params, found, camera, plane, role),
