@@ -64,6 +64,10 @@ def test_gauge_block_length_with_the_exact_calibration(cell) -> None:
     overlay = res.overlays[0].image
     assert overlay.ndim == 3 and overlay.shape[1] >= MIN_WIDTH_PX
     assert feature_text(f["length"]).startswith(f"length = {f['length'].value:.4f} mm")
+    # the 3D view's slider exaggerates each edge's form: sampled points off their fit
+    assert res.scene is not None and len(res.scene.deviations) >= 3 * 6
+    off = [np.linalg.norm(d.measured - d.nominal) for d in res.scene.deviations]
+    assert 0 < max(off) < 0.05
     assert set(res.stage_ms) == {"stack", "edges", "fit", "repeat", "uncertainty", "overlay"}
 
 

@@ -9,13 +9,16 @@ from app.errors import Conflict
 from app.viewer.build import (
     FAIL,
     NEUTRAL,
+    NOT_MEASURED,
     PASS,
+    VISER_FOV_RAD,
     FeatureMark,
     SceneView,
     add_deviations,
     add_scene,
     default_exaggeration,
     exaggerated,
+    initial_camera,
 )
 from app.viewer.pool import ViewerBusy, ViewerPool
 from app.viewer.scene_codec import decode_scene, encode_scene
@@ -194,6 +197,48 @@ def test_a_large_job_labels_its_toleranced_features_one_label_per_hole() -> None
         ) == pytest.approx(10)
     finally:
         stop_server(server)
+
+
+def test_a_hole_array_gets_one_line_labels_and_its_unmeasured_hole_at_nominal() -> None:
+    from measurement.camera import CameraIntrinsics
+    from measurement.holes.scene import StationCamera
+    from measurement.holes.scene import hole_scene as plate_scene
+
+    ids = [f"{k:02d}" for k in range(1, 12)]  # hole 12 was covered
+    nominal = np.array([[30.0 * (k % 4), 40.0 * (k // 4), 0.0] for k in range(12)])
+    measured = nominal[:11] + np.array([0.002, -0.001, 0.0])
+    K = np.array([[2400.0, 0, 1000], [0, 2400.0, 750], [0, 0, 1]])
+    cam = CameraIntrinsics(K, np.zeros(5), 2000, 1500)
+    above = StationCamera("station 0 left", np.diag([1.0, -1, -1]), np.array([45.0, 40, 400]), cam)
+    scene = plate_scene(
+        ids, measured, np.full(11, 10.0), nominal[:11], [above], {"12": nominal[11]}
+    )
+    marks = {}
+    for h in [*ids, "12"]:
+        for what in ("position", "diameter"):
+            name = f"hole_{h}.{what}"
+            value = None if h == "12" else (0.004 if what == "position" else 10.0)
+            marks[name] = FeatureMark(
+                name, value, "mm", h != "12" and not (h == "03" and what == "diameter")
+            )
+    view = SceneView(5, scene, marks)
+    server = start_server("127.0.0.1", 0)
+    try:
+        add_scene(server.scene, view)
+        node = server.scene.get_handle_by_name
+        assert node("/job/5/labels/hole_01.position").text == "hole_01 PASS"
+        assert node("/job/5/labels/hole_03.position").text == "hole_03 FAIL diameter"
+        assert node("/job/5/labels/hole_12.position").text == "hole_12 NOT MEASURED"
+        unmeasured = node("/job/5/points/hole 12 not measured")
+        assert np.allclose(unmeasured.points, [nominal[11]]) and colour(unmeasured) == NOT_MEASURED
+    finally:
+        stop_server(server)
+    # the start view holds the part and the camera with its frustum
+    start = initial_camera(view)
+    sight = (start.look_at - start.position) / np.linalg.norm(start.look_at - start.position)
+    for p in [above.t_part_cam, *nominal]:
+        to = (p - start.position) / np.linalg.norm(p - start.position)
+        assert np.arccos(np.clip(to @ sight, -1, 1)) < VISER_FOV_RAD / 2
 
 
 def test_default_exaggeration_is_a_round_factor() -> None:

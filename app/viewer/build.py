@@ -19,11 +19,16 @@ from measurement.scene import Scene3D, SceneCurve, SceneDeviation, ScenePoints
 
 PASS = (34, 150, 70)
 FAIL = (210, 40, 40)
+NOT_MEASURED = (230, 150, 20)  # drawn where it should be, at nominal
 NEUTRAL = (60, 120, 200)  # no tolerance, or no feature
 PLANE = (110, 130, 160)
 NOMINAL = (120, 120, 120)
 CAMERA = (40, 40, 40)
 OTHER_LABEL_LINES = 8
+FULL_LABELS = 4  # more elements than this get one-line labels
+VISER_FOV_RAD = math.radians(75.0)  # the viewer camera's vertical field of view (viser's default)
+FRAME_CAMERAS_WITHIN = 5.0  # extents: nearer cameras are framed in the start view
+FRUSTUM_CORNERS = np.array([[x, y, 1.0] for x in (-0.7, 0.7) for y in (-0.5, 0.5)])
 LABEL_ALL = 12
 
 
@@ -38,13 +43,16 @@ class FeatureMark:
 
     @property
     def colour(self) -> tuple[int, int, int]:
+        if self.measured is None:
+            return NOT_MEASURED
         return NEUTRAL if self.passed is None else (PASS if self.passed else FAIL)
 
     @property
     def text(self) -> str:
-        value = "not measured" if self.measured is None else f"{self.measured:.4f} {self.unit}"
+        if self.measured is None:
+            return f"{self.name}: NOT MEASURED"
         verdict = "" if self.passed is None else (" PASS" if self.passed else " FAIL")
-        return f"{self.name} = {value}{verdict}"
+        return f"{self.name} = {self.measured:.4f} {self.unit}{verdict}"
 
 
 @dataclass(frozen=True)
@@ -229,7 +237,7 @@ def _add_labels(scene: viser.SceneApi, view: SceneView, extent: float) -> None:
     such as a hole's position and diameter, share one label); the features without elements
     in one label beside the scene, toleranced first and at most OTHER_LABEL_LINES of them.
     A job of more than LABEL_ALL features labels only the toleranced ones (the panel's table
-    has them all)."""
+    has them all); more than FULL_LABELS elements get one line each."""
     features = view.features
     if len(features) > LABEL_ALL:
         features = {n: m for n, m in features.items() if m.passed is not None}
@@ -246,8 +254,10 @@ def _add_labels(scene: viser.SceneApi, view: SceneView, extent: float) -> None:
                 near[0][2].append(mark)
             else:
                 anchors.append((name, position, [mark]))
+    compact = len(anchors) > FULL_LABELS
     for first, position, marks in anchors:
-        scene.add_label(f"{view.root}/labels/{first}", _label_text(marks), position=position)
+        text = _short_label(marks) if compact else _label_text(marks)
+        scene.add_label(f"{view.root}/labels/{first}", text, position=position)
     others = sorted(
         (m for n, m in features.items() if n not in placed), key=lambda m: m.passed is None
     )
@@ -259,6 +269,22 @@ def _add_labels(scene: viser.SceneApi, view: SceneView, extent: float) -> None:
         lo = np.vstack([pts for _, pts in _feature_points(view)] or [np.zeros((1, 3))]).min(0)
         where = lo + _front(view) * extent / 8
         scene.add_label(f"{view.root}/labels/other features", "\n".join(lines), position=where)
+
+
+def _short_label(marks: list[FeatureMark]) -> str:
+    """One line for an element among many (a hole of an array), so labels do not overlap: its
+    name and its worst result, naming the features that failed or were not measured (the
+    panel's table gives the values)."""
+    head = marks[0].name.rpartition(".")[0] or marks[0].name
+    missing = [m.name.rpartition(".")[2] for m in marks if m.measured is None]
+    failed = [
+        m.name.rpartition(".")[2] for m in marks if m.passed is False and m.measured is not None
+    ]
+    if missing:
+        return f"{head} NOT MEASURED"
+    if failed:
+        return f"{head} FAIL {', '.join(failed)}"
+    return f"{head} PASS" if all(m.passed for m in marks) else head
 
 
 def _label_text(marks: list[FeatureMark]) -> str:
@@ -338,11 +364,24 @@ class CameraStart:
     far: float
 
 
-def initial_camera(view: SceneView) -> CameraStart:
-    """A three-quarter view of the measured part; the clipping planes reach the cameras."""
+def initial_camera(view: SceneView, fov_rad: float = VISER_FOV_RAD) -> CameraStart:
+    """A three-quarter view that holds the measured part and, where they stand within
+    FRAME_CAMERAS_WITHIN extents of it, the cameras with their frustums (a camera far above
+    a small part would shrink the part to a speck: it is then left out of the frame); the
+    clipping planes reach the cameras."""
     centre, extent, up = _centre(view), _extent(view), _up(view)
-    eye = centre + extent * (0.55 * up + 0.65 * _front(view))
     reach = max(
         [extent] + [float(np.linalg.norm(c.t_scene_cam - centre)) for c in view.scene.cameras]
     )
-    return CameraStart(eye, centre, up, near=extent / 1000, far=20 * reach)
+    shown = [_all_points(view)]
+    if reach <= FRAME_CAMERAS_WITHIN * extent:
+        for c in view.scene.cameras:  # the camera and its frustum's far corners
+            depth = 0.08 * float(np.linalg.norm(c.t_scene_cam - centre))
+            corners = c.t_scene_cam + depth * FRUSTUM_CORNERS @ np.asarray(c.R_scene_cam).T
+            shown += [c.t_scene_cam[None], corners]
+    pts = np.vstack([p.reshape(-1, 3) for p in shown])
+    look_at = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    radius = max(float(np.linalg.norm(pts - look_at, axis=1).max()), extent / 2)
+    direction = 0.55 * up + 0.65 * _front(view)
+    eye = look_at + direction / np.linalg.norm(direction) * radius / math.sin(fov_rad / 2)
+    return CameraStart(eye, look_at, up, near=extent / 1000, far=20 * (reach + radius))

@@ -3,7 +3,7 @@ its deviation from nominal (coloured by its true position's verdict), its rim ci
 measured diameter (by the diameter's verdict), the plane of the centres (by flatness) and
 the cameras of every stitched station."""
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,9 +55,11 @@ def hole_scene(
     diameters: np.ndarray,
     nominal: np.ndarray,
     cameras: Sequence[StationCamera],
+    unmeasured: Mapping[str, np.ndarray] | None = None,
 ) -> Scene3D:
     """The scene of measured holes ``ids`` with part-frame centres (K, 3), diameters (K,)
-    (NaN: not measured) and nominal positions (K, 3)."""
+    (NaN: not measured) and nominal positions (K, 3); ``unmeasured``: the holes not measured,
+    each drawn at its nominal position (3,) and marked by its position feature."""
     normal = _centres_normal(centres)
     u = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
     u /= np.linalg.norm(u)
@@ -70,6 +72,8 @@ def hole_scene(
         deviations.append(SceneDeviation(f"hole {h}", n, c, f"hole_{h}.position"))
         if np.isfinite(d):
             curves.append(SceneCurve(f"hole {h} rim", c + 0.5 * d * ring, f"hole_{h}.diameter"))
+    for h, at in (unmeasured or {}).items():
+        points.append(ScenePoints(f"hole {h} not measured", at[None], f"hole_{h}.position"))
     planes: tuple[ScenePlane, ...] = ()
     if len(ids) >= 3:
         reach = np.nanmax(diameters) if np.isfinite(diameters).any() else 0.0
@@ -130,4 +134,5 @@ def job_scene(
         stitched.diameters[usable],
         layout.positions[layout.index(ids)],
         posed,
+        {h: p for h, p in zip(layout.ids, layout.positions, strict=True) if h not in ids},
     )
