@@ -15,6 +15,7 @@ from app.api.limits import BodySizeLimit
 from app.api.routes import blobs, calibrations, events, health, jobs, recipes, rigs, trends
 from app.context import Context
 from app.db.migrate import upgrade
+from app.demo_seeding import DemoSeeding
 from app.settings import Settings, get_settings
 from app.viewer import routes as viewer
 from app.viewer.load import load_view
@@ -56,10 +57,11 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
         if (factory := dispatcher_factory(ctx)) is not None:
             supervisor = Supervisor(ctx, factory)
             supervisor.start()
+        seeding = None
         if demo:
-            from app.demo import seed_demo  # the renderer and its cells: only for the demo
-
-            seed_demo(ctx, supervisor.dispatcher.submit if supervisor is not None else None)
+            seeding = DemoSeeding(ctx, supervisor.dispatcher.submit if supervisor else None)
+            seeding.start()
+        app.state.demo = seeding
         app.state.ctx, app.state.supervisor = ctx, supervisor
         app.state.viewers = viewers = ViewerPool(
             lambda job_id: load_view(ctx, job_id),
@@ -73,6 +75,8 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
         try:
             yield
         finally:
+            if seeding is not None:
+                seeding.stop()
             await feed.stop()
             viewers.shutdown()
             if supervisor is not None:

@@ -1,15 +1,30 @@
 """The README's first command: `cellgauge serve --demo` seeds what every page shows, once."""
 
+from collections.abc import Callable
+from typing import Any
+
 from fastapi.testclient import TestClient
 
 from app.demo import GAUGE_PARTS, HOLES
 from app.main import create_app
-from tests.conftest import make_settings, wait_for
+from tests.conftest import eventually, make_settings, wait_for
+
+
+def demo_done(c: TestClient) -> Callable[[], dict[str, Any] | None]:
+    def check() -> dict[str, Any] | None:
+        status = c.get("/api/v1/demo").json()
+        return None if status["state"] == "preparing" else status
+
+    return check
 
 
 def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untyped-def]
     settings = make_settings(tmp_path)
     with TestClient(create_app(settings, demo=True)) as c:
+        # the service answers while the demo is being prepared, and says so
+        assert c.get("/api/v1/demo").json()["state"] == "preparing"
+        status = eventually(demo_done(c), timeout=240, interval=0.5)
+        assert status["state"] == "ready", status
         jobs = c.get("/api/v1/jobs", params={"limit": 100}).json()["items"]
         # holes, the gauge blocks (one of them too long), the empty backlight, a calibration,
         # two weld plates
@@ -54,4 +69,6 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         ).json()
         assert trend["capability"]["n"] == GAUGE_PARTS + 1
     with TestClient(create_app(settings, demo=True)) as c:  # a restart seeds nothing twice
+        status = eventually(demo_done(c), timeout=60, interval=0.2)
+        assert "nothing seeded" in status["message"]
         assert c.get("/api/v1/jobs").json()["total"] == len(jobs)

@@ -71,7 +71,24 @@ async function rigHealth() {
   }
 }
 
+// While `cellgauge serve --demo` still renders its cells: say so, and show the pages again
+// when it is done.
+async function demoStatus() {
+  const el = document.getElementById("demo-status");
+  const status = await api("/demo").catch(() => null);
+  if (status?.state === "preparing") {
+    el.replaceChildren(h("div", { class: "banner info" }, "The demo is still being prepared (",
+      status.message, "): its jobs appear as they are made."));
+    setTimeout(demoStatus, 3000);
+  } else {
+    const wasPreparing = el.childElementCount > 0;
+    el.replaceChildren(...(status?.state === "failed" ? [h("div", { class: "banner fail" }, status.message)] : []));
+    if (wasPreparing) route();
+  }
+}
+
 window.addEventListener("hashchange", () => { route(true); rigHealth(); });
 window.addEventListener("unhandledrejection", (e) => showError(e.reason, "Unexpected error"));
 route();
 rigHealth();
+demoStatus();

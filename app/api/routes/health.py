@@ -1,10 +1,11 @@
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy import func, select, text
 
 from app.api.deps import CtxDep, SupervisorDep
 from app.db.migrate import current_revision, head_revision
 from app.db.models import Job
+from app.demo_seeding import DemoSeeding, DemoState
 
 router = APIRouter(tags=["operations"])
 
@@ -35,3 +36,11 @@ def readyz(ctx: CtxDep, supervisor: SupervisorDep) -> JSONResponse:
         checks["workers"] = {"ok": bool(d["alive"]), **d}
     ready = all(bool(c["ok"]) for c in checks.values())
     return JSONResponse({"ready": ready, "checks": checks}, status_code=200 if ready else 503)
+
+
+@router.get("/api/v1/demo", response_model=DemoState)
+def demo(request: Request) -> DemoState:
+    """Whether the demo (``cellgauge serve --demo``) is still being prepared: the service
+    answers at once and seeds its cells in the background (off: no demo)."""
+    seeding: DemoSeeding | None = request.app.state.demo
+    return DemoState() if seeding is None else seeding.status
