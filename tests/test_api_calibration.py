@@ -100,6 +100,10 @@ def test_stereo_session_end_to_end(client: TestClient, stereo_rig: int, rendered
     job = wait_for(client, r.json()["last_job"]["id"], timeout=120)
     assert job["status"] == "succeeded", job["error"]
     assert job["kind"] == "calibration" and job["recipe_id"] is None
+    # its stages' times, as a measurement job gives them
+    stages = job["stage_ms"]
+    assert {"loading views", "detecting targets", "calibrating camera left"} <= set(stages)
+    assert "calibrating camera pairs" in stages and all(ms >= 0 for ms in stages.values())
     cal = client.get(f"/api/v1/calibrations/{cal_id}").json()
     assert cal["status"] == "succeeded" and cal["verdict"] in ("good", "usable", "poor")
     K = np.array(cal["result"]["cameras"]["left"]["camera_matrix"])

@@ -23,7 +23,7 @@ from app.db.models import (
     JobVerdict,
 )
 from app.services.calibration_checks import RigState
-from app.services.calibration_codec import CalibrationResult
+from app.services.calibration_codec import REFERENCE_PLANE_FRAME, CalibrationResult
 from app.services.trends import Capability, TrendPoint
 from measurement.pipelines.base import ResultSection
 from measurement.tolerance import JobDecision
@@ -308,7 +308,11 @@ class FeatureOut(FeatureIn):
 class RecipeIn(BaseModel):
     name: str = Field(min_length=1, max_length=200)
     pipeline: str
-    params: dict[str, Any] = {}
+    params: dict[str, Any] = Field(
+        {},
+        description="The pipeline's parameters (GET /pipelines gives each one's schema). "
+        + REFERENCE_PLANE_FRAME,
+    )
     features: list[FeatureIn] = []
     description: str = ""
 

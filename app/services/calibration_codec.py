@@ -26,7 +26,21 @@ class CameraCalibration(BaseModel):
     )
 
 
+REFERENCE_PLANE_FRAME = (
+    "The reference-plane frame, in which planar_gauge recipes place their regions (mm): "
+    "Z = 0 is the surface the target lay on in the ref* views (the target's thickness taken "
+    "off); the origin and the X and Y axes are the target's own (OpenCV's first inner corner; "
+    "X along the first row of corners, Y along the first column; a ChArUco board fixes which "
+    "corner is first, a plain chessboard may be found turned by 180 degrees); Z = X x Y points "
+    "away from the camera, so the camera sits at negative Z; a recipe's part_height_mm is the "
+    "height of the measured edges above Z = 0, towards the camera. x_cam = R_cam_plane @ "
+    "x_plane + t_cam_plane."
+)
+
+
 class PlaneCalibration(BaseModel):
+    __doc__ = REFERENCE_PLANE_FRAME
+
     R_cam_plane: list[Row3] = Field(min_length=3, max_length=3)
     t_cam_plane: list[float] = Field(min_length=3, max_length=3, description="mm")
     covariance: list[list[float]] | None = Field(

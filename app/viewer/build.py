@@ -48,11 +48,17 @@ class FeatureMark:
         return NEUTRAL if self.passed is None else (PASS if self.passed else FAIL)
 
     @property
-    def text(self) -> str:
+    def result(self) -> str:
+        """The value and verdict: "0.0030 mm PASS", or "NOT MEASURED"."""
         if self.measured is None:
-            return f"{self.name}: NOT MEASURED"
+            return "NOT MEASURED"
         verdict = "" if self.passed is None else (" PASS" if self.passed else " FAIL")
-        return f"{self.name} = {self.measured:.4f} {self.unit}{verdict}"
+        return f"{self.measured:.4f} {self.unit}{verdict}"
+
+    @property
+    def text(self) -> str:
+        joint = ":" if self.measured is None else " ="
+        return f"{self.name}{joint} {self.result}"
 
 
 @dataclass(frozen=True)
@@ -77,6 +83,9 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
     s, root = view.scene, view.root
     extent = _extent(view)
     scene.add_frame(root, axes_length=extent / 10, axes_radius=extent / 500)
+    scene.add_label(
+        f"{root}/origin", f"{s.frame} frame: X red, Y green, Z blue", font_screen_scale=0.6
+    )
     for p in s.points:
         scene.add_point_cloud(
             f"{root}/points/{p.name}",
@@ -138,7 +147,7 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
             thickness=2.0,
             thickness_units="screen",
         )
-        scene.add_label(f"{node}/label", f"camera {cam.role}", font_screen_scale=0.8)
+        scene.add_label(f"{node}/label", cam.role, font_screen_scale=0.7)
     _add_labels(scene, view, extent)
     _set_camera_direction(scene, view)
 

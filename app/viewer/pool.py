@@ -185,5 +185,5 @@ def client_controls(
 
 def _feature_table(view: SceneView) -> str:
     head = [f"**Job {view.job_id}**, {view.scene.frame} frame, mm", "", "| feature | result |"]
-    rows = [f"| {m.name} | {m.text.split(' = ', 1)[1]} |" for m in view.features.values()]
+    rows = [f"| {m.name} | {m.result} |" for m in view.features.values()]
     return "\n".join([*head, "|---|---|", *rows])

@@ -93,5 +93,6 @@ async def _relay(websocket: WebSocket, viewer: JobViewer) -> None:
         for t in tasks:
             with contextlib.suppress(asyncio.CancelledError):
                 await t
-    with contextlib.suppress(RuntimeError):  # already closed by the browser
+    # already closed by the browser: a tab that closes is no error
+    with contextlib.suppress(RuntimeError, WebSocketDisconnect):
         await websocket.close()

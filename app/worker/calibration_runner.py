@@ -22,7 +22,7 @@ from measurement.calibration.session import Mode, SessionResult, Shot, run_sessi
 from measurement.calibration.stereo import rectify
 from measurement.camera import Calibration
 from measurement.errors import InvalidInput
-from measurement.progress import Progress
+from measurement.progress import Progress, StageTimes
 
 
 def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
@@ -39,6 +39,8 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
     if model not in get_args(DistortionModel) or mode not in get_args(Mode):
         raise InvalidInput(f"calibration {cal_id}: unknown model {model!r} or mode {mode!r}")
     _set_status(ctx, cal_id, "running")
+    timed = StageTimes(progress)
+    timed(0.0, "loading views")
     shots: dict[str, list[Shot]] = {}
     for role in sizes:  # the rig's camera order: the first camera is the reference
         mine = [(name, sha, shows) for r, name, sha, shows in views if r == role]
@@ -53,7 +55,7 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         cast(DistortionModel, model),
         cast(Mode, mode),
         sizes,
-        progress,
+        timed,
         options,
         models,
     )
@@ -66,7 +68,7 @@ def calibrate(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
             .values(status="succeeded", result=stored, quality=quality, verdict=result.verdict)
         )
 
-    return Outcome({}, write)
+    return Outcome({"stage_ms": timed.ms}, write)
 
 
 def _set_status(ctx: Context, cal_id: int, status: CalibrationStatus) -> None:

@@ -72,8 +72,9 @@ def hole_scene(
         deviations.append(SceneDeviation(f"hole {h}", n, c, f"hole_{h}.position"))
         if np.isfinite(d):
             curves.append(SceneCurve(f"hole {h} rim", c + 0.5 * d * ring, f"hole_{h}.diameter"))
-    for h, at in (unmeasured or {}).items():
+    for h, at in (unmeasured or {}).items():  # marked by both its features, one label
         points.append(ScenePoints(f"hole {h} not measured", at[None], f"hole_{h}.position"))
+        points.append(ScenePoints(f"hole {h} rim not measured", at[None], f"hole_{h}.diameter"))
     planes: tuple[ScenePlane, ...] = ()
     if len(ids) >= 3:
         reach = np.nanmax(diameters) if np.isfinite(diameters).any() else 0.0

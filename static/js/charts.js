@@ -17,7 +17,9 @@ function linear(d0, d1, r0, r1) {
 // Per-view RMS bars; rejected views drawn as red stubs with the reason (hover).
 export function viewRmsBars(viewRms, rejected) {
   const views = [...Object.keys(viewRms), ...rejected.map((r) => r.view)];
-  const W = 640, H = 240, L = 48, B = 70, T = 12;
+  // room under the bars for the longest name, written at 60 degrees (about 6 px a character)
+  const longest = Math.max(8, ...views.map((v) => v.length + 2));
+  const W = 640, B = Math.min(220, 16 + longest * 6 * Math.sin(Math.PI / 3)), H = 170 + B, L = 48, T = 12;
   const max = Math.max(0.05, ...Object.values(viewRms)) * 1.15;
   const y = linear(0, max, H - B, T);
   const bw = Math.min(40, (W - L - 10) / Math.max(views.length, 1));
@@ -83,7 +85,8 @@ export function coverageMap(grid, next = null) {
     const fill = n === 0 ? "#f6d5d1" : `rgba(29, 122, 58, ${0.2 + 0.8 * (n / max)})`;
     g.append(svg("rect", { x: c * cw, y: r * cw, width: cw - 1, height: cw - 1, fill },
       svg("title", {}, `row ${r + 1}, column ${c + 1}: ${n} points`)),
-    svg("text", { x: c * cw + cw / 2, y: r * cw + cw / 2 + 4, "text-anchor": "middle" }, n));
+    svg("text", { x: c * cw + cw / 2, y: r * cw + cw / 2 + 4, "text-anchor": "middle",
+      fill: n / max > 0.45 ? "#fff" : "#1f2a33" }, n));  // light on the dark cells
   }));
   if (next) {
     const [x0, y0, x1, y1] = next;

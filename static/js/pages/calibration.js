@@ -226,6 +226,16 @@ function views(cal, rig, refresh) {
     h("div", { class: "actions" }, add, run, error));
 }
 
+// Why a camera's views used differ from its views: rejected ones, and in reference_plane mode
+// the views of the board on the plane (ref*), which give the plane, not the lens.
+function viewsUsed(cal, role, c) {
+  const views = cal.views.filter((v) => v.camera_role === role);
+  const plane = cal.mode === "reference_plane" ? views.filter((v) => v.filename.toLowerCase().startsWith("ref")).length : 0;
+  const parts = [`${Object.keys(c.view_rms_px).length} used for the lens`, `${c.rejected.length} rejected`];
+  if (plane) parts.push(`${plane} of the board on the measuring plane (they give the plane)`);
+  return `Of ${views.length} views: ${parts.join(", ")}.`;
+}
+
 function report(cal, rig) {
   const q = cal.quality;
   const size = Object.fromEntries(rig.cameras.map((c) => [c.role, [c.width, c.height]]));
@@ -237,9 +247,11 @@ function report(cal, rig) {
       h("h3", {}, `Camera ${role}`, " ", badge(c.verdict)),
       h("div", { class: "stats" },
         stat("RMS", `${fmt(c.rms_px, 3)} px`), stat("Coverage", `${Math.floor(c.coverage * 1000 + 1e-6) / 10} %`),
-        stat("Views used", Object.keys(c.view_rms_px).length), stat("Rejected", c.rejected.length),
+        stat("Views used", `${Object.keys(c.view_rms_px).length} of ${cal.views.filter((v) => v.camera_role === role).length}`),
+        stat("Rejected", c.rejected.length),
         q.reference_plane_rms_px?.[role] !== undefined ? stat("Plane view RMS", `${fmt(q.reference_plane_rms_px[role], 3)} px`) : null,
         ...Object.entries(c.std).slice(0, 4).map(([k, v]) => stat(`σ ${k}`, `${fmt(v, 3)} px`))),
+      h("p", { class: "muted views-used" }, viewsUsed(cal, role, c)),
       h("div", { class: "grid wide" },
         figure("Residual vectors over the image", residualVectors(...size[role], c.points_px ?? {}, c.residuals_px)),
         figure("RMS per view (rejected views in red)", viewRmsBars(c.view_rms_px, c.rejected)),
@@ -253,7 +265,26 @@ function report(cal, rig) {
       Object.entries(q.stereo).map(([pair, s]) => h("tr", {}, h("td", {}, pair), h("td", {}, fmt(s.rms_px, 3)),
         h("td", {}, s.baseline_std_mm == null ? fmt(s.baseline_mm, 2) : `${fmt(s.baseline_mm, 4)} ± ${fmt(s.baseline_std_mm, 4)}`),
         h("td", {}, fmt(s.row_error_rms_px, 3))))) : null,
-    q.bundle ? bundleReport(q.bundle, q.loop_closure) : null);
+    q.bundle ? bundleReport(q.bundle, q.loop_closure) : null,
+    planeFrames(cal));
+}
+
+// Where the reference-plane frame lies (planar_gauge recipes are written in it): the camera's
+// centre in it, x_plane = R^T (x_cam - t).
+function planeFrames(cal) {
+  const planes = Object.entries(cal.result?.reference_planes ?? {});
+  if (!planes.length) return null;
+  return h("section", { class: "card", id: "plane-frame" }, h("h3", {}, "Reference-plane frame"),
+    h("p", {}, "planar_gauge recipes place their regions in this frame (mm). Z = 0 is the surface the target lay on in the ref* views, its thickness taken off; ",
+      "the origin and the X, Y axes are the target's own: its first inner corner, X along its first row of corners, Y along its first column ",
+      "(a ChArUco board fixes which corner is first; a plain chessboard may be found turned by 180°). ",
+      "Z = X × Y points away from the camera; a recipe's part_height_mm is the height of the measured edges above Z = 0, towards the camera."),
+    table(["Camera", "Camera centre in the frame (mm)", "Distance to the plane (mm)"], planes.map(([role, p]) => {
+      const R = p.R_cam_plane, t = p.t_cam_plane;
+      const c = [0, 1, 2].map((j) => -(R[0][j] * t[0] + R[1][j] * t[1] + R[2][j] * t[2]));
+      return h("tr", {}, h("td", {}, role), h("td", { class: "mono" }, `X ${fmt(c[0], 1)}, Y ${fmt(c[1], 1)}, Z ${fmt(c[2], 1)}`),
+        h("td", { class: "num" }, fmt(Math.abs(c[2]), 1)));
+    })));
 }
 
 // The rig as one joint fit; the pairwise poses and their loop closure are its check.
