@@ -93,8 +93,24 @@ def test_job_on_uploaded_blobs_by_hash(client: TestClient, cell: dict) -> None:
     assert r.status_code == 201, r.text
     job = wait_for(client, r.json()["id"])
     assert abs(results(job)["diameter"]["measured"] - 15.98) < 0.005
-    assert job["inputs"][0]["blob_sha256"] == blob["sha256"]
+    assert job["inputs"][0]["sha256"] == blob["sha256"]
     assert client.get(f"/api/v1/blobs/{blob['sha256']}").content == image
+    # a job's inputs as read post back as a new job's, unchanged
+    r = client.post(
+        "/api/v1/jobs",
+        json={"recipe_id": cell["recipe"], "rig_id": cell["rig"], "inputs": job["inputs"]},
+    )
+    assert r.status_code == 201, r.text
+    copy = wait_for(client, r.json()["id"])
+    assert copy["inputs"] == job["inputs"]
+    assert results(copy)["diameter"]["measured"] == results(job)["diameter"]["measured"]
+    # the former field names are still taken
+    old = {"blob_sha256": blob["sha256"], "camera_role": "c1", "filename": "a.png"}
+    r = client.post(
+        "/api/v1/jobs",
+        json={"recipe_id": cell["recipe"], "rig_id": cell["rig"], "inputs": [old]},
+    )
+    assert r.status_code == 201, r.text
 
 
 def test_idempotency_key(client: TestClient, cell: dict) -> None:

@@ -268,8 +268,8 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     rerun_id = int(page.url.rsplit("/", 1)[1])
     again = api.get(f"/api/v1/jobs/{rerun_id}").json()
     first = api.get(f"/api/v1/jobs/{job_id}").json()
-    assert [i["blob_sha256"] for i in again["inputs"]] == [
-        i["blob_sha256"] for i in first["inputs"]
+    assert [i["sha256"] for i in again["inputs"]] == [
+        i["sha256"] for i in first["inputs"]
     ]
     assert again["results"][0]["measured"] == first["results"][0]["measured"]  # reproducible
 
@@ -308,7 +308,7 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
         assert "ok" in row
     assert "base" in page.locator('#stations tr[data-key="1"]').inner_text()
     job = api.get(f"/api/v1/jobs/{job_id}").json()
-    assert [(i["camera_role"], i["group"]) for i in job["inputs"]] == [
+    assert [(i["role"], i["group"]) for i in job["inputs"]] == [
         (role, k) for role in ("left", "right") for k in range(3)
     ]
     shot(page, "plate-job")

@@ -379,8 +379,19 @@ class UploadedImage(BlobOut):
 
 
 class JobInputIn(BaseModel):
-    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
-    role: str = Role
+    """A job's input image, the same shape read (GET /jobs/{id}: inputs) and written: a job's
+    inputs as read post back as a new job's."""
+
+    sha256: str = Field(
+        pattern=r"^[0-9a-f]{64}$",
+        validation_alias=AliasChoices("sha256", "blob_sha256"),
+        description="the uploaded image's SHA-256 (POST /blobs); 'blob_sha256' is accepted",
+    )
+    role: str = Field(
+        pattern=r"^[A-Za-z0-9_-]{1,32}$",
+        validation_alias=AliasChoices("role", "camera_role"),
+        description="Camera role: c1, left, right, c2...; 'camera_role' is accepted",
+    )
     filename: str = Field("", max_length=255)
     group: int | None = Field(
         None,
@@ -411,14 +422,9 @@ class JobIn(JobMeta):
     inputs: list[JobInputIn] = Field(min_length=1)
 
 
-class JobInputOut(BaseModel):
+class JobInputOut(JobInputIn):
     model_config = ConfigDict(from_attributes=True)
     index: int
-    camera_role: str
-    filename: str
-    group: int | None
-    timestamp_s: float | None
-    blob_sha256: str
 
     @computed_field(description="deprecated: the former name of group")  # type: ignore[prop-decorator]
     @property

@@ -246,17 +246,17 @@ function inputs(job) {
   const timed = job.inputs.some((i) => i.timestamp_s !== null);
   return table(["#", "Camera role", ...(grouped ? ["Group"] : []), ...(timed ? ["Time s"] : []), "File", "SHA-256", "Image"],
     job.inputs.map((i) => h("tr", {},
-    h("td", {}, i.index), h("td", {}, i.camera_role), grouped ? h("td", {}, i.group ?? "–") : null,
+    h("td", {}, i.index), h("td", {}, i.role), grouped ? h("td", {}, i.group ?? "–") : null,
     timed ? h("td", { class: "num" }, i.timestamp_s ?? "–") : null, h("td", {}, i.filename),
-    h("td", { class: "mono", title: i.blob_sha256 }, i.blob_sha256),
-    h("td", {}, h("a", { href: `/api/v1/blobs/${i.blob_sha256}`, target: "_blank" }, "open")))));
+    h("td", { class: "mono", title: i.sha256 }, i.sha256),
+    h("td", {}, h("a", { href: `/api/v1/blobs/${i.sha256}`, target: "_blank" }, "open")))));
 }
 
 async function rerun(job) {
   const body = {
     recipe_id: job.recipe_id, rig_id: job.rig_id, calibration_id: job.calibration_id,
     part_serial: job.part_serial, lot: job.lot, station: job.station, requester: "dashboard re-run",
-    inputs: job.inputs.map((i) => ({ sha256: i.blob_sha256, role: i.camera_role, filename: i.filename, group: i.group, timestamp_s: i.timestamp_s })),
+    inputs: job.inputs,  // posted back as read
   };
   try {
     const created = await api("/jobs", { method: "POST", json: body });
