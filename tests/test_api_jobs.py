@@ -4,6 +4,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from tests.conftest import (
+    counts,
     create_recipe,
     create_rig,
     disk_png,
@@ -176,3 +177,34 @@ def test_health_and_docs(client: TestClient) -> None:
     assert "/static-offline-docs/swagger-ui-bundle.js" in docs  # no CDN: cells are offline
     assert client.get("/static-offline-docs/swagger-ui-bundle.js").status_code == 200
     assert "CellGauge" in client.get("/").text
+
+
+def test_what_a_job_used_is_retired_the_rest_deleted(client: TestClient) -> None:
+    rig = create_rig(client, "cell-retire")
+    used = create_recipe(client, "retire-me")
+    unused = create_recipe(client, "delete-me")
+    job = upload_job(client, used, rig, disk_png(16.0, seed=9)).json()
+    wait_for(client, job["id"])
+    before = counts(client)
+    r = client.delete(f"/api/v1/recipes/{used}")
+    assert r.status_code == 409 and r.json()["code"] == "in_use", r.text
+    assert "retire it instead" in r.json()["detail"]
+    r = client.post(f"/api/v1/recipes/{used}/retire")
+    assert r.status_code == 200 and r.json()["retired_at"] is not None
+    listed = {x["id"] for x in client.get("/api/v1/recipes").json()}
+    assert used not in listed
+    assert used in {x["id"] for x in client.get("/api/v1/recipes?include_retired=true").json()}
+    # refused for new work, kept for its job's history
+    r = upload_job(client, used, rig, disk_png(16.0, seed=10))
+    assert r.status_code == 422 and r.json()["code"] == "recipe_retired", r.text
+    assert client.get(f"/api/v1/jobs/{job['id']}").json()["recipe_name"] == "retire-me"
+    assert counts(client)["jobs"] == before["jobs"]  # the refused upload added no job
+    assert client.post(f"/api/v1/recipes/{used}/restore").json()["retired_at"] is None
+    assert client.delete(f"/api/v1/recipes/{unused}").status_code == 204
+    assert client.get(f"/api/v1/recipes/{unused}").status_code == 404
+    # a rig a job ran on is retired, not deleted; a new rig nothing used is deleted
+    assert client.delete(f"/api/v1/rigs/{rig}").status_code == 409
+    assert client.post(f"/api/v1/rigs/{rig}/retire").status_code == 200
+    assert rig not in {x["id"] for x in client.get("/api/v1/rigs").json()}
+    spare = create_rig(client, "cell-spare", calibrated=False)
+    assert client.delete(f"/api/v1/rigs/{spare}").status_code == 204

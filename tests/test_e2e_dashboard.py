@@ -268,9 +268,7 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     rerun_id = int(page.url.rsplit("/", 1)[1])
     again = api.get(f"/api/v1/jobs/{rerun_id}").json()
     first = api.get(f"/api/v1/jobs/{job_id}").json()
-    assert [i["sha256"] for i in again["inputs"]] == [
-        i["sha256"] for i in first["inputs"]
-    ]
+    assert [i["sha256"] for i in again["inputs"]] == [i["sha256"] for i in first["inputs"]]
     assert again["results"][0]["measured"] == first["results"][0]["measured"]  # reproducible
 
     page.goto(f"{url}/#/trends?recipe=gauge-block-60&feature=length")

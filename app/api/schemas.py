@@ -62,6 +62,7 @@ class RigIn(BaseModel):
 class RigOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
+    retired_at: datetime | None = Field(None, description="retired: hidden, refused for new work")
     name: str
     description: str
     created_at: datetime
@@ -139,6 +140,7 @@ class CalibrationViewOut(BaseModel):
 class CalibrationOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
+    retired_at: datetime | None = Field(None, description="retired: hidden, refused for new work")
     rig_id: int
     name: str
     mode: str
@@ -320,6 +322,7 @@ class RecipeIn(BaseModel):
 class RecipeOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
+    retired_at: datetime | None = Field(None, description="retired: hidden, refused for new work")
     name: str
     version: int
     description: str

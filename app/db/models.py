@@ -82,6 +82,7 @@ class Rig(Base):
     name: Mapped[str] = mapped_column(String(100), unique=True)
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    retired_at: Mapped[datetime | None]  # hidden, refused for new work, kept for history
     cameras: Mapped[list["Camera"]] = relationship(
         back_populates="rig", order_by="Camera.id", cascade="all, delete-orphan"
     )
@@ -151,6 +152,7 @@ class CalibrationSession(Base):
     verdict: Mapped[CalibrationVerdict | None] = mapped_column(String(16))
     is_active: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    retired_at: Mapped[datetime | None]
     # when it was last made active, with the reason given for a poor one (or the warning a
     # usable one was activated with)
     activated_at: Mapped[datetime | None]
@@ -211,6 +213,7 @@ class Recipe(Base):
     pipeline_version: Mapped[str] = mapped_column(String(32))
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    retired_at: Mapped[datetime | None]
     features: Mapped[list["RecipeFeature"]] = relationship(
         order_by="RecipeFeature.id", cascade="all, delete-orphan"
     )

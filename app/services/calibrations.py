@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 from app.db.models import CalibrationSession, CalibrationView, Job, Rig, utcnow
 from app.errors import Conflict, NotFound, Unprocessable
 from app.services.calibration_codec import from_measurement, to_measurement
+from app.services.retirement import refuse_retired
 from app.services.rigs import get_rig
 from measurement.calibration.mono import DistortionModel, FitOptions
 from measurement.calibration.session import checked_targets
@@ -31,6 +32,7 @@ def import_calibration(
 ) -> CalibrationSession:
     """Store a calibration computed elsewhere (OpenCV, HALCON, mrcal...) as a finished session."""
     rig = get_rig(session, rig_id)
+    refuse_retired(rig)
     roles = {c.role for c in rig.cameras}
     unknown = set(result["cameras"]) - roles
     if unknown:
@@ -100,8 +102,12 @@ def get_calibration(session: Session, calibration_id: int) -> CalibrationSession
     return cal
 
 
-def list_calibrations(session: Session, rig_id: int | None = None) -> list[CalibrationSession]:
+def list_calibrations(
+    session: Session, rig_id: int | None = None, include_retired: bool = False
+) -> list[CalibrationSession]:
     q = select(CalibrationSession).order_by(CalibrationSession.id)
+    if not include_retired:
+        q = q.where(CalibrationSession.retired_at.is_(None))
     if rig_id is not None:
         q = q.where(CalibrationSession.rig_id == rig_id)
     return list(session.scalars(q))
@@ -114,6 +120,7 @@ def activate_calibration(
     reason to use it all the same, which is recorded; one rated usable is activated with its
     rule recorded as the warning."""
     cal = get_calibration(session, calibration_id)
+    refuse_retired(cal)
     # Serialise activations per rig (SQLite: the transaction already holds the write lock).
     session.execute(select(Rig.id).where(Rig.id == cal.rig_id).with_for_update())
     if cal.status != "succeeded":
@@ -235,6 +242,7 @@ def create_session(
     """A draft session, to which views are added before it is run; options: FitOptionsIn's
     fields, checked against each camera's model."""
     rig = get_rig(session, rig_id)
+    refuse_retired(rig)
     try:
         checked_targets([target_spec(t) for t in (target, *(extra_targets or []))])
     except InvalidInput as exc:

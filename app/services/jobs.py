@@ -18,6 +18,7 @@ from app.services.calibration_codec import to_measurement
 from app.services.calibrations import resolve_for_job
 from app.services.job_lifecycle import ended, settle_calibration
 from app.services.recipes import pipeline_or_422
+from app.services.retirement import refuse_retired
 from app.services.rigs import get_rig
 from measurement.pipelines.base import Pipeline
 
@@ -68,16 +69,19 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
     recipe = session.get(Recipe, req.recipe_id)
     if recipe is None:
         raise Unprocessable(f"recipe {req.recipe_id} does not exist", "unknown_recipe")
+    refuse_retired(recipe)
     pipeline = pipeline_or_422(recipe.pipeline)
     try:
         rig = get_rig(session, req.rig_id)
     except NotFound as exc:
         raise Unprocessable(exc.detail, exc.code) from exc
+    refuse_retired(rig)
     cameras = {c.role: c for c in rig.cameras}
     _check_cameras_and_count(pipeline, f"recipe '{recipe.name}' ({pipeline.name})", rig, req)
     calibration = None
     if pipeline.needs.calibration:
         calibration = resolve_for_job(session, rig=rig, calibration_id=req.calibration_id)
+        refuse_retired(calibration)
         roles = list(dict.fromkeys(r.role for r in req.inputs))
         try:
             stored = to_measurement(calibration.result or {})

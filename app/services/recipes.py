@@ -109,8 +109,12 @@ def get_recipe(session: Session, recipe_id: int) -> Recipe:
     return recipe
 
 
-def list_recipes(session: Session, name: str | None = None) -> list[Recipe]:
+def list_recipes(
+    session: Session, name: str | None = None, include_retired: bool = False
+) -> list[Recipe]:
     q = select(Recipe).options(selectinload(Recipe.features)).order_by(Recipe.name, Recipe.version)
+    if not include_retired:
+        q = q.where(Recipe.retired_at.is_(None))
     if name is not None:
         q = q.where(Recipe.name == name)
     return list(session.scalars(q))

@@ -25,5 +25,8 @@ def get_rig(session: Session, rig_id: int) -> Rig:
     return rig
 
 
-def list_rigs(session: Session) -> list[Rig]:
-    return list(session.scalars(select(Rig).options(selectinload(Rig.cameras)).order_by(Rig.id)))
+def list_rigs(session: Session, include_retired: bool = False) -> list[Rig]:
+    q = select(Rig).options(selectinload(Rig.cameras)).order_by(Rig.id)
+    if not include_retired:
+        q = q.where(Rig.retired_at.is_(None))
+    return list(session.scalars(q))

@@ -6,6 +6,7 @@ from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep, SupervisorDep
+from app.api.routes.retirement import add_retirement_routes
 from app.api.schemas import (
     ActivateIn,
     CalibrationCheckOut,
@@ -280,8 +281,11 @@ def list_checks(calibration_id: int, session: SessionDep) -> list[CalibrationChe
 
 
 @router.get("")
-def list_calibrations(session: SessionDep, rig_id: int | None = None) -> list[CalibrationOut]:
-    return [calibration_out(session, c) for c in calibrations.list_calibrations(session, rig_id)]
+def list_calibrations(
+    session: SessionDep, rig_id: int | None = None, include_retired: bool = False
+) -> list[CalibrationOut]:
+    found = calibrations.list_calibrations(session, rig_id, include_retired)
+    return [calibration_out(session, c) for c in found]
 
 
 @router.get("/{calibration_id}")
@@ -376,3 +380,13 @@ def activate_calibration(
     with ctx.db.transaction() as s:
         cal = calibrations.activate_calibration(s, calibration_id, accept_poor=accept)
         return calibration_out(s, cal)
+
+
+add_retirement_routes(
+    router,
+    "",
+    "calibration",
+    calibrations.get_calibration,
+    calibration_out,
+    CalibrationOut,
+)

@@ -3,6 +3,7 @@ from pydantic import TypeAdapter
 from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep
+from app.api.routes.retirement import add_retirement_routes
 from app.api.schemas import (
     PipelineFeatureOut,
     PipelineNeedsOut,
@@ -63,11 +64,25 @@ def create_recipe(body: RecipeIn, ctx: CtxDep) -> RecipeOut:
 
 
 @router.get("/recipes")
-def list_recipes(session: SessionDep, name: str | None = None) -> list[RecipeOut]:
-    """Every version of every recipe (or of one name), oldest version first."""
-    return [RecipeOut.model_validate(r) for r in recipes.list_recipes(session, name)]
+def list_recipes(
+    session: SessionDep, name: str | None = None, include_retired: bool = False
+) -> list[RecipeOut]:
+    """Every version of every recipe (or of one name), oldest version first; retired ones
+    only with include_retired."""
+    found = recipes.list_recipes(session, name, include_retired)
+    return [RecipeOut.model_validate(r) for r in found]
 
 
 @router.get("/recipes/{recipe_id}")
 def get_recipe(recipe_id: int, session: SessionDep) -> RecipeOut:
     return RecipeOut.model_validate(recipes.get_recipe(session, recipe_id))
+
+
+add_retirement_routes(
+    router,
+    "/recipes",
+    "recipe version",
+    recipes.get_recipe,
+    lambda _, r: RecipeOut.model_validate(r),
+    RecipeOut,
+)

@@ -2,6 +2,7 @@ from fastapi import APIRouter, status
 from sqlalchemy.orm import Session
 
 from app.api.deps import CtxDep, SessionDep
+from app.api.routes.retirement import add_retirement_routes
 from app.api.schemas import (
     CalibrationCheckOut,
     CalibrationHistoryEntry,
@@ -34,8 +35,8 @@ def create_rig(body: RigIn, ctx: CtxDep) -> RigOut:
 
 
 @router.get("")
-def list_rigs(session: SessionDep) -> list[RigOut]:
-    return [RigOut.model_validate(r) for r in rigs.list_rigs(session)]
+def list_rigs(session: SessionDep, include_retired: bool = False) -> list[RigOut]:
+    return [RigOut.model_validate(r) for r in rigs.list_rigs(session, include_retired)]
 
 
 @router.get("/calibration-health")
@@ -54,7 +55,7 @@ def calibration_history(rig_id: int, ctx: CtxDep, session: SessionDep) -> Calibr
     """The rig's calibrations, oldest first, each with its age, verdict and drift checks,
     and the rig's state with the limits that decide it."""
     rig = rigs.get_rig(session, rig_id)
-    cals = list_calibrations(session, rig_id)
+    cals = list_calibrations(session, rig_id, include_retired=True)
     checks = calibration_checks.checks_of(session, [c.id for c in cals])
     now = utcnow()
     return CalibrationHistoryOut(
@@ -85,3 +86,8 @@ def calibration_history(rig_id: int, ctx: CtxDep, session: SessionDep) -> Calibr
 @router.get("/{rig_id}")
 def get_rig(rig_id: int, session: SessionDep) -> RigOut:
     return RigOut.model_validate(rigs.get_rig(session, rig_id))
+
+
+add_retirement_routes(
+    router, "", "rig", rigs.get_rig, lambda _, r: RigOut.model_validate(r), RigOut
+)

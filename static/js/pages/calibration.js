@@ -6,6 +6,7 @@ import { badge, fill, FINAL, fmt, h, progressBar, table, when } from "../dom.js"
 import { dropZone } from "../dropzone.js";
 import { watchJobs } from "../live.js";
 import { showError, showInfo } from "../notify.js";
+import { removeButton } from "../retire.js";
 
 export async function render(main, { id }) {
   let stop = null;
@@ -33,7 +34,8 @@ function draw(main, cal, rig, refresh) {
       cal.is_active ? badge("active") : null,
       cal.status === "succeeded" && !cal.is_active
         ? h("button", { type: "button", id: "activate", onclick: () => activate(cal, refresh) }, `Activate for ${rig.name}`) : null,
-      cal.result ? h("a", { class: "button secondary", href: `/api/v1/calibrations/${cal.id}/export?format=yaml` }, "Export YAML") : null),
+      cal.result ? h("a", { class: "button secondary", href: `/api/v1/calibrations/${cal.id}/export?format=yaml` }, "Export YAML") : null,
+      removeButton(`/calibrations/${cal.id}`, `calibration ${cal.id}`, () => { location.hash = "#/calibrations"; })),
     h("dl", { class: "kv card" },
       [["Rig", rig.name], ["Mode", cal.mode], ["Camera model", cal.camera_model], ["Source", cal.source],
         ["Target", targetText(cal.target)], ["Held", heldText(cal.options)], ["Created", when(cal.created_at)], ["Views", cal.views.length],

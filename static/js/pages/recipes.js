@@ -3,6 +3,7 @@
 import { api } from "../api.js";
 import { add, fmt, h, signed, table, when } from "../dom.js";
 import { fieldErrors } from "../forms.js";
+import { removeButton } from "../retire.js";
 
 export async function render(main, { id }) {
   const [recipes, pipelines] = await Promise.all([api("/recipes"), api("/pipelines")]);
@@ -27,7 +28,8 @@ function detail(r) {
   return [h("h2", {}, `${r.name} v${r.version}`), r.description ? h("p", {}, r.description) : null,
     h("p", { class: "muted" }, `pipeline ${r.pipeline} ${r.pipeline_version}`,
       " · ", h("a", { href: `#/new?recipe=${r.id}` }, "measure with it"),
-      " · ", h("a", { href: `#/trends?recipe=${encodeURIComponent(r.name)}` }, "trends")),
+      " · ", h("a", { href: `#/trends?recipe=${encodeURIComponent(r.name)}` }, "trends"), " ",
+      removeButton(`/recipes/${r.id}`, `${r.name} v${r.version}`, () => { location.hash = "#/recipes"; })),
     table(["Feature", h("th", { class: "num" }, "Nominal"), h("th", { class: "num" }, "Lower"), h("th", { class: "num" }, "Upper"), "Unit"],
       r.features.map((f) => h("tr", {}, h("th", { scope: "row" }, f.name), h("td", { class: "num" }, fmt(f.nominal)),
         h("td", { class: "num" }, f.lower_tol === null ? "none" : signed(f.lower_tol)),
