@@ -122,7 +122,7 @@ export function differenceMap(width, height, x, y, dx, dy) {
 
 // A run chart: values in job order with the tolerance band, nominal, mean and +-3 sigma.
 export function runChart(points, cap, unit) {
-  const W = 960, H = 340, L = 70, R = 110, T = 24, B = 36;
+  const W = 960, H = 340, L = 70, R = 150, T = 24, B = 36;
   const values = points.filter((p) => p.measured !== null).map((p) => p.measured);
   const refs = [cap.lsl, cap.usl, cap.mean === null ? null : cap.mean + 3 * (cap.sigma ?? 0),
     cap.mean === null ? null : cap.mean - 3 * (cap.sigma ?? 0)].filter((v) => v !== null);
@@ -132,20 +132,25 @@ export function runChart(points, cap, unit) {
   const x = linear(0, Math.max(points.length - 1, 1), L, W - R);
   const y = linear(lo, hi, H - B, T);
   const g = chartBox(W, H, `Run chart of ${points.length} values`);
-  if (cap.lsl !== null && cap.usl !== null) {
-    g.append(svg("rect", { x: L, width: W - R - L, y: y(cap.usl), height: y(cap.lsl) - y(cap.usl), fill: "#e3f4e8" }));
+  if (cap.lsl !== null || cap.usl !== null) {  // a one-sided tolerance's band runs to the edge
+    const top = y(cap.usl ?? hi), bottom = y(cap.lsl ?? lo);
+    g.append(svg("rect", { x: L, width: W - R - L, y: top, height: bottom - top, fill: "#e3f4e8" }));
   }
   for (let i = 0; i <= 4; i++) {
     const v = lo + ((hi - lo) * i) / 4;
     g.append(svg("text", { x: L - 6, y: y(v) + 4, "text-anchor": "end" }, fmt(v, 4)));
   }
   g.append(svg("text", { x: L - 6, y: 12, "text-anchor": "end" }, unit ?? ""));
-  const hline = (v, label, color, dash) => v !== null && g.append(
-    svg("line", { x1: L, x2: W - R, y1: y(v), y2: y(v), stroke: color, "stroke-dasharray": dash ?? "" }),
-    svg("text", { x: W - R + 6, y: y(v) + 4, fill: color }, `${label} ${fmt(v, 4)}`));
-  hline(cap.usl, "USL", PASS); hline(cap.lsl, "LSL", PASS);
-  hline(cap.mean, "mean", ACCENT);
-  if (cap.sigma) { hline(cap.mean + 3 * cap.sigma, "+3σ", "#888", "4 3"); hline(cap.mean - 3 * cap.sigma, "−3σ", "#888", "4 3"); }
+  // reference lines; their labels on the right, pushed apart where the lines lie close
+  const lines = [[cap.usl, "USL", PASS], [cap.lsl, "LSL", PASS], [cap.mean, "mean", ACCENT]];
+  if (cap.sigma) lines.push([cap.mean + 3 * cap.sigma, "+3σ", "#888", "4 3"], [cap.mean - 3 * cap.sigma, "−3σ", "#888", "4 3"]);
+  const shown = lines.filter(([v]) => v !== null).map(([v, label, color, dash]) => ({ v, label, color, dash, at: y(v) + 4 }))
+    .sort((a, b) => a.at - b.at);
+  shown.forEach((l, i) => { if (i > 0) l.at = Math.max(l.at, shown[i - 1].at + 14); });
+  for (const l of shown) {
+    g.append(svg("line", { x1: L, x2: W - R, y1: y(l.v), y2: y(l.v), stroke: l.color, "stroke-dasharray": l.dash ?? "" }),
+      svg("text", { x: W - R + 6, y: l.at, fill: l.color }, `${l.label} ${fmt(l.v, 4)} ${unit ?? ""}`));
+  }
   const path = points.map((p, i) => (p.measured === null ? null : `${x(i)},${y(p.measured)}`)).filter(Boolean);
   g.append(svg("polyline", { points: path.join(" "), fill: "none", stroke: "#7d8894" }));
   points.forEach((p, i) => {

@@ -62,7 +62,20 @@ export async function render(main, { query }) {
         tr.replaceWith(next);
         rows.set(job.id, next);
       } else if (!filtered && job.id > Math.max(0, ...rows.keys())) {
-        fresh.hidden = false;
+        // live at the top of the list; a user who scrolled away is told instead
+        const body = list.querySelector?.("tbody");
+        if (!body || window.scrollY > 200) {
+          fresh.hidden = false;
+          return;
+        }
+        const tr = row(job);
+        rows.set(job.id, tr);
+        body.prepend(tr);
+        while (body.children.length > LIMIT) {
+          const gone = body.lastElementChild;
+          rows.delete(Number(gone.dataset.job));
+          gone.remove();
+        }
       }
     },
   });

@@ -43,7 +43,7 @@ export async function render(main, { query }) {
     t.points.length < 2 ? h("p", { class: "banner info" }, `Only ${t.points.length} finished job(s) in this window: a run chart needs two.`) : [
       h("div", { class: "stats", id: "capability" },
         stat("n", c.n), stat("mean", `${fmt(c.mean)} ${unit}`), stat("σ", `${fmt(c.sigma)} ${unit}`),
-        stat("Cp", fmt(c.cp, 2)), stat("Cpk", fmt(c.cpk, 2)), stat("LSL", fmt(c.lsl)), stat("USL", fmt(c.usl)),
+        stat("Cp", fmt(c.cp, 2)), stat("Cpk", fmt(c.cpk, 2)), stat("LSL", c.lsl === null ? "none" : `${fmt(c.lsl)} ${unit}`), stat("USL", c.usl === null ? "none" : `${fmt(c.usl)} ${unit}`),
         c.not_measured ? stat("not measured", c.not_measured) : null),
       h("figure", {}, runChart(t.points, c, unit),
         h("figcaption", {}, "Green band: tolerance of the newest recipe version; dashed: mean ± 3σ; red points out of tolerance.")),
