@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from fastapi import FastAPI
 
+from app.demo import COVERED
 from app.gauge_cell import (
     BLOCK,
     FEATURES,
@@ -21,6 +22,7 @@ from app.gauge_cell import (
     png,
 )
 from app.main import create_app
+from app.viewer.scene_codec import decode_scene
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
@@ -71,7 +73,8 @@ def _add_plate_cell(api: httpx.Client) -> None:
             "name": "plate-12",
             "pipeline": "hole_array",
             "params": hole_plate.recipe_params(PLATE_CAMS[0]),
-            "features": [{"name": "flatness", "nominal": 0.0, "lower_tol": 0.0, "upper_tol": 0.1}],
+            # one-sided; about 0.05 mm of uncertainty from twelve stitched centres
+            "features": [{"name": "flatness", "nominal": 0.0, "upper_tol": 0.5}],
         },
     )
     assert r.status_code == 201, r.text
@@ -114,11 +117,18 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
     text = [write("notes.png", b"line 1: not an image\n")]  # a text file named .png
     flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
     sensor, rng = SensorModel(noise_sigma_dn=2.0), np.random.default_rng(4)
-    plate = {c.role: [] for c in PLATE_CAMS}
+    plate: dict[str, list[Path]] = {c.role: [] for c in PLATE_CAMS}
+    plate["covered"] = []  # the left camera's frames with hole 06 covered at station 2
+    left = PLATE_CAMS[0]
     for k, turn in enumerate(PLATE_TURNS):
         radiance = hole_plate.station_radiances(k, PLATE_CAMS, flaws, turn, supersample=4)
         for role, r in radiance.items():
-            plate[role].append(write(f"s{k}-{role}.png", png(exposure(r, sensor, rng))))
+            frame = exposure(r, sensor, rng)
+            plate[role].append(write(f"s{k}-{role}.png", png(frame)))
+            if role == left.role:
+                if k == COVERED[0]:
+                    frame = hole_plate.cover_hole(frame, left, k, COVERED[1], turn)
+                plate["covered"].append(write(f"covered-s{k}-{role}.png", png(frame)))
     return {
         "views": views,
         "block": block,
@@ -133,7 +143,7 @@ def submit_and_wait(page) -> int:  # type: ignore[no-untyped-def]
     """Submit the new-job form; the job's id once its page shows the verdict."""
     page.locator("#submit").click()
     page.wait_for_url("**/#/jobs/*")
-    page.locator("#outcome.pass, #outcome.fail").wait_for(timeout=LONG_WAIT_MS)
+    page.locator("#outcome.pass, #outcome.fail, #outcome.warn").wait_for(timeout=LONG_WAIT_MS)
     return int(page.url.rsplit("/", 1)[1])
 
 
@@ -162,6 +172,7 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     assert "the target was found, 88 points" in page.locator("#capture-result").inner_text()
     shot(page, "capture-check")
     page.locator("#files-c1").set_input_files([str(p) for p in images["views"]])
+    page.locator(".thumb").nth(len(images["views"]) - 1).wait_for()  # each one decoded first
     assert page.locator(".thumb").count() == len(images["views"])
     page.locator("#upload-views").click()
     # guided capture: what the views cover so far and where the next one should go
@@ -220,7 +231,7 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     page.locator(".thumb img").wait_for()
     shot(page, "new-job")
     job_id = submit_and_wait(page)
-    assert page.locator("#outcome").inner_text().startswith("PASS")
+    assert page.locator("#outcome").inner_text().startswith("CONFORMS")
     rows = page.locator("#features tbody tr")
     assert rows.count() == len(FEATURES)
     length = page.locator('#features tr[data-feature="length"]')
@@ -243,6 +254,13 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
         assert node(f"{root}/curves/{name}") is not None
     assert node(f"{root}/planes/reference plane") is not None
     assert node(f"{root}/cameras/c1/frustum") is not None
+    # the slider exaggerates each edge's form, drawn as deviations of its points from the fit
+    scene_blob = next(
+        a for a in api.get(f"/api/v1/jobs/{job_id}").json()["artifacts"] if a["name"] == "scene.npz"
+    )["blob_sha256"]
+    stored = decode_scene(api.get(f"/api/v1/blobs/{scene_blob}").content)
+    assert any(d.name == "left form 00" for d in stored.deviations)
+    frame.get_by_text("Deviation x").wait_for(timeout=10_000)
     label = node(f"{root}/labels/length").text  # "length = 59.9992 mm PASS"
     assert abs(float(label.split()[2]) - 60.0) < 0.01 and label.endswith("PASS")
     png_bytes = frame.locator("canvas").first.screenshot()
@@ -283,7 +301,7 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
 
 
 def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
-    url, api, _ = app_url
+    url, api, app = app_url
     page.goto(f"{url}/#/new")
     page.locator("#recipe").select_option(label="plate-12 v1 (hole_array)")
     page.locator("#rig").select_option(label="weld-cell (2 cameras)")
@@ -292,13 +310,13 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
     )
     page.locator("#files-left").set_input_files([str(p) for p in images["left"]])
     page.locator("#files-right").set_input_files([str(p) for p in images["right"][:2]])
-    assert "left has 3, right has 2" in page.locator("#form-error").inner_text()
+    page.locator("#form-error").get_by_text("left has 3, right has 2").wait_for()
     assert page.locator("#submit").is_disabled()
     page.locator("#files-right").set_input_files([str(images["right"][2])])
-    assert page.locator("#submit").is_enabled()
+    page.locator("#submit:enabled").wait_for()
     shot(page, "new-plate-job")
     job_id = submit_and_wait(page)
-    assert page.locator("#outcome").inner_text().startswith("PASS")
+    assert page.locator("#outcome").inner_text().startswith("CONFORMS")  # flatness one-sided
     stations = page.locator("#stations tbody tr")
     assert stations.count() == 3
     for k in range(3):
@@ -310,6 +328,59 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
         (role, k) for role in ("left", "right") for k in range(3)
     ]
     shot(page, "plate-job")
+
+    # a second version of the recipe, toleranced hole by hole: hole_01's diameter to +-u of
+    # this job's value, which no measurement's 2u interval can prove
+    d1 = next(r for r in job["results"] if r["name"] == "hole_01.diameter")
+    holes = sorted({r["name"][5:7] for r in job["results"] if r["name"].endswith(".position")})
+    features = [{"name": f"hole_{h}.position", "nominal": 0.0, "upper_tol": 0.2} for h in holes]
+    features.append(
+        {
+            "name": "hole_01.diameter",
+            "nominal": d1["measured"],
+            "lower_tol": -d1["uncertainty"],
+            "upper_tol": d1["uncertainty"],
+        }
+    )
+    recipe = api.get("/api/v1/recipes", params={"name": "plate-12"}).json()[0]
+    r = api.post(
+        "/api/v1/recipes",
+        json={
+            "name": "plate-12",
+            "pipeline": "hole_array",
+            "params": recipe["params"],
+            "features": features,
+        },
+    )
+    assert r.status_code == 201, r.text
+    # the same plate with hole 06 covered at station 2
+    page.goto(f"{url}/#/new")
+    page.locator("#recipe").select_option(label="plate-12 v2 (hole_array)")
+    page.locator("#rig").select_option(label="weld-cell (2 cameras)")
+    page.locator("#files-left").set_input_files([str(p) for p in images["covered"]])
+    page.locator("#files-right").set_input_files([str(p) for p in images["right"]])
+    covered_id = submit_and_wait(page)
+    banner = page.locator("#outcome")
+    assert banner.get_attribute("data-decision") == "incomplete"
+    text = banner.inner_text()
+    assert text.startswith("INCOMPLETE") and "Not measured: hole_06.position" in text
+    assert "not proven" in text and "hole_01.diameter" in text.split("not proven")[1]
+    # the grouped hole table: a row per hole, the covered one marked
+    assert page.locator("#holes tbody tr").count() == len(holes)
+    assert "not measured" in page.locator('#holes tr[data-key="06"]').inner_text()
+    assert "not proven" in page.locator('#holes tr[data-key="01"]').inner_text()
+    assert page.locator('#features tr[data-feature="hole_01.diameter"]').count() == 0
+    shot(page, "plate-job-covered-hole")
+    # its 3D view draws the covered hole at nominal, marked
+    page.goto(f"{url}/viewer/{covered_id}/")
+    page.get_by_text("Connected").wait_for(timeout=30_000)
+    viewer = app.state.viewers.get(covered_id)
+    assert viewer is not None
+    node = viewer.server.scene.get_handle_by_name
+    assert node(f"/job/{covered_id}/points/hole 06 not measured") is not None
+    assert node(f"/job/{covered_id}/labels/hole_06.position").text == "hole_06 NOT MEASURED"
+    page.wait_for_timeout(3000)  # software WebGL paints a few frames
+    shot(page, "viewer-covered-hole")
 
 
 def test_failed_job_and_corrupt_upload_show_their_errors(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
