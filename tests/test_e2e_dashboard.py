@@ -23,6 +23,7 @@ from app.gauge_cell import (
 )
 from app.main import create_app
 from app.viewer.scene_codec import decode_scene
+from measurement.scene import Scene3D
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
@@ -147,6 +148,13 @@ def submit_and_wait(page) -> int:  # type: ignore[no-untyped-def]
     return int(page.url.rsplit("/", 1)[1])
 
 
+def stored_scene(api: httpx.Client, job_id: int) -> Scene3D:
+    """The job's scene.npz artifact, decoded."""
+    artifacts = api.get(f"/api/v1/jobs/{job_id}").json()["artifacts"]
+    sha = next(a for a in artifacts if a["name"] == "scene.npz")["blob_sha256"]
+    return decode_scene(api.get(f"/api/v1/blobs/{sha}").content)
+
+
 def shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
@@ -255,11 +263,7 @@ def test_measure_a_gauge_block_and_see_it_in_3d(page, app_url, images) -> None: 
     assert node(f"{root}/planes/reference plane") is not None
     assert node(f"{root}/cameras/c1/frustum") is not None
     # the slider exaggerates each edge's form, drawn as deviations of its points from the fit
-    scene_blob = next(
-        a for a in api.get(f"/api/v1/jobs/{job_id}").json()["artifacts"] if a["name"] == "scene.npz"
-    )["blob_sha256"]
-    stored = decode_scene(api.get(f"/api/v1/blobs/{scene_blob}").content)
-    assert any(d.name == "left form 00" for d in stored.deviations)
+    assert any(d.name == "left form 00" for d in stored_scene(api, job_id).deviations)
     frame.get_by_text("Deviation x").wait_for(timeout=10_000)
     label = node(f"{root}/labels/length").text  # "length = 59.9992 mm PASS"
     assert abs(float(label.split()[2]) - 60.0) < 0.01 and label.endswith("PASS")
