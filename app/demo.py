@@ -14,6 +14,7 @@ The images come from the synthetic renderer, so every measured value has an exac
 
 import io
 import logging
+from collections.abc import Callable
 from datetime import timedelta
 
 import numpy as np
@@ -55,17 +56,22 @@ CALIBRATION_VIEWS = 6
 HOLES = (("hole-a.png", 16.00), ("hole-b.png", 16.02), ("hole-c.png", 16.30))
 
 
-def seed_demo(ctx: Context, dispatch: Dispatch | None) -> list[int]:
-    """Create the demo data unless the rig exists already, its jobs submitted as the API
-    submits them; returns the new job ids."""
-    with ctx.db.session() as s:
-        if s.scalar(select(Rig.id).where(Rig.name == RIG)) is not None:
-            return []
-    return (
-        _seed_holes(ctx, dispatch)
-        + _seed_gauge_cell(ctx, dispatch)
-        + _seed_weld_plate(ctx, dispatch)
-    )
+def seed_demo(
+    ctx: Context, dispatch: Dispatch | None, stopping: Callable[[], bool] = lambda: False
+) -> list[int]:
+    """Create each demo cell whose rig does not exist yet (a start stopped half-way seeds the
+    rest next time), its jobs submitted as the API submits them; returns the new job ids.
+    ``stopping()`` is asked between cells."""
+    cells = ((RIG, _seed_holes), (GAUGE_RIG, _seed_gauge_cell), (PLATE_RIG, _seed_weld_plate))
+    jobs: list[int] = []
+    for rig, seed in cells:
+        if stopping():
+            break
+        with ctx.db.session() as s:
+            if s.scalar(select(Rig.id).where(Rig.name == rig)) is not None:
+                continue
+        jobs += seed(ctx, dispatch)
+    return jobs
 
 
 def _seed_holes(ctx: Context, dispatch: Dispatch | None) -> list[int]:

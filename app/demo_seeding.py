@@ -24,6 +24,7 @@ class DemoSeeding:
 
     def __init__(self, ctx: Context, dispatch: Dispatch | None) -> None:
         self.status = DemoState("preparing", "rendering the demo's cells and submitting jobs")
+        self._stop = threading.Event()
         self._thread = threading.Thread(
             target=self._run, args=(ctx, dispatch), name="demo-seeding", daemon=True
         )
@@ -31,19 +32,20 @@ class DemoSeeding:
     def start(self) -> None:
         self._thread.start()
 
-    def stop(self, timeout_s: float = 5.0) -> None:
+    def stop(self, timeout_s: float = 30.0) -> None:
+        """Stop after the cell being made (its rendering cannot be cut short)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            log.info("finishing the demo cell being prepared before stopping")
         self._thread.join(timeout_s)
         if self._thread.is_alive():
-            log.warning(
-                "the demo was still being prepared at shutdown; it may be incomplete (delete "
-                "the data directory to seed it again)"
-            )
+            log.warning("the demo was still being prepared at shutdown; the next start goes on")
 
     def _run(self, ctx: Context, dispatch: Dispatch | None) -> None:
         from app.demo import seed_demo  # the renderer and its cells: only for the demo
 
         try:
-            jobs = seed_demo(ctx, dispatch)
+            jobs = seed_demo(ctx, dispatch, self._stop.is_set)
         except Exception as exc:
             log.exception("the demo could not be seeded")
             self.status = DemoState("failed", f"the demo could not be seeded: {exc}")

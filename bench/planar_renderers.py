@@ -178,7 +178,7 @@ def evaluate(r: Renderer, views: int, poses: int, seed: int) -> Figures:
     rng = np.random.default_rng(seed)
     cal, truth, text = _calibrate(r, views, rng)
     errors, us, straight = [], [], []
-    tolerance = Tolerance(0.0, 0.0, FORM_TOLERANCE_MM, natural_lower=True)
+    tolerance = Tolerance(0.0, None, FORM_TOLERANCE_MM, natural_bound=0.0)
     for k in range(poses):
         for slide in (0.0, SLIDE_MM):
             block = _block(LENGTHS[k % len(LENGTHS)], slide, rng)

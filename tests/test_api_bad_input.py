@@ -292,3 +292,14 @@ def test_one_sided_tolerances_are_written_and_read_as_such(client: TestClient) -
         },
     )
     assert_error(r, 422, "validation_error", "lower_tol, upper_tol or both")
+    # a form error's lower limit at zero is no limit: without an upper one it has none
+    r = client.post(
+        "/api/v1/recipes",
+        json={
+            "name": "no-limit",
+            "pipeline": "circle_gauge",
+            "features": [{"name": "roundness", "nominal": 0.0, "lower_tol": 0.0}],
+        },
+    )
+    assert_error(r, 422, "invalid_params", "needs an upper limit")
+    assert r.json()["fields"][0]["field"] == "features.0.upper_tol"

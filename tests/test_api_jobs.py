@@ -208,3 +208,14 @@ def test_what_a_job_used_is_retired_the_rest_deleted(client: TestClient) -> None
     assert rig not in {x["id"] for x in client.get("/api/v1/rigs").json()}
     spare = create_rig(client, "cell-spare", calibrated=False)
     assert client.delete(f"/api/v1/rigs/{spare}").status_code == 204
+    # a rig's active calibration is not deleted under it, even unused
+    fresh = create_rig(client, "cell-fresh")
+    cal = client.get("/api/v1/calibrations", params={"rig_id": fresh}).json()[0]
+    assert cal["is_active"]
+    r = client.delete(f"/api/v1/calibrations/{cal['id']}")
+    assert r.status_code == 409 and "active calibration" in r.json()["detail"]
+    # retired, it refuses new work
+    retired = client.post(f"/api/v1/calibrations/{cal['id']}/retire").json()
+    assert retired["retired_at"] is not None and retired["is_active"] is False
+    r = client.post(f"/api/v1/calibrations/{cal['id']}/activate")
+    assert r.status_code == 422 and r.json()["code"] == "calibration_retired"

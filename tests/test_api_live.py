@@ -118,7 +118,7 @@ def test_trend_of_a_feature(client: TestClient, planar_job: dict) -> None:
     assert t["unit"] == "mm" and len(t["points"]) == 1
     p = t["points"][0]
     assert p["job_id"] == planar_job["id"] and p["part_serial"] == "GB-T1"
-    assert abs(p["measured"] - 60.0) < 0.01 and (p["nominal"], p["upper_tol"]) == (60.0, 0.01)
+    assert abs(p["measured"] - 60.0) < 0.01 and (p["nominal"], p["upper_tol"]) == (60.0, 0.05)
     assert t["capability"]["n"] == 1 and t["capability"]["sigma"] is None
     empty = client.get("/api/v1/trends", params={"recipe": "block", "feature": "nothing"}).json()
     assert empty["points"] == [] and empty["unit"] is None

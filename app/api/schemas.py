@@ -428,6 +428,7 @@ class JobIn(JobMeta):
 class JobInputOut(JobInputIn):
     model_config = ConfigDict(from_attributes=True)
     index: int
+    filename: str = ""  # as stored (an upload's name is not length-checked)
 
     @computed_field(description="deprecated: the former name of group")  # type: ignore[prop-decorator]
     @property

@@ -16,6 +16,7 @@ from app.errors import Conflict, Unprocessable
 from app.images import load_pixels
 from app.services.calibration_codec import to_measurement
 from app.services.calibrations import camera_role, get_calibration, target_spec, view_key
+from app.services.retirement import refuse_retired
 from app.services.rigs import get_rig
 from app.services.target_check import CHECK_MAX_PIXELS, detection_slot
 from app.services.uploads import StoredImage, record_image, store_image_file
@@ -72,6 +73,7 @@ def run_check(
     """Check calibration ``calibration_id`` against a few new views of its (first) target;
     the images are stored with the check. The caller commits."""
     cal = get_calibration(session, calibration_id)
+    refuse_retired(cal)
     if cal.result is None:
         raise Conflict(
             f"calibration {cal.id} is {cal.status}: it has no result to check",

@@ -335,6 +335,7 @@ def add_views(
 ) -> list[CalibrationView]:
     """images: (file name, blob hash). roles: one per image, or None to read the role from
     each file name's prefix (a one-camera rig needs neither)."""
+    refuse_retired(cal)
     if cal.status != "draft":
         raise Conflict(
             f"calibration {cal.id} is {cal.status}; views can only be added to a "
@@ -391,6 +392,7 @@ def add_views(
 
 def start_run(session: Session, cal: CalibrationSession) -> Job:
     """Queue the job that computes ``cal`` (the caller commits, then dispatches)."""
+    refuse_retired(cal)
     if cal.status not in ("draft", "failed"):
         raise Conflict(
             f"calibration {cal.id} is {cal.status}; only a draft or failed session can be run",

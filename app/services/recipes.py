@@ -76,6 +76,12 @@ def create_recipe(
             )
         if spec.natural_zero and lower is not None and f["nominal"] + lower <= 0:
             lower = None  # zero is the natural bound of a form or position error, no limit
+        if lower is None and upper is None:
+            raise InvalidParams(
+                f"feature '{f['name']}' is a form or position error, zero at best: its "
+                "tolerance needs an upper limit (a lower one at or below zero is no limit)",
+                [{"field": f"features.{i}.upper_tol", "message": "an upper limit is needed"}],
+            )
         rows.append(
             RecipeFeature(
                 name=f["name"],

@@ -27,6 +27,7 @@ def feature_row(f: MeasuredFeature, spec: RecipeFeature | None) -> FeatureResult
     if f.value is None:
         row.measured, row.not_measured = None, f.not_measured
         if spec is not None:
+            row.lower_tol = feature_tolerance(spec, f.natural_zero).lower
             row.passed, row.decision = False, "not_measured"
         return row
     u = None if f.uncertainty is None or not math.isfinite(f.uncertainty) else float(f.uncertainty)

@@ -5,9 +5,10 @@ nothing refers to may be deleted."""
 from typing import TypeVar
 
 from sqlalchemy import delete, func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.db.models import CalibrationSession, Job, Recipe, Rig, utcnow
+from app.db.models import CalibrationCheck, CalibrationSession, Job, Recipe, Rig, utcnow
 from app.errors import Conflict, Unprocessable
 
 Retirable = Recipe | Rig | CalibrationSession
@@ -43,6 +44,7 @@ def retire(session: Session, item: T) -> T:
 
 
 def restore(session: Session, item: T) -> T:
+    """Usable again (a calibration is not made active again: activate it)."""
     item.retired_at = None
     session.flush()
     return item
@@ -70,9 +72,31 @@ def delete_unused(session: Session, item: Retirable) -> None:
                 "in_use",
             )
     if isinstance(item, CalibrationSession):
+        _check_calibration_can_go(session, item)
         session.execute(delete(Job).where(Job.calibration_id == item.id))
     session.delete(item)
-    session.flush()
+    try:
+        session.flush()
+    except IntegrityError as exc:  # a job referring to it came in meanwhile
+        raise Conflict(f"{kind} {item.id} is in use now: retire it instead", "in_use") from exc
+
+
+def _check_calibration_can_go(session: Session, cal: CalibrationSession) -> None:
+    """Conflict for the rig's active calibration, one being computed, and one whose drift
+    checks are the rig's history (retire those)."""
+    why = None
+    if cal.is_active:
+        why = "it is its rig's active calibration (activate another first)"
+    elif cal.status in ("queued", "running"):
+        why = f"it is {cal.status} (wait for its run to end)"
+    elif session.scalar(
+        select(func.count())
+        .select_from(CalibrationCheck)
+        .where(CalibrationCheck.calibration_id == cal.id)
+    ):
+        why = "its drift checks are part of the rig's history: retire it instead"
+    if why is not None:
+        raise Conflict(f"calibration {cal.id} cannot be deleted: {why}", "in_use")
 
 
 def refuse_retired(item: Retirable) -> None:

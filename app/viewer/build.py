@@ -87,11 +87,13 @@ def add_scene(scene: viser.SceneApi, view: SceneView) -> None:
         f"{root}/origin", f"{s.frame} frame: X red, Y green, Z blue", font_screen_scale=0.6
     )
     for p in s.points:
+        mark = view.features.get(p.feature) if p.feature else None
+        missing = mark is not None and mark.measured is None  # drawn at nominal: large
         scene.add_point_cloud(
             f"{root}/points/{p.name}",
             np.asarray(p.points, dtype=np.float32),
             view.colour(p.feature) if p.colours is None else p.colours,
-            point_size=extent / 250,
+            point_size=extent / (40 if missing else 250),
             precision="float32",  # float16 rounds 512.3 mm to 512.5 mm
             point_shape="circle",
         )

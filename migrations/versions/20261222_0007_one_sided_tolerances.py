@@ -48,8 +48,10 @@ def downgrade() -> None:
         batch_op.drop_column("uncertainty_ratio")
     with op.batch_alter_table("jobs", schema=None) as batch_op:
         batch_op.drop_column("decision")
-    op.execute("UPDATE recipe_features SET lower_tol = 0 WHERE lower_tol IS NULL")
-    op.execute("UPDATE recipe_features SET upper_tol = 0 WHERE upper_tol IS NULL")
+    # no limit, for the former two-sided columns: a limit no value reaches (a form or position
+    # error's former lower limit of 0 was its natural bound, which -1e300 keeps)
+    op.execute("UPDATE recipe_features SET lower_tol = -1e300 WHERE lower_tol IS NULL")
+    op.execute("UPDATE recipe_features SET upper_tol = 1e300 WHERE upper_tol IS NULL")
     with op.batch_alter_table("recipe_features", schema=None) as batch_op:
         batch_op.alter_column("upper_tol", existing_type=sa.Double(), nullable=False)
         batch_op.alter_column("lower_tol", existing_type=sa.Double(), nullable=False)

@@ -83,7 +83,8 @@ async function demoStatus() {
   } else {
     const wasPreparing = el.childElementCount > 0;
     el.replaceChildren(...(status?.state === "failed" ? [h("div", { class: "banner fail" }, status.message)] : []));
-    if (wasPreparing) route();
+    // the lists fill in; a page being written on (a new job, a recipe) is left alone
+    if (wasPreparing && ["/jobs", "/calibrations", "/recipes", "/trends"].includes(parse().path)) route();
   }
 }
 

@@ -48,6 +48,8 @@ def add_retirement_routes(
         methods=["POST"],
         response_model=response_model,
         summary=f"Restore a retired {what}",
+        description="Usable again; a calibration is not made its rig's active one again "
+        "(activate it).",
     )
     router.add_api_route(
         f"{path}/{{item_id}}",

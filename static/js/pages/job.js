@@ -150,7 +150,7 @@ function featureCell(r, digits) {
   const kind = r.passed === false ? "fail" : r.decision === "not_proven" ? "warn" : r.passed ? "pass" : "";
   const title = [`nominal ${fmt(r.nominal)}`, `tolerance ${tolerance(r)}`, `u ±${fmt(r.uncertainty)}`,
     `2U/T ${ratio(r)}`, decided(r)].join(", ");
-  if (r.measured === null) return h("td", { class: "cell fail", title: r.not_measured ?? "" }, "not measured");
+  if (r.measured === null) return h("td", { class: "cell warn", title: r.not_measured ?? "" }, "not measured");
   return h("td", { class: `num cell ${kind}`, title, dataset: { feature: r.name } }, fmt(r.measured, digits),
     r.deviation === null ? null : h("div", { class: "muted" }, signed(r.deviation, digits)));
 }
@@ -172,10 +172,11 @@ function groupedTable(job, section) {
         const found = Object.values(cells);
         const worst = WORST.find((d) => found.some((r) => r.decision === d));
         const note = found.map((r) => r.not_measured).find(Boolean);
-        return h("tr", { dataset: { key }, class: found.some((r) => r.passed === false) ? "row-fail" : "" },
+        const out = found.some((r) => r.passed === false && r.measured !== null);
+        return h("tr", { dataset: { key }, class: out ? "row-fail" : worst === "not_measured" ? "row-warn" : "" },
           h("th", { scope: "row" }, key, note ? h("div", { class: "field-error" }, note) : null),
           section.columns.map((c) => featureCell(cells[c.keys[0]], c.digits)),
-          h("td", {}, worst ? badge(worst.replaceAll("_", " "), worst === "conforms" ? "pass" : worst === "not_proven" ? "warn" : "fail") : "–"));
+          h("td", {}, worst ? badge(worst.replaceAll("_", " "), { conforms: "pass", does_not_conform: "fail" }[worst] ?? "warn") : "–"));
       }), { id: section.id, class: "grouped" })];
 }
 

@@ -24,12 +24,18 @@ function list(recipes, current) {
     h("td", {}, `v${r.version}`), h("td", {}, r.pipeline), h("td", {}, r.features.length), h("td", {}, when(r.created_at)))));
 }
 
+// Back to the list, drawn again (the hash may already be #/recipes).
+function showList() {
+  if (location.hash === "#/recipes") window.dispatchEvent(new HashChangeEvent("hashchange"));
+  else location.hash = "#/recipes";
+}
+
 function detail(r) {
   return [h("h2", {}, `${r.name} v${r.version}`), r.description ? h("p", {}, r.description) : null,
     h("p", { class: "muted" }, `pipeline ${r.pipeline} ${r.pipeline_version}`,
       " · ", h("a", { href: `#/new?recipe=${r.id}` }, "measure with it"),
       " · ", h("a", { href: `#/trends?recipe=${encodeURIComponent(r.name)}` }, "trends"), " ",
-      removeButton(`/recipes/${r.id}`, `${r.name} v${r.version}`, () => { location.hash = "#/recipes"; })),
+      removeButton(`/recipes/${r.id}`, `${r.name} v${r.version}`, showList)),
     table(["Feature", h("th", { class: "num" }, "Nominal"), h("th", { class: "num" }, "Lower"), h("th", { class: "num" }, "Upper"), "Unit"],
       r.features.map((f) => h("tr", {}, h("th", { scope: "row" }, f.name), h("td", { class: "num" }, fmt(f.nominal)),
         h("td", { class: "num" }, f.lower_tol === null ? "none" : signed(f.lower_tol)),
