@@ -39,7 +39,7 @@ export async function render(main, { query }) {
     return tr;
   });
   const list = page.items.length
-    ? table(["Job", "Created", "Recipe", "Part serial", "Status", "Progress", "Verdict"], tbody, { id: "jobs-table" })
+    ? table(["Job", "Created", "Recipe", "Part serial", "Status", "Progress", "Decision"], tbody, { id: "jobs-table" })
     : h("p", { class: "card muted" }, "No jobs match these filters.");
   const first = offset + 1, last = offset + page.items.length;
   const go = (o) => `#/jobs${qs({ ...f, offset: o || "" })}`;
@@ -86,7 +86,7 @@ function row(job) {
     : `${job.recipe_name} v${job.recipe_version}`;
   return h("tr", { class: decisionKind(job) ? `row-${decisionKind(job)}` : "", dataset: { job: job.id } },
     h("td", {}, h("a", { href: job.kind === "calibration" ? `#/calibrations/${job.calibration_id}` : `#/jobs/${job.id}` }, `#${job.id}`)),
-    h("td", {}, when(job.created_at)),
+    h("td", { class: "when" }, when(job.created_at)),
     h("td", {}, recipe),
     h("td", {}, job.part_serial ?? "–"),
     h("td", {}, badge(job.status), job.error ? h("div", { class: "field-error" }, job.error) : null),
