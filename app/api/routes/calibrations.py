@@ -385,6 +385,7 @@ def activate_calibration(
 add_retirement_routes(
     router,
     "",
+    "calibration_id",
     "calibration",
     calibrations.get_calibration,
     calibration_out,

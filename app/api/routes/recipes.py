@@ -81,6 +81,7 @@ def get_recipe(recipe_id: int, session: SessionDep) -> RecipeOut:
 add_retirement_routes(
     router,
     "/recipes",
+    "recipe_id",
     "recipe version",
     recipes.get_recipe,
     lambda _, r: RecipeOut.model_validate(r),

@@ -1,5 +1,6 @@
 """The retire, restore and delete endpoints that recipes, rigs and calibrations share."""
 
+import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -10,9 +11,20 @@ from app.api.deps import CtxDep
 from app.services.retirement import T, delete_unused, restore, retire
 
 
+def _named_id(handler: Callable[..., Any], id_name: str) -> Callable[..., Any]:
+    """The handler as FastAPI sees it: the item's id named as the resource's other routes name
+    it (rig_id, recipe_id...), so that the docs show one path per resource."""
+    sig = inspect.signature(handler)
+    item = inspect.Parameter(id_name, inspect.Parameter.KEYWORD_ONLY, annotation=int)
+    kept = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    handler.__signature__ = sig.replace(parameters=[item, *kept])  # type: ignore[attr-defined]
+    return handler
+
+
 def add_retirement_routes(
     router: APIRouter,
     path: str,
+    id_name: str,
     what: str,
     load: Callable[[Session, int], T],
     show: Callable[[Session, T], Any],
@@ -20,22 +32,22 @@ def add_retirement_routes(
 ) -> None:
     """POST {path}/{id}/retire and /restore, DELETE {path}/{id}, for ``what`` (a noun)."""
 
-    def retire_item(item_id: int, ctx: CtxDep) -> Any:
+    def retire_item(*, ctx: CtxDep, **item: int) -> Any:
         with ctx.db.transaction() as s:
-            return show(s, retire(s, load(s, item_id)))
+            return show(s, retire(s, load(s, item[id_name])))
 
-    def restore_item(item_id: int, ctx: CtxDep) -> Any:
+    def restore_item(*, ctx: CtxDep, **item: int) -> Any:
         with ctx.db.transaction() as s:
-            return show(s, restore(s, load(s, item_id)))
+            return show(s, restore(s, load(s, item[id_name])))
 
-    def delete_item(item_id: int, ctx: CtxDep) -> Response:
+    def delete_item(*, ctx: CtxDep, **item: int) -> Response:
         with ctx.db.transaction() as s:
-            delete_unused(s, load(s, item_id))
+            delete_unused(s, load(s, item[id_name]))
         return Response(status_code=status.HTTP_204_NO_CONTENT)
 
     router.add_api_route(
-        f"{path}/{{item_id}}/retire",
-        retire_item,
+        f"{path}/{{{id_name}}}/retire",
+        _named_id(retire_item, id_name),
         methods=["POST"],
         response_model=response_model,
         summary=f"Retire a {what}",
@@ -43,8 +55,8 @@ def add_retirement_routes(
         "new work, kept with the jobs that refer to it.",
     )
     router.add_api_route(
-        f"{path}/{{item_id}}/restore",
-        restore_item,
+        f"{path}/{{{id_name}}}/restore",
+        _named_id(restore_item, id_name),
         methods=["POST"],
         response_model=response_model,
         summary=f"Restore a retired {what}",
@@ -52,8 +64,8 @@ def add_retirement_routes(
         "(activate it).",
     )
     router.add_api_route(
-        f"{path}/{{item_id}}",
-        delete_item,
+        f"{path}/{{{id_name}}}",
+        _named_id(delete_item, id_name),
         methods=["DELETE"],
         status_code=status.HTTP_204_NO_CONTENT,
         summary=f"Delete a {what} no job refers to",

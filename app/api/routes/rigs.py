@@ -89,5 +89,5 @@ def get_rig(rig_id: int, session: SessionDep) -> RigOut:
 
 
 add_retirement_routes(
-    router, "", "rig", rigs.get_rig, lambda _, r: RigOut.model_validate(r), RigOut
+    router, "", "rig_id", "rig", rigs.get_rig, lambda _, r: RigOut.model_validate(r), RigOut
 )
