@@ -32,7 +32,7 @@ class DemoSeeding:
     def start(self) -> None:
         self._thread.start()
 
-    def stop(self, timeout_s: float = 30.0) -> None:
+    def stop(self, timeout_s: float = 8.0) -> None:
         """Stop after the cell being made (its rendering cannot be cut short)."""
         self._stop.set()
         if self._thread.is_alive():

@@ -303,3 +303,13 @@ def test_one_sided_tolerances_are_written_and_read_as_such(client: TestClient) -
     )
     assert_error(r, 422, "invalid_params", "needs an upper limit")
     assert r.json()["fields"][0]["field"] == "features.0.upper_tol"
+
+
+def test_a_long_file_name_is_stored_shortened(client: TestClient) -> None:
+    rig = create_rig(client, "cell-long-names")
+    recipe = create_recipe(client, "long-names")
+    long = "c1_" + "x" * 400 + ".png"
+    r = upload_job(client, recipe, rig, disk_png(16.0, seed=3), name=long)
+    assert r.status_code == 201, r.text
+    stored = client.get(f"/api/v1/jobs/{r.json()['id']}").json()["inputs"][0]["filename"]
+    assert len(stored) == 255 and stored.startswith("c1_x") and stored.endswith("x.png")

@@ -73,7 +73,8 @@ def delete_unused(session: Session, item: Retirable) -> None:
             )
     if isinstance(item, CalibrationSession):
         _check_calibration_can_go(session, item)
-        session.execute(delete(Job).where(Job.calibration_id == item.id))
+        # its own runs go with it; a measurement job that came in meanwhile stops the delete
+        session.execute(delete(Job).where(Job.calibration_id == item.id, Job.kind == "calibration"))
     session.delete(item)
     try:
         session.flush()

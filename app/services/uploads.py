@@ -20,6 +20,16 @@ from app.errors import PayloadTooLarge, Unprocessable
 from app.images import ImageInfo, InvalidImage, inspect_image
 from app.settings import Settings
 
+MAX_NAME = 255  # the name columns' width
+
+
+def stored_name(filename: str) -> str:
+    """An upload's file name as stored: one longer than MAX_NAME keeps its start (a camera
+    role's prefix) and its end (the extension), joined by an ellipsis."""
+    if len(filename) <= MAX_NAME:
+        return filename
+    return f"{filename[: MAX_NAME - 41]}…{filename[-40:]}"
+
 
 @dataclass(frozen=True)
 class StoredImage:
@@ -56,7 +66,7 @@ def store_image_file(
     """Validate one image and put it in the blob store (a no-op for content already there)."""
     with staged_image(blobs, settings, source, filename) as (sha, size, tmp, info):
         blobs.commit(tmp, sha)
-    return StoredImage(sha, size, filename, info)
+    return StoredImage(sha, size, stored_name(filename), info)
 
 
 def record_blob(

@@ -39,34 +39,42 @@ export function watchJobs({ jobId = null, onJob, onEnd = () => {} }) {
     try {
       if (jobId) {
         const job = await api(`/jobs/${jobId}`);
+        if (stopped) return;
         onJob(job);
         if (FINAL.has(job.status)) return end();
       } else {
         const page = await api(`/jobs${qs({ limit: 100 })}`);
+        if (stopped) return;
         page.items.forEach(onJob);
       }
       setConnection("polling");
     } catch (err) {
+      if (stopped) return;
       setConnection("lost");
       if (err.status === 404) return stop();
     }
     timer = setTimeout(poll, POLL_MS);
   }
 
+  // The newest jobs and any still active (an old one running too): a stream once one is.
   async function idle() {
     if (stopped) return;
     try {
-      const page = await api(`/jobs${qs({ limit: 25 })}`);
-      page.items.forEach(seen);
+      const pages = await Promise.all([api(`/jobs${qs({ limit: 25 })}`),
+        api(`/jobs${qs({ status: "running", limit: 100 })}`), api(`/jobs${qs({ status: "queued", limit: 100 })}`)]);
+      if (stopped) return;
+      pages.flatMap((p) => p.items).forEach(seen);
       setConnection("live");
       if (active.size) return listen();
     } catch {
+      if (stopped) return;
       setConnection("lost");
     }
     timer = setTimeout(idle, IDLE_POLL_MS);
   }
 
   function listen() {
+    if (stopped) return;
     source = new EventSource(`/api/v1/jobs/events${qs({ job_id: jobId })}`);
     source.addEventListener("open", () => {
       failures = 0;
