@@ -213,6 +213,7 @@ def test_calibration_upload_run_and_quality_report(page, app_url, images) -> Non
     shot(page, "calibration-compare")
     # a drift check with four views of the board, kept in the rig's history
     page.locator("#drift #files-c1").set_input_files([str(p) for p in images["views"][:4]])
+    page.locator("#drift .thumb").nth(3).wait_for()  # each image decoded before it is offered
     page.locator("#check-drift").click()
     page.locator("#checks-table tbody tr").wait_for(timeout=LONG_WAIT_MS)
     verdict = page.locator("#checks-table tbody tr td").nth(1).inner_text()
