@@ -384,6 +384,9 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
     node = viewer.server.scene.get_handle_by_name
     assert node(f"/job/{covered_id}/points/hole 06 not measured") is not None
     assert node(f"/job/{covered_id}/labels/hole_06.position").text == "hole_06 NOT MEASURED"
+    assert node(f"/job/{covered_id}/labels/hole_01.position").text == (
+        "hole_01 NOT PROVEN diameter"
+    )
     page.wait_for_timeout(3000)  # software WebGL paints a few frames
     shot(page, "viewer-covered-hole")
 

@@ -219,7 +219,11 @@ def test_a_hole_array_gets_one_line_labels_and_its_unmeasured_hole_at_nominal() 
             name = f"hole_{h}.{what}"
             value = None if h == "12" else (0.004 if what == "position" else 10.0)
             marks[name] = FeatureMark(
-                name, value, "mm", h != "12" and not (h == "03" and what == "diameter")
+                name,
+                value,
+                "mm",
+                h != "12" and not (h == "03" and what == "diameter"),
+                "not_proven" if (h, what) == ("04", "diameter") else None,
             )
     view = SceneView(5, scene, marks)
     server = start_server("127.0.0.1", 0)
@@ -228,6 +232,7 @@ def test_a_hole_array_gets_one_line_labels_and_its_unmeasured_hole_at_nominal() 
         node = server.scene.get_handle_by_name
         assert node("/job/5/labels/hole_01.position").text == "hole_01 PASS"
         assert node("/job/5/labels/hole_03.position").text == "hole_03 FAIL diameter"
+        assert node("/job/5/labels/hole_04.position").text == "hole_04 NOT PROVEN diameter"
         assert node("/job/5/labels/hole_12.position").text == "hole_12 NOT MEASURED"
         unmeasured = node("/job/5/points/hole 12 not measured")
         assert np.allclose(unmeasured.points, [nominal[11]]) and colour(unmeasured) == NOT_MEASURED

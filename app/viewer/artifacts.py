@@ -20,10 +20,11 @@ class FeatureLike(Protocol):
     measured: float | None
     unit: str
     passed: bool | None
+    decision: str | None
 
 
 def feature_marks(results: Iterable[FeatureLike]) -> dict[str, FeatureMark]:
-    return {r.name: FeatureMark(r.name, r.measured, r.unit, r.passed) for r in results}
+    return {r.name: FeatureMark(r.name, r.measured, r.unit, r.passed, r.decision) for r in results}
 
 
 def scene_artifact(blobs: BlobStore, scene: Scene3D) -> ArtifactFile:

@@ -40,6 +40,7 @@ class FeatureMark:
     measured: float | None
     unit: str
     passed: bool | None
+    decision: str | None = None  # conforms, does_not_conform, not_proven, not_measured
 
     @property
     def colour(self) -> tuple[int, int, int]:
@@ -291,10 +292,13 @@ def _short_label(marks: list[FeatureMark]) -> str:
     failed = [
         m.name.rpartition(".")[2] for m in marks if m.passed is False and m.measured is not None
     ]
+    unproven = [m.name.rpartition(".")[2] for m in marks if m.decision == "not_proven"]
     if missing:
         return f"{head} NOT MEASURED"
     if failed:
         return f"{head} FAIL {', '.join(failed)}"
+    if unproven:  # within tolerance, but its uncertainty straddles a limit
+        return f"{head} NOT PROVEN {', '.join(unproven)}"
     return f"{head} PASS" if all(m.passed for m in marks) else head
 
 
