@@ -32,37 +32,42 @@ def add_retirement_routes(
 ) -> None:
     """POST {path}/{id}/retire and /restore, DELETE {path}/{id}, for ``what`` (a noun)."""
 
-    def retire_item(*, ctx: CtxDep, **item: int) -> Any:
-        with ctx.db.transaction() as s:
-            return show(s, retire(s, load(s, item[id_name])))
+    def changed_by(change: Callable[[Session, T], T]) -> Callable[..., Any]:
+        def handler(*, ctx: CtxDep, **item: int) -> Any:
+            with ctx.db.transaction() as s:
+                return show(s, change(s, load(s, item[id_name])))
 
-    def restore_item(*, ctx: CtxDep, **item: int) -> Any:
-        with ctx.db.transaction() as s:
-            return show(s, restore(s, load(s, item[id_name])))
+        return _named_id(handler, id_name)
 
     def delete_item(*, ctx: CtxDep, **item: int) -> Response:
         with ctx.db.transaction() as s:
             delete_unused(s, load(s, item[id_name]))
         return Response(status_code=status.HTTP_204_NO_CONTENT)
 
-    router.add_api_route(
-        f"{path}/{{{id_name}}}/retire",
-        _named_id(retire_item, id_name),
-        methods=["POST"],
-        response_model=response_model,
-        summary=f"Retire a {what}",
-        description="Hidden from the lists (``?include_retired=true`` shows it), refused for "
-        "new work, kept with the jobs that refer to it.",
-    )
-    router.add_api_route(
-        f"{path}/{{{id_name}}}/restore",
-        _named_id(restore_item, id_name),
-        methods=["POST"],
-        response_model=response_model,
-        summary=f"Restore a retired {what}",
-        description="Usable again; a calibration is not made its rig's active one again "
-        "(activate it).",
-    )
+    for action, change, summary, description in (
+        (
+            "retire",
+            retire,
+            f"Retire a {what}",
+            "Hidden from the lists (``?include_retired=true`` shows it), refused for new work, "
+            "kept with the jobs that refer to it.",
+        ),
+        (
+            "restore",
+            restore,
+            f"Restore a retired {what}",
+            "Usable again; a calibration is not made its rig's active one again (activate it).",
+        ),
+    ):
+        router.add_api_route(
+            f"{path}/{{{id_name}}}/{action}",
+            changed_by(change),
+            name=f"{action}_item",
+            methods=["POST"],
+            response_model=response_model,
+            summary=summary,
+            description=description,
+        )
     router.add_api_route(
         f"{path}/{{{id_name}}}",
         _named_id(delete_item, id_name),

@@ -28,6 +28,7 @@ function draw(main, job) {
   const scene = job.artifacts.find((a) => a.kind === "scene");
   const overlays = job.artifacts.filter((a) => a.kind === "overlay");
   const files = job.artifacts.filter((a) => a.kind === "file");
+  const shown = grouped(job);
   fill(main, 
     h("h1", {}, `Job #${job.id}`, h("span", { id: "job-status" }, badge(job.status), " ",
       FINAL.has(job.status) ? null : progressBar(job)),
@@ -39,7 +40,7 @@ function draw(main, job) {
       h("section", { class: "card" }, h("h2", {}, "What was measured"), provenance(job)),
       h("section", { class: "card" }, h("h2", {}, "Stage timings"), timings(job))),
     sections(job),
-    h("h2", {}, grouped(job).size ? "Other features" : "Features"), features(job),
+    h("h2", {}, shown.size ? "Other features" : "Features"), features(job, shown),
     overlays.length ? [h("h2", {}, "Annotated images"), h("div", { class: "grid wide" }, overlays.map((a) =>
       h("figure", {}, h("a", { href: a.url, target: "_blank" }, h("img", { src: a.url, alt: `overlay ${a.name}`, loading: "lazy" })),
         h("figcaption", {}, a.name))))] : null,
@@ -94,12 +95,12 @@ const CAPABLE = 0.3;  // VDA 5's largest 2U/T for a capable measurement process
 const ratio = (r) => (r.uncertainty_ratio === null ? "–" : `${Math.round(r.uncertainty_ratio * 100)} %`);
 const decided = (r) => (r.decision ? r.decision.replaceAll("_", " ") : "");
 
-function features(job) {
+// shown: the features grouped sections already show (left out here).
+function features(job, shown) {
   if (!job.results.length) {
     const why = { succeeded: "No features.", failed: "No results: the job failed (see above).", cancelled: "No results: the job was cancelled." };
     return h("p", { class: "muted" }, why[job.status] ?? "No results yet.");
   }
-  const shown = grouped(job);
   const rest = job.results.filter((r) => !shown.has(r.name));
   if (!rest.length) return h("p", { class: "muted" }, "Every feature is in the table above.");
   const rows = rest.map((r) => {
