@@ -7,7 +7,10 @@
   tolerance) and a job that fails (no part in the image);
 - a weld-plate cell (hole_array, paper 000, with 3D scenes): a stereo pair's renderer
   calibration, a 12-hole recipe (true position to 0.2 mm) and two plates measured from three
-  stations each, the second with a hole covered at one station (its station reports it).
+  stations each, the second with a hole covered at one station (its station reports it);
+- a flange cell (flange_pose, paper 002): a stereo pair's renderer calibration, a docking
+  envelope for a 250 mm interface ring and an approach of four pairs from 1.6 m to 1.0 m, the
+  loading arm across the ring in the third.
 
 The images come from the synthetic renderer, so every measured value has an exact truth.
 """
@@ -19,9 +22,10 @@ from datetime import timedelta
 
 import numpy as np
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from app.context import Context
-from app.db.models import Job, Rig
+from app.db.models import CalibrationSession, Job, Rig
 from app.gauge_cell import (
     BLOCK,
     FEATURES,
@@ -37,8 +41,9 @@ from app.services.jobs import InputRef, JobRequest
 from app.services.submission import Dispatch, submit_calibration_run, submit_job
 from app.services.uploads import StoredImage, record_image, store_image_file
 from measurement.camera import Calibration
+from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.capture import exposure
-from measurement.synthetic.cells import hole_plate
+from measurement.synthetic.cells import flange, hole_plate
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
 from measurement.synthetic.sensor import SensorModel
 
@@ -49,6 +54,11 @@ PLATE_RIG = "demo-weld-plate-cell"
 PLATE_SCALE = 0.25  # 1000 x 750 px: three stations render in under 2 s
 PLATE_TURNS = (1.2, -0.8, 0.5)  # the plate's small turn at each station, degrees
 COVERED = (2, 5)  # the second plate's hole 06 is covered at station 2
+FLANGE_RIG = "demo-flange-cell"
+FLANGE_SCALE = 0.5  # 640 x 480 px: four pairs render in about 25 s
+# (distance mm, tilt about X deg, about Y deg) of each frame; the arm crosses the ring in the third
+APPROACH = ((1600.0, 14.0, -6.0), (1400.0, 11.0, -4.0), (1200.0, 8.0, -3.0), (1000.0, 6.0, -2.0))
+FLANGE_COLOURS = {"hsv_lower": [170, 100, 60], "hsv_upper": [15, 255, 255]}
 PLATE_SENSOR = SensorModel(noise_sigma_dn=2.0)
 GAUGE_PARTS = 8  # measured blocks in the history, every 90 minutes up to now
 CALIBRATION_VIEWS = 6
@@ -62,7 +72,12 @@ def seed_demo(
     """Create each demo cell whose rig does not exist yet (a start stopped half-way seeds the
     rest next time), its jobs submitted as the API submits them; returns the new job ids.
     ``stopping()`` is asked between cells."""
-    cells = ((RIG, _seed_holes), (GAUGE_RIG, _seed_gauge_cell), (PLATE_RIG, _seed_weld_plate))
+    cells = (
+        (RIG, _seed_holes),
+        (GAUGE_RIG, _seed_gauge_cell),
+        (PLATE_RIG, _seed_weld_plate),
+        (FLANGE_RIG, _seed_flange),
+    )
     jobs: list[int] = []
     for rig, seed in cells:
         if stopping():
@@ -244,6 +259,34 @@ def _plate_features() -> list[dict[str, object]]:
     )
 
 
+def _stereo_rig(
+    s: Session,
+    name: str,
+    description: str,
+    cams: tuple[RigCamera, RigCamera],
+    model: str,
+    calibration_name: str,
+) -> tuple[Rig, CalibrationSession]:
+    """A stereo rig of the renderer's cameras and their exact calibration, imported (the
+    rig's active one)."""
+    w, h = cams[0].intrinsics.width, cams[0].intrinsics.height
+    rig = rigs.create_rig(
+        s,
+        name=name,
+        description=description,
+        cameras=[{"role": c.role, "width": w, "height": h, "model": model} for c in cams],
+    )
+    truth = calibrations.import_exact(
+        s,
+        rig_id=rig.id,
+        name=calibration_name,
+        mode="stereo",
+        camera_model="pinhole_k3",
+        calibration=hole_plate.true_calibration(cams),
+    )
+    return rig, truth
+
+
 def _seed_weld_plate(ctx: Context, dispatch: Dispatch | None) -> list[int]:
     cams = hole_plate.rig(PLATE_SCALE)
     flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
@@ -270,28 +313,17 @@ def _seed_weld_plate(ctx: Context, dispatch: Dispatch | None) -> list[int]:
                 for (k, role), px in frames.items()
             ]
         )
-    w, h = cams[0].intrinsics.width, cams[0].intrinsics.height
     with ctx.db.transaction() as s:
         for part in parts:
             for *_, img in part:
                 record_image(s, img)
-        rig = rigs.create_rig(
+        rig, truth = _stereo_rig(
             s,
-            name=PLATE_RIG,
-            description="Synthetic 12 MP stereo pair (quarter scale), 215 mm above a "
-            "battery-module plate",
-            cameras=[
-                {"role": c.role, "width": w, "height": h, "model": "synthetic IMX226, 6 mm"}
-                for c in cams
-            ],
-        )
-        truth = calibrations.import_exact(
-            s,
-            rig_id=rig.id,
-            name="weld plate: renderer truth",
-            mode="stereo",
-            camera_model="pinhole_k3",
-            calibration=hole_plate.true_calibration(cams),
+            PLATE_RIG,
+            "Synthetic 12 MP stereo pair (quarter scale), 215 mm above a battery-module plate",
+            cams,
+            "synthetic IMX226, 6 mm",
+            "weld plate: renderer truth",
         )
         recipe = recipes.create_recipe(
             s,
@@ -314,4 +346,57 @@ def _seed_weld_plate(ctx: Context, dispatch: Dispatch | None) -> list[int]:
         ]
     job_ids = _submit(ctx, requests, dispatch)
     log.info("demo weld-plate cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
+    return job_ids
+
+
+def _flange_envelope() -> list[dict[str, object]]:
+    """Where the arm may dock: at 1 m +- 30 mm, on axis within 20 mm, tilted 10 deg at most."""
+    return [
+        {"name": "range", "nominal": 1000.0, "lower_tol": -30.0, "upper_tol": 30.0},
+        {"name": "centre_x", "nominal": 0.0, "lower_tol": -20.0, "upper_tol": 20.0},
+        {"name": "centre_y", "nominal": 0.0, "lower_tol": -20.0, "upper_tol": 20.0},
+        {"name": "normal_tilt", "nominal": 0.0, "upper_tol": 10.0},
+        {"name": "diameter", "nominal": 250.0, "lower_tol": -1.0, "upper_tol": 1.0},
+        {"name": "methods.normal_disagreement", "nominal": 0.0, "upper_tol": 1.0},
+    ]
+
+
+def _seed_flange(ctx: Context, dispatch: Dispatch | None) -> list[int]:
+    cams = flange.rig(scale=FLANGE_SCALE)
+    rng = np.random.default_rng(31)
+    stored = []
+    for k, (distance, tx, ty) in enumerate(APPROACH):
+        spec = flange.FlangeSpec(distance, tx, ty, occluder=k == 2)
+        for role, px in flange.capture(spec, cams, PLATE_SENSOR, rng).frames.items():
+            stored.append((k, role, _store(ctx, f"approach-f{k}-{role}.png", px)))
+    with ctx.db.transaction() as s:
+        for *_, img in stored:
+            record_image(s, img)
+        rig, truth = _stereo_rig(
+            s,
+            FLANGE_RIG,
+            "Synthetic stereo pair (half scale), 120 mm baseline, on an LNG loading arm "
+            "docking with a ship's flange",
+            cams,
+            "synthetic, 6 mm",
+            "flange cell: renderer truth",
+        )
+        recipe = recipes.create_recipe(
+            s,
+            name="flange-dock-250",
+            pipeline="flange_pose",
+            params=FLANGE_COLOURS,
+            features=_flange_envelope(),
+            description="The 250 mm docking ring's centre and normal along the approach: "
+            "the docking envelope at the last frame",
+        )
+        request = _demo_job(
+            recipe.id,
+            rig.id,
+            truth.id,
+            tuple(InputRef(img.sha256, role, img.filename, k) for k, role, img in stored),
+            "FLANGE-APPROACH-1",
+        )
+    job_ids = _submit(ctx, [request], dispatch)
+    log.info("demo flange cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids

@@ -12,7 +12,17 @@ from fastapi_offline import FastAPIOffline
 from app.api.errors import install_error_handlers
 from app.api.job_feed import JobFeed
 from app.api.limits import BodySizeLimit
-from app.api.routes import blobs, calibrations, events, health, jobs, recipes, rigs, trends
+from app.api.routes import (
+    blobs,
+    calibrations,
+    events,
+    flange,
+    health,
+    jobs,
+    recipes,
+    rigs,
+    trends,
+)
 from app.context import Context
 from app.db.migrate import upgrade
 from app.demo_seeding import DemoSeeding
@@ -93,7 +103,7 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
     )
     install_error_handlers(app)
     api = APIRouter(prefix="/api/v1")
-    for module in (rigs, calibrations, recipes, blobs, events, jobs, trends):
+    for module in (rigs, calibrations, recipes, flange, blobs, events, jobs, trends):
         api.include_router(module.router)
     app.include_router(api)
     app.include_router(health.router)

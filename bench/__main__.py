@@ -2,7 +2,7 @@
 
 import argparse
 
-from bench import calibration, circle, dispatch, edges, holes, planar, render
+from bench import calibration, circle, dispatch, edges, flange, holes, planar, render
 
 
 def main() -> None:
@@ -12,6 +12,7 @@ def main() -> None:
         "circle": circle.main,
         "calibration": calibration.main,
         "edges": edges.main,
+        "flange": flange.main,
         "holes": holes.main,
         "planar": planar.main,
         "planar-blocks": lambda quick: planar.main(quick, "blocks"),

@@ -27,8 +27,8 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         assert status["state"] == "ready", status
         jobs = c.get("/api/v1/jobs", params={"limit": 100}).json()["items"]
         # holes, the gauge blocks (one of them too long), the empty backlight, a calibration,
-        # two weld plates
-        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3 + 2
+        # two weld plates, a flange's approach
+        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3 + 2 + 1
         done = {j["id"]: wait_for(c, j["id"], timeout=120) for j in jobs}
         by_serial = {j["part_serial"]: j for j in done.values()}
         for i, (_, diameter) in enumerate(HOLES):
@@ -60,6 +60,11 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         assert result["hole_01.position"]["passed"] is True
         assert covered["verdict"] == "fail"
         assert covered["decision"] == "incomplete"  # a covered hole is not measured, not out
+        approach = by_serial["FLANGE-APPROACH-1"]
+        assert approach["decision"] == "conforms", approach
+        result = {r["name"]: r for r in approach["results"]}
+        assert abs(result["range"]["measured"] - 1000.0) < 2.0
+        assert result["frame_2.range"]["details"]["status"] == "ok"  # the arm across the ring
         cals = {cal["name"]: cal for cal in c.get("/api/v1/calibrations").json()}
         computed = cals["weekly board check"]
         assert computed["status"] == "succeeded" and computed["quality"]["advice"]

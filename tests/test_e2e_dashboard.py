@@ -2,6 +2,7 @@
 board images, measure a gauge block, look at it in 3D, and meet the errors. Each page is
 saved as a screenshot under artifacts/screenshots/ (CELLGAUGE_SCREENSHOTS)."""
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,15 +26,18 @@ from app.main import create_app
 from app.viewer.scene_codec import decode_scene
 from measurement.scene import Scene3D
 from measurement.synthetic.capture import exposure
-from measurement.synthetic.cells import hole_plate
+from measurement.synthetic.cells import flange, hole_plate
 from measurement.synthetic.sensor import SensorModel
 from tests.conftest import import_calibration, make_settings
 from tests.support.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, require_browser, serve
+from tests.support.ring_frames import ON_RING, ring_frame
 
 pytestmark = pytest.mark.e2e
 CELL = gauge_cell()
 PLATE_CAMS = hole_plate.rig(0.25)
 PLATE_TURNS = (1.2, -0.8, 0.5)
+FLANGE_CAMS = flange.rig(scale=0.25)
+FLANGE_COLOURS = {"hsv_lower": [170, 100, 60], "hsv_upper": [15, 255, 255]}
 VIEWPORT = {"width": 1280, "height": 800}
 LONG_WAIT_MS = 90_000  # a calibration on two busy cores
 
@@ -59,6 +63,7 @@ def app_url(
         )
         assert r.status_code == 201, r.text
         _add_plate_cell(api)
+        _add_flange_cell(api)
         yield url, api, app
 
 
@@ -76,6 +81,29 @@ def _add_plate_cell(api: httpx.Client) -> None:
             "params": hole_plate.recipe_params(PLATE_CAMS[0]),
             # one-sided; about 0.05 mm of uncertainty from twelve stitched centres
             "features": [{"name": "flatness", "nominal": 0.0, "upper_tol": 0.5}],
+        },
+    )
+    assert r.status_code == 201, r.text
+
+
+def _add_flange_cell(api: httpx.Client) -> None:
+    """A stereo pair on a loading arm (quarter scale), its exact calibration and a docking
+    envelope for the 250 mm ring."""
+    w, h = FLANGE_CAMS[0].intrinsics.width, FLANGE_CAMS[0].intrinsics.height
+    cameras = [{"role": c.role, "width": w, "height": h} for c in FLANGE_CAMS]
+    rig = api.post("/api/v1/rigs", json={"name": "flange-cell", "cameras": cameras}).json()["id"]
+    import_calibration(api, rig, hole_plate.true_calibration(FLANGE_CAMS), "stereo")
+    envelope = [
+        {"name": "range", "nominal": 1200.0, "lower_tol": -20.0, "upper_tol": 20.0},
+        {"name": "normal_tilt", "nominal": 0.0, "upper_tol": 10.0},
+    ]
+    r = api.post(
+        "/api/v1/recipes",
+        json={
+            "name": "flange-dock",
+            "pipeline": "flange_pose",
+            "params": FLANGE_COLOURS,
+            "features": envelope,
         },
     )
     assert r.status_code == 201, r.text
@@ -130,7 +158,10 @@ def images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
                 if k == COVERED[0]:
                     frame = hole_plate.cover_hole(frame, left, k, COVERED[1], turn)
                 plate["covered"].append(write(f"covered-s{k}-{role}.png", png(frame)))
+    spec = flange.FlangeSpec(1200.0, 8.0, -3.0, occluder=True)
+    pair = flange.capture(spec, FLANGE_CAMS, sensor, rng).frames
     return {
+        "flange": [write(f"flange-{role}.png", png(px)) for role, px in pair.items()],
         "views": views,
         "block": block,
         "empty": empty,
@@ -391,6 +422,34 @@ def test_measure_a_plate_from_three_stations(page, app_url, images) -> None:  # 
     shot(page, "viewer-covered-hole")
 
 
+def test_measure_a_flange_pair_and_see_it_in_3d(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
+    url, _, app = app_url
+    page.goto(f"{url}/#/new")
+    page.locator("#recipe").select_option(label="flange-dock v1 (flange_pose)")
+    page.locator("#rig").select_option(label="flange-cell (2 cameras)")
+    left, right = images["flange"]
+    page.locator("#files-left").set_input_files([str(left)])
+    page.locator("#files-right").set_input_files([str(right)])
+    page.locator(".thumb").nth(1).wait_for()  # both decoded
+    page.locator("#submit:enabled").wait_for()
+    job_id = submit_and_wait(page)
+    assert page.locator("#outcome").get_attribute("data-decision") == "conforms"
+    row = page.locator('#features tr[data-feature="range"]').inner_text()
+    assert "1200.0" in row and "conforms" in row
+    assert page.locator("img[alt='overlay left_ring.png']").count() == 1
+    assert page.locator("#result-files").count() == 0  # one pair: no trajectory
+    shot(page, "flange-job")
+    page.goto(f"{url}/viewer/{job_id}/")
+    page.get_by_text("Connected").wait_for(timeout=30_000)
+    viewer = app.state.viewers.get(job_id)
+    assert viewer is not None
+    node = viewer.server.scene.get_handle_by_name
+    assert node(f"/job/{job_id}/curves/ring outer circle") is not None
+    assert node(f"/job/{job_id}/curves/ring normal") is not None
+    page.wait_for_timeout(3000)  # software WebGL paints a few frames
+    shot(page, "viewer-flange")
+
+
 def test_failed_job_and_corrupt_upload_show_their_errors(page, app_url, images) -> None:  # type: ignore[no-untyped-def]
     url, _, _ = app_url
     page.goto(f"{url}/#/new")
@@ -426,7 +485,8 @@ def test_recipe_errors_sit_next_to_their_field(page, app_url) -> None:  # type: 
     url, _, _ = app_url
     page.goto(f"{url}/#/recipes")
     editor = page.locator("#recipe-editor")
-    editor.locator('[data-field="features.0.lower_tol"]').fill("0.5")
+    upper = float(editor.locator('[data-field="features.0.upper_tol"]').input_value())
+    editor.locator('[data-field="features.0.lower_tol"]').fill(str(upper + 0.5))
     editor.locator("#save-recipe").click()
     message = editor.locator('.field-message[data-for="features.0.lower_tol"]')
     message.wait_for()
@@ -479,3 +539,46 @@ def test_a_lost_connection_is_announced(page, app_url, monkeypatch) -> None:  # 
     page.unroute("**/api/v1/**")
     page.get_by_role("link", name="Jobs", exact=True).click()
     page.locator("#connection", has_text="live").wait_for(timeout=20_000)  # back by itself
+
+
+def test_the_ring_colour_is_picked_into_a_new_flange_recipe(page, app_url, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    url, api, _ = app_url
+    frame = tmp_path / "flange-left.png"
+    frame.write_bytes(png(ring_frame()))
+    page.goto(f"{url}/#/recipes")
+    picker = page.locator("#ring-picker")
+    page.locator("#recipe-editor").wait_for()
+    pipeline = page.locator("#recipe-editor [name=pipeline]")
+    pipeline.select_option("planar_gauge")
+    assert not picker.is_visible()  # only a flange recipe has a ring
+    pipeline.select_option("flange_pose")
+    assert picker.is_visible()
+    page.locator("#ring-file").set_input_files(str(frame))
+    shown = page.locator("#ring-image")
+    page.wait_for_function("document.querySelector('#ring-image')?.naturalWidth > 0")
+    box = shown.evaluate("(img) => [img.clientWidth, img.clientHeight]")
+    shown.click(
+        position={"x": (ON_RING[0] + 0.5) * box[0] / 640, "y": (ON_RING[1] + 0.5) * box[1] / 480}
+    )
+    page.locator("#ring-preview").wait_for()
+    assert "The ring is found" in page.locator("#ring-verdict").inner_text()
+    page.locator("#use-thresholds").click()
+    assert "Written into the parameters" in page.locator("#ring-result").inner_text()
+    params = json.loads(page.locator("#params").input_value())
+    assert page.locator("#ring-thresholds").inner_text() == (
+        f"hsv_lower {params['hsv_lower']}, hsv_upper {params['hsv_upper']}"
+    )
+    page.locator("#ring-picker").scroll_into_view_if_needed()
+    shot(page, "flange-ring-colour")
+    page.locator('#recipe-editor [data-field="name"]').fill("flange-docking")
+    rows = page.locator("#feature-editor tbody tr")
+    while rows.count():  # the editor starts from the newest recipe's features: none here
+        rows.first.get_by_role("button", name="Remove").click()
+    page.locator("#save-recipe").click()
+    page.wait_for_url("**/#/recipes/*")
+    saved = api.get(f"/api/v1/recipes/{page.url.rsplit('/', 1)[1]}").json()
+    assert saved["pipeline"] == "flange_pose"
+    assert (saved["params"]["hsv_lower"], saved["params"]["hsv_upper"]) == (
+        params["hsv_lower"],
+        params["hsv_upper"],
+    )

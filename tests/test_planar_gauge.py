@@ -6,11 +6,11 @@ import pytest
 
 from app.services.recipes import InvalidParams, validate_params
 from bench.planar import build_cell, coverage_runs
+from measurement.drawing import MIN_WIDTH_PX, feature_text
 from measurement.errors import InvalidInput, PatternNotFound
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
 from measurement.planar.edges import EDGE_SYSTEMATIC_PX
-from measurement.planar.overlay import MIN_WIDTH_PX, feature_text
 from measurement.planar.recipe import AnnulusRegion, Measurement, PlanarGaugeParams, RectangleRegion
 from measurement.synthetic.capture import exposure, shoot
 from measurement.synthetic.cells import gauging

@@ -177,6 +177,24 @@ class TargetCheckOut(BaseModel):
     overlay: str = Field(description="The image with the points drawn, as a PNG data URL")
 
 
+class RingThresholdsOut(BaseModel):
+    """HSV thresholds proposed for a flange_pose recipe from pixels marked on its ring."""
+
+    hsv_lower: tuple[int, int, int] = Field(
+        description="The recipe's params.hsv_lower: OpenCV HSV (hue 0-179; a lower hue above "
+        "the upper wraps through red)"
+    )
+    hsv_upper: tuple[int, int, int] = Field(description="The recipe's params.hsv_upper")
+    marked_area_px: int = Field(description="Pixels of the mask's components that were marked")
+    mask_area_px: int = Field(description="Pixels of the whole image the thresholds select")
+    ring_found: bool = Field(description="Whether the flange's ring finder sees an annulus")
+    ring_problem: str | None = Field(None, description="Why no ring was found")
+    preview: str = Field(
+        description="The image with the mask tinted and the ring's ellipses drawn, as a PNG "
+        "data URL (its longer side at most 1280 px)"
+    )
+
+
 class CalibrationCheckOut(BaseModel):
     """A drift check: a few board views taken later against the calibration."""
 

@@ -12,12 +12,12 @@ meeting points, the stitching.
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from measurement.camera import CameraIntrinsics, project_points, undistort_points
 from measurement.holes.stereo import StereoPair, midpoints
 from measurement.holes.stitch import StationHoles, Stitched, stitch
+from measurement.rig_sensitivity import Pair, calibration_jacobian
 
 PosedCameras = tuple[tuple[CameraIntrinsics, np.ndarray, np.ndarray], ...]
 
@@ -66,25 +66,11 @@ def stitched_centre_covariance(
     """(3K, 3K) covariance of the stitched centres of holes ``ids`` (flattened x, y, z per
     hole) that the calibration's ``covariance`` (6 + p1 + p2: the second camera's pose,
     then both cameras' ``covariance_params``) causes."""
-    (cam1, R1, t1), (cam2, R2, t2) = cameras
-    n1, n2 = cam1.covariance_params, cam2.covariance_params
-    base1, base2 = cam1.parameters(n1), cam2.parameters(n2)
-    rvec = cv2.Rodrigues(R2)[0].ravel()
 
-    def at(delta: np.ndarray) -> np.ndarray:
-        c1 = cam1.with_parameters(n1, base1 + delta[6 : 6 + len(n1)])
-        c2 = cam2.with_parameters(n2, base2 + delta[6 + len(n1) :])
-        R = cv2.Rodrigues(rvec + delta[:3])[0]
-        moved = _centres(stations, ((c1, R1, t1), (c2, R, t2 + delta[3:6])))
-        fused: Stitched = stitch(moved, icp_distance_mm)
+    def centres(moved: Pair) -> np.ndarray:
+        fused: Stitched = stitch(_centres(stations, moved), icp_distance_mm)
         where = {h: k for k, h in enumerate(fused.ids)}
         return fused.centres[[where[h] for h in ids]].ravel()
 
-    steps = np.sqrt(np.diag(covariance))
-    active = np.flatnonzero(steps > 0)
-    J = np.zeros((3 * len(ids), len(steps)))
-    for j in active:
-        d = np.zeros(len(steps))
-        d[j] = steps[j]
-        J[:, j] = (at(d) - at(-d)) / (2 * steps[j])
+    J = calibration_jacobian(centres, (cameras[0], cameras[1]), covariance)
     return J @ covariance @ J.T

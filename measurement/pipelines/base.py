@@ -188,12 +188,15 @@ class ResultSection:
     row's key, in the first column ``key``); ``grouped``: toleranced features grouped, a row
     per first group of ``match`` and a column per second (a column's first key), each cell
     the feature's value, deviation and decision (those features leave the flat feature
-    table); ``vectors``: the vector results whose names match, each with its components and
-    their standard uncertainties."""
+    table); ``series``: a chart per column of the features whose name matches, against the
+    first group of ``match`` (a frame number): a column's first key the points (with their
+    standard uncertainty: the feature's for "measured", else the detail ``<key>_u``), its
+    second, where given, a line (a smoothed value); ``vectors``: the vector results whose
+    names match, each with its components and their standard uncertainties."""
 
     id: str
     title: str
-    kind: Literal["table", "grouped", "vectors"]
+    kind: Literal["table", "grouped", "series", "vectors"]
     match: str
     key: str = ""
     columns: tuple[Column, ...] = ()
@@ -202,7 +205,10 @@ class ResultSection:
         # the page runs it as a JavaScript RegExp: no Python-only syntax
         if re.search(r"\(\?P|\(\?[aiLmsux]|\\[AZ]", self.match):
             raise ValueError(f"section {self.id!r}: match must also be a JavaScript RegExp")
-        if re.compile(self.match).groups < {"table": 1, "grouped": 2, "vectors": 0}[self.kind]:
+        if (
+            re.compile(self.match).groups
+            < {"table": 1, "grouped": 2, "series": 1, "vectors": 0}[self.kind]
+        ):
             raise ValueError(
                 f"section {self.id!r}: a table's match needs a group for its key (grouped: "
                 "and one for its column)"

@@ -4,11 +4,17 @@ physically based path tracer (https://mitsuba.readthedocs.io), for validation.
 The same scene descriptions as the project's ray caster (measurement.synthetic.render) are
 turned into Mitsuba scenes: the perforated plate as triangle meshes (top face, chamfers,
 bores, exit burrs, side faces), targets as bitmap textures, metals as a blend of a
-Lambertian and a rough conductor (GGX), point lights and a sky, a black floor. Mitsuba then
-does all the light transport, light bounced between surfaces inside the holes included,
-and its own pixel filter stands in for the lens's PSF (a Gaussian of the PSF's and the
-pixel's combined width). Its perspective camera has no lens distortion: rigs rendered here
-have distortion-free lenses (``undistorted``), and their calibrations say so.
+Lambertian and a rough conductor (GGX), point lights and a sky, a black floor; paper 001's
+backlit cell (backlight, steel blocks and cylinder, glass slide); paper 002's flange
+(``flange_shapes``): its painted face as mesh annuli with the face's texture as a bitmap
+(the coloured ring a mesh of its own, so that its edges are geometry, not texels), the bore
+an open pipe going back, the flange's rim, a textured wall, the loading arm's bar and the
+ring-coloured plate, under a sky and a distant light, on an RGB film. Mitsuba then does all
+the light transport, light bounced between surfaces inside the holes included, and its
+own pixel filter stands in for the lens's PSF (a Gaussian of the PSF's and the pixel's
+combined width). Its perspective camera has no lens distortion: rigs rendered here have
+distortion-free lenses (``undistorted``), and their calibrations say so. Colour scenes need
+an RGB variant (``load(rgb=True)``); grey ones render in either.
 
 Mitsuba is an optional dependency (``pip install -e ".[validation]"``). Its fast CPU variant
 needs LLVM 17 or newer (Debian 12: ``apt-get install libllvm19``); without it, the
@@ -17,7 +23,7 @@ single-threaded scalar variant is used, about ten times slower.
 
 import glob
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -25,11 +31,12 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from measurement.calibration.target import TargetSpec
-from measurement.camera import CameraIntrinsics
+from measurement.camera import CameraIntrinsics, undistort_points
 from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.cells.flange import BAR_RGB, RING_RGB, FlangeScene
 from measurement.synthetic.plate import PerforatedPlate, bump_heights
 from measurement.synthetic.render import Radiance
-from measurement.synthetic.shading import Lighting, Metal
+from measurement.synthetic.shading import Lighting, Metal, PointLight
 
 SEGMENTS = 1440  # per circle: the chord sags 1e-5 of the radius, 0.0006 px at 12 MP
 VERSION = 2  # of the scenes drawn here: a part of every cached render's key
@@ -37,8 +44,9 @@ TILE_PX = 512  # rendered in tiles of this size, so a 12 MP frame fits in memory
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # Mitsuba's camera: +x left, +y up; ours: right, down
 
 
-def load(variant: str | None = None) -> Any:
-    """The mitsuba module with a variant set: ``variant`` or the fastest that runs here."""
+def load(variant: str | None = None, rgb: bool = False) -> Any:
+    """The mitsuba module with a variant set: ``variant`` or the fastest that runs here,
+    monochrome or, with ``rgb``, RGB (for colour films)."""
     if "DRJIT_LIBLLVM_PATH" not in os.environ:
         found = sorted(
             glob.glob("/usr/lib/*/libLLVM.so.1[7-9]*") + glob.glob("/usr/lib/*/libLLVM.so.2*")
@@ -50,11 +58,12 @@ def load(variant: str | None = None) -> Any:
     if variant is not None:
         mi.set_variant(variant)
         return mi
+    fast, slow = ("llvm_ad_rgb", "scalar_rgb") if rgb else ("llvm_ad_mono", "scalar_mono")
     try:
-        mi.set_variant("llvm_ad_mono")
+        mi.set_variant(fast)
         float((mi.Float(1.0) + 1.0)[0])  # the backend compiles (or fails) on first use
     except Exception:  # no usable LLVM: the scalar variant needs none
-        mi.set_variant("scalar_mono")
+        mi.set_variant(slow)
     return mi
 
 
@@ -68,11 +77,13 @@ def undistorted(camera: RigCamera) -> RigCamera:
     return replace(camera, intrinsics=intr)
 
 
-def sensor(mi: Any, camera: RigCamera, spp: int, crop: tuple[int, int, int, int]) -> dict:
+def sensor(
+    mi: Any, camera: RigCamera, spp: int, crop: tuple[int, int, int, int], rgb: bool = False
+) -> dict:
     """The Mitsuba perspective sensor of a distortion-free camera, its film cropped to
-    (x, y, w, h). Pixel centres are at integer coordinates as in the library (Mitsuba's
-    film puts them at half-integers: its principal point offset is measured from the film's
-    centre, with the opposite sign)."""
+    (x, y, w, h), luminance or (``rgb``) RGB. Pixel centres are at integer coordinates as in
+    the library (Mitsuba's film puts them at half-integers: its principal point offset is
+    measured from the film's centre, with the opposite sign)."""
     intr = camera.intrinsics
     if np.any(intr.dist_coeffs) or abs(intr.camera_matrix[1, 1] - intr.camera_matrix[0, 0]) > 1e-9:
         raise ValueError("Mitsuba's camera has no lens distortion: use undistorted(camera)")
@@ -101,7 +112,7 @@ def sensor(mi: Any, camera: RigCamera, spp: int, crop: tuple[int, int, int, int]
             "crop_width": w,
             "crop_height": h,
             "rfilter": {"type": "gaussian", "stddev": sigma},
-            "pixel_format": "luminance",
+            "pixel_format": "rgb" if rgb else "luminance",
         },
         "sampler": {"type": "multijitter", "sample_count": spp},
     }
@@ -157,11 +168,28 @@ def floor(mi: Any, z: float, albedo: float = 0.05, half: float = 5000.0) -> dict
     }
 
 
-def _mesh(mi: Any, name: str, vertices: np.ndarray, faces: np.ndarray, bsdf: dict) -> Any:
-    mesh = mi.Mesh(name, len(vertices), len(faces), has_vertex_normals=False)
+def _mesh(
+    mi: Any,
+    name: str,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    bsdf: dict,
+    uv: np.ndarray | None = None,
+) -> Any:
+    """A triangle mesh (world vertices, faces), with texture coordinates ``uv`` (N, 2) where
+    its BSDF has a bitmap."""
+    mesh = mi.Mesh(
+        name,
+        len(vertices),
+        len(faces),
+        has_vertex_normals=False,
+        has_vertex_texcoords=uv is not None,
+    )
     params = mi.traverse(mesh)
     params["vertex_positions"] = mi.Float(vertices.astype(np.float32).ravel())
     params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
+    if uv is not None:
+        params["vertex_texcoords"] = mi.Float(uv.astype(np.float32).ravel())
     params.update()
     mesh.set_bsdf(mi.load_dict(bsdf))
     return mesh
@@ -290,17 +318,8 @@ def _top_mesh(
 
         bsdf["bsdf"]["bsdf_0"]["reflectance"] = texture(2 * plate.top.diffuse)
         bsdf["bsdf"]["bsdf_1"]["specular_reflectance"] = texture(2.0)
-    mesh = mi.Mesh(
-        "top", len(world), len(faces), has_vertex_normals=False, has_vertex_texcoords=True
-    )
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(world.astype(np.float32).ravel())
-    params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
     uv = np.column_stack([(xy[:, 0] - x0) / (x1 - x0), (xy[:, 1] - y0) / (y1 - y0)])
-    params["vertex_texcoords"] = mi.Float(uv.astype(np.float32).ravel())
-    params.update()
-    mesh.set_bsdf(mi.load_dict(bsdf))
-    return mesh
+    return _mesh(mi, "top", world, faces, bsdf, uv)
 
 
 def render(
@@ -310,13 +329,17 @@ def render(
     spp: int = 64,
     max_depth: int = 4,
     seed: int = 0,
+    rgb: bool = False,
 ) -> Radiance:
-    """The radiance (H, W, 1) a distortion-free camera records of the scene ``shapes``
-    (Mitsuba shape, emitter and object dicts by name), path traced with ``spp`` samples per
-    pixel and up to ``max_depth`` bounces, tile by tile. The depth map is not rendered
-    (NaN)."""
+    """The radiance (H, W, 1), or with ``rgb`` (H, W, 3), a distortion-free camera records of
+    the scene ``shapes`` (Mitsuba shape, emitter and object dicts by name), path traced with
+    ``spp`` samples per pixel and up to ``max_depth`` bounces, tile by tile. The depth map is
+    not rendered (NaN)."""
+    if rgb and "rgb" not in mi.variant() and "spectral" not in mi.variant():
+        raise ValueError(f"an RGB film needs an RGB variant, not {mi.variant()}: load(rgb=True)")
     W, H = camera.intrinsics.width, camera.intrinsics.height
-    out = np.zeros((H, W, 1))
+    channels = 3 if rgb else 1
+    out = np.zeros((H, W, channels))
     for y in range(0, H, TILE_PX):
         for x in range(0, W, TILE_PX):
             crop = (x, y, min(TILE_PX, W - x), min(TILE_PX, H - y))
@@ -324,12 +347,14 @@ def render(
                 {
                     "type": "scene",
                     "integrator": {"type": "path", "max_depth": max_depth},
-                    "sensor": sensor(mi, camera, spp, crop),
+                    "sensor": sensor(mi, camera, spp, crop, rgb),
                     **shapes,
                 }
             )
             tile = np.array(mi.render(scene, spp=spp, seed=seed + y * W + x))
-            out[y : y + crop[3], x : x + crop[2], 0] = tile.reshape(crop[3], crop[2], -1)[:, :, 0]
+            out[y : y + crop[3], x : x + crop[2]] = tile.reshape(crop[3], crop[2], -1)[
+                :, :, :channels
+            ]
     return Radiance(out, np.full((H, W), np.nan))
 
 
@@ -494,3 +519,141 @@ def backlit_board(mi: Any, board: Board) -> dict:
             },
         },
     }
+
+
+# paper 002's flange: daylight from a sky and a distant light behind the camera, above and
+# to its left (its irradiance within 25 % from 0.5 to 3 m), a face lit to about its albedo
+FLANGE_LIGHTING = Lighting((PointLight((-5000.0, -7000.0, -6000.0), 21000.0),), sky=0.75)
+SHEEN = 0.08  # the paint's specular share: a rough conductor's lobe on a Lambertian base
+PAINT_ALPHA = 0.3  # the sheen's GGX roughness
+# the flange's rim: bare turned steel (iron's complex index, 53 % reflectance square on)
+RIM = {"type": "roughconductor", "distribution": "ggx", "alpha": 0.35, "eta": 2.9, "k": 3.1}
+BORE_ALBEDO = 0.08  # the pipe's inside: dark
+TEXELS = 1024  # across the wider side of a bitmap (face: 0.3 mm at a 250 mm interface)
+
+
+def _rgb(value: float | Sequence[float]) -> dict:
+    return {"type": "rgb", "value": value if isinstance(value, float) else list(value)}
+
+
+def _diffuse(reflectance: dict) -> dict:
+    """A Lambertian BSDF, seen from either side."""
+    return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": reflectance}}
+
+
+def _paint(reflectance: dict) -> dict:
+    """Paint: a Lambertian base of ``reflectance`` and, blended in, SHEEN of a rough
+    conductor's glossy lobe (GGX), which the ray caster does not draw."""
+    return {
+        "type": "twosided",
+        "bsdf": {
+            "type": "blendbsdf",
+            "weight": SHEEN,
+            "bsdf_0": {"type": "diffuse", "reflectance": reflectance},
+            "bsdf_1": {"type": "roughconductor", "distribution": "ggx", "alpha": PAINT_ALPHA},
+        },
+    }
+
+
+def _bitmap(mi: Any, pattern: Callable[[np.ndarray], np.ndarray], extent: Sequence[float]) -> dict:
+    """A pattern (plane mm -> RGB) over ``extent`` (x0, x1, y0, y1) as a bilinear bitmap
+    texture, TEXELS across its wider side, uv (0, 0) at (x0, y0): Mitsuba puts v = 0 at a
+    bitmap's first row (rendered and compared with the ray caster)."""
+    x0, x1, y0, y1 = extent
+    step = max(x1 - x0, y1 - y0) / TEXELS
+    nx, ny = int(np.ceil((x1 - x0) / step)), int(np.ceil((y1 - y0) / step))
+    u = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
+    v = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+    mu, mv = np.meshgrid(u, v)
+    image = pattern(np.column_stack([mu.ravel(), mv.ravel()])).reshape(ny, nx, -1)
+    bitmap = mi.Bitmap(np.ascontiguousarray(image, dtype=np.float32))
+    return {"type": "bitmap", "bitmap": bitmap, "raw": True}
+
+
+def _frame(mi: Any, R: np.ndarray, centre: np.ndarray, half: Sequence[float]) -> Any:
+    """to_world of a Mitsuba rectangle or disk ([-1, 1]^2 in its plane z = 0) of half sizes
+    ``half`` in the frame (R, centre)."""
+    M = np.eye(4)
+    M[:3, :3] = R @ np.diag([half[0], half[1], 1.0])
+    M[:3, 3] = centre
+    return mi.ScalarTransform4f(M.tolist())
+
+
+def _annulus(mi: Any, name: str, scene: FlangeScene, radii: tuple[float, float], bsdf: dict) -> Any:
+    """A flat annulus (inner, outer radius) on the flange's face, uv over the face's square
+    (as _bitmap lays the face's texture out)."""
+    r_in, r_out = radii
+    v, f = _ring(np.zeros(2), np.full(SEGMENTS, r_out), 0.0, np.full(SEGMENTS, r_in), 0.0)
+    F = scene.size.face_radius
+    return _mesh(mi, name, scene.to_world(v), f, bsdf, (v[:, :2] + F) / (2 * F))
+
+
+def _tube(mi: Any, name: str, scene: FlangeScene, radius: float, depth: float, bsdf: dict) -> Any:
+    """An open tube about the flange's axis from its face back ``depth`` (a mesh: Mitsuba's
+    cylinder warns of shear in any transform at mm scale, float32 rounding)."""
+    r = np.full(SEGMENTS, radius)
+    v, f = _ring(np.zeros(2), r, 0.0, r, -depth)
+    return _mesh(mi, name, scene.to_world(v), f, bsdf)
+
+
+def _wall(mi: Any, scene: FlangeScene, cameras: Sequence[RigCamera]) -> dict:
+    """The wall square to Z at the scene's wall depth, textured over what the cameras see of
+    it and a margin (10 % each side)."""
+    z = scene.wall_z_mm
+    seen = []
+    for cam in cameras:
+        w, h = cam.intrinsics.width, cam.intrinsics.height
+        corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=np.float64)
+        rays = np.column_stack([undistort_points(corners, cam.intrinsics), np.ones(4)])
+        d = rays @ cam.R_world_cam.T
+        seen.append(cam.t_world_cam + d * ((z - cam.t_world_cam[2]) / d[:, 2])[:, None])
+    points = np.vstack(seen)[:, :2]
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    lo, hi = lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo)
+    return {
+        "type": "rectangle",
+        "to_world": _frame(mi, np.eye(3), np.array([*(lo + hi) / 2, z]), (hi - lo) / 2),
+        "bsdf": _diffuse(_bitmap(mi, scene.wall_texture, (lo[0], hi[0], lo[1], hi[1]))),
+    }
+
+
+def flange_shapes(mi: Any, scene: FlangeScene, cameras: Sequence[RigCamera]) -> dict:
+    """Paper 002's flange scene (measurement.synthetic.cells.flange) for ``cameras``: the
+    painted face in three annuli (bore to ring, the ring, ring to the face's edge), the bore
+    an open dark pipe going back bore_depth to a black disc (the pipe goes on into the dark),
+    the rim, the wall, the bar (dark grey, matt) and the plate (painted) where the scene has
+    them, under FLANGE_LIGHTING."""
+    s = scene.size
+    R, t = scene.R_world_flange, scene.t_world_flange
+    axis = R[:, 2]  # towards the camera
+    F = s.face_radius
+    face = _paint(_bitmap(mi, scene.face_texture, (-F, F, -F, F)))
+    shapes = {
+        **lights(mi, FLANGE_LIGHTING),
+        "face_inner": _annulus(mi, "face_inner", scene, (s.bore_radius, s.ring[0]), face),
+        "ring": _annulus(mi, "ring", scene, s.ring, _paint(_rgb(RING_RGB))),
+        "face_outer": _annulus(mi, "face_outer", scene, (s.ring[1], F), face),
+        "rim": _tube(mi, "rim", scene, F, s.thickness, {"type": "twosided", "bsdf": RIM}),
+        "bore": _tube(mi, "bore", scene, s.bore_radius, s.bore_depth, _diffuse(_rgb(BORE_ALBEDO))),
+        "bore_end": {
+            "type": "disk",
+            "to_world": _frame(mi, R, t - axis * s.bore_depth, (s.bore_radius, s.bore_radius)),
+            "bsdf": _diffuse(_rgb(0.0)),
+        },
+        "wall": _wall(mi, scene, cameras),
+    }
+    if scene.occluder is not None:
+        bar = scene.occluder
+        shapes["occluder"] = {
+            "type": "rectangle",
+            "to_world": _frame(mi, bar.R_world, bar.centre, bar.half_mm),
+            "bsdf": _diffuse(_rgb(BAR_RGB)),
+        }
+    if scene.distractor is not None:
+        plate = scene.distractor
+        shapes["distractor"] = {
+            "type": "rectangle",
+            "to_world": _frame(mi, plate.R_world, plate.centre, plate.half_mm),
+            "bsdf": _paint(_rgb(plate.rgb)),
+        }
+    return shapes

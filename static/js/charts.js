@@ -197,3 +197,61 @@ export function driftChart(checks, alarm, starts) {
   g.append(svg("text", { x: (L + W - R) / 2, y: H - 6, "text-anchor": "middle" }, "checks over time (calibrations marked by their number)"));
   return g;
 }
+
+// Digits for an axis whose ticks lie span / 4 apart: enough to tell them apart, at most 4.
+const tickDigits = (span) => Math.max(0, Math.min(4, 1 - Math.floor(Math.log10(span / 4 || 1))));
+
+// One quantity against frame number: points (y) with bars of ±2u, a line through the smoothed
+// values (line; broken where a frame is missing), frames not measured marked ✕ with their
+// reason (hover). points: [{ x, y, u, line, reason }], y null where not measured.
+export function seriesChart(points, yLabel, xLabel) {
+  const W = 480, H = 260, L = 64, R = 14, T = 26, B = 42, SMOOTHED = "#a15c00";
+  const shown = points.filter((p) => p.y !== null);
+  const ends = [...shown.flatMap((p) => [p.y - 2 * (p.u ?? 0), p.y + 2 * (p.u ?? 0)]),
+    ...points.filter((p) => p.line !== null).map((p) => p.line)];
+  let lo = Math.min(...ends), hi = Math.max(...ends);
+  const pad = (hi - lo || Math.abs(hi) * 1e-3 || 1) * 0.08;
+  lo -= pad; hi += pad;
+  const frames = points.map((p) => p.x);
+  const f0 = Math.min(...frames), f1 = Math.max(...frames);
+  const x = linear(f0 - 0.5, f1 + 0.5, L, W - R);
+  const y = linear(lo, hi, H - B, T);
+  const digits = tickDigits(hi - lo);
+  const missing = points.length - shown.length;
+  const g = chartBox(W, H, `${yLabel} against ${xLabel.toLowerCase()}, ${points.length} frames, ${missing} not measured`);
+  for (let i = 0; i <= 4; i++) {
+    const v = lo + ((hi - lo) * i) / 4;
+    g.append(svg("line", { x1: L, x2: W - R, y1: y(v), y2: y(v), stroke: "#e3e7eb" }),
+      svg("text", { x: L - 6, y: y(v) + 4, "text-anchor": "end" }, fmt(v, digits)));
+  }
+  const step = Math.max(1, Math.ceil((f1 - f0) / 10));
+  for (let f = f0; f <= f1; f += step) g.append(svg("text", { x: x(f), y: H - B + 16, "text-anchor": "middle" }, f));
+  g.append(svg("text", { x: 12, y: T, transform: `rotate(-90 12 ${T})`, "text-anchor": "end" }, yLabel),
+    svg("text", { x: (L + W - R) / 2, y: H - 6, "text-anchor": "middle" }, xLabel));
+  // the smoothed line, one polyline per run of frames that have it
+  const runs = [];
+  points.forEach((p, i) => {
+    if (p.line === null) return;
+    if (i === 0 || points[i - 1].line === null) runs.push([]);
+    runs.at(-1).push(`${x(p.x)},${y(p.line)}`);
+  });
+  for (const run of runs) g.append(svg("polyline", { points: run.join(" "), fill: "none", stroke: SMOOTHED, "stroke-width": 1.5, class: "smoothed" }));
+  for (const p of points) {
+    if (p.y === null) {
+      g.append(svg("text", { x: x(p.x), y: H - B - 4, "text-anchor": "middle", fill: FAIL, class: "not-measured" }, "✕",
+        svg("title", {}, `frame ${p.x}: not measured: ${p.reason}`)));
+      continue;
+    }
+    const bar = 2 * (p.u ?? 0);
+    if (bar) g.append(svg("line", { x1: x(p.x), x2: x(p.x), y1: y(p.y - bar), y2: y(p.y + bar), stroke: ACCENT }));
+    g.append(svg("circle", { cx: x(p.x), cy: y(p.y), r: 3.5, fill: ACCENT, class: "point" },
+      svg("title", {}, `frame ${p.x}: ${fmt(p.y, 4)}${p.u === null ? "" : ` ± ${fmt(bar, 4)} (2u)`}${p.line === null ? "" : `, smoothed ${fmt(p.line, 4)}`}`)));
+  }
+  g.append(svg("circle", { cx: L + 8, cy: 12, r: 3.5, fill: ACCENT }),
+    svg("text", { x: L + 16, y: 16 }, "measured ± 2u"));
+  if (runs.length) {
+    g.append(svg("line", { x1: L + 110, x2: L + 130, y1: 12, y2: 12, stroke: SMOOTHED, "stroke-width": 1.5 }),
+      svg("text", { x: L + 134, y: 16 }, "smoothed"));
+  }
+  return g;
+}

@@ -1,5 +1,6 @@
 // Job detail: verdict, features, overlays, the 3D view, timings, inputs, versions, re-run.
 import { api } from "../api.js";
+import { seriesChart } from "../charts.js";
 import { badge, fill, FINAL, fmt, h, progressBar, signed, table, when } from "../dom.js";
 import { watchJobs } from "../live.js";
 import { showError } from "../notify.js";
@@ -126,11 +127,12 @@ function features(job, shown) {
 }
 
 // What the pipeline says to show beyond the feature table (GET /jobs/{id}: sections): tables
-// of the features whose names match, and vector results with their uncertainties.
+// of the features whose names match, charts of them against frame, and vector results with
+// their uncertainties.
 const BADGE = { ok: "pass", incomplete: "warn", failed: "fail" };
 
 function sections(job) {
-  const draw = { table: resultTable, grouped: groupedTable, vectors };
+  const draw = { table: resultTable, grouped: groupedTable, series, vectors };
   return (job.sections ?? []).map((s) => draw[s.kind]?.(job, s) ?? null);
 }
 
@@ -210,6 +212,33 @@ function resultTable(job, section) {
     const key = r.name.match(match)[1];
     return h("tr", { dataset: { key } }, h("th", { scope: "row" }, key), section.columns.map((c) => cell(r, c)));
   }), { id: section.id })];
+}
+
+// A column's points, by frame: its first key's value ("measured": the feature's, with its
+// uncertainty; another: that detail, with the detail <key>_u), its second key's (the line).
+function seriesPoints(rows, column) {
+  const [key, line] = column.keys;
+  const detail = (r, k) => (typeof r.details?.[k] === "number" ? r.details[k] : null);
+  return rows.map(({ frame, r }) => ({
+    x: frame,
+    y: key === "measured" ? r.measured : detail(r, key),
+    u: key === "measured" ? r.uncertainty : detail(r, `${key}_u`),
+    line: line ? detail(r, line) : null,
+    reason: r.not_measured ?? r.details?.error ?? "no value",
+  }));
+}
+
+function series(job, section) {
+  const match = pattern(section);
+  if (!match) return null;
+  const rows = job.results.map((r) => ({ frame: Number(r.name.match(match)?.[1]), r }))
+    .filter(({ frame }) => Number.isFinite(frame)).sort((a, b) => a.frame - b.frame);
+  const charts = section.columns.map((c) => [c, seriesPoints(rows, c)]).filter(([, points]) => points.some((p) => p.y !== null));
+  if (!charts.length) return null;
+  return [h("h2", {}, section.title),
+    h("p", { class: "muted" }, "Points: the measured value with bars of ± 2 standard uncertainties; line: the smoothed value; ✕: a frame not measured (hover for why)."),
+    h("div", { class: "grid wide", id: section.id }, charts.map(([c, points]) =>
+      h("figure", { dataset: { column: c.label } }, seriesChart(points, c.label, section.key || "Frame"))))];
 }
 
 function vectors(job, section) {

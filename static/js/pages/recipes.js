@@ -57,6 +57,8 @@ function editor(base, pipelines) {
   (base?.features ?? []).forEach(addFeature);
   const params = h("textarea", { name: "params", id: "params", spellcheck: false, dataset: { field: "params" },
     "aria-label": "Pipeline parameters (JSON)" }, compactJson(base?.params ?? {}));
+  const picker = ringPicker(params, (err) => errors.show(err));
+  picker.hidden = (base?.pipeline ?? pipelines[0]?.name) !== "flange_pose";
   const form = h("form", { class: "card", id: "recipe-editor", onsubmit: async (e) => {
     e.preventDefault();
     errors.clear();
@@ -88,17 +90,78 @@ function editor(base, pipelines) {
   } },
   h("div", { class: "filters" },
     h("label", {}, "Name", h("input", { name: "name", required: true, value: base?.name ?? "", dataset: { field: "name" } })),
-    h("label", {}, "Pipeline", h("select", { name: "pipeline", dataset: { field: "pipeline" } },
+    h("label", {}, "Pipeline", h("select", { name: "pipeline", dataset: { field: "pipeline" },
+      onchange: (e) => { picker.hidden = e.target.value !== "flange_pose"; } },
       pipelines.map((p) => h("option", { value: p.name, selected: p.name === base?.pipeline }, `${p.name} ${p.version}`)))),
     h("label", { style: "flex: 1" }, "Description", h("input", { name: "description", value: base?.description ?? "" }))),
   h("h3", {}, "Features and tolerances (deviation limits, same unit)"),
   h("table", { id: "feature-editor" }, h("thead", {}, h("tr", {},
     ["Name", "Nominal", "Lower tol", "Upper tol", ""].map((t) => h("th", { scope: "col" }, t)))), features),
   h("p", {}, h("button", { type: "button", class: "secondary", onclick: () => addFeature() }, "Add feature")),
-  h("h3", {}, "Parameters (JSON)"), params,
+  h("h3", {}, "Parameters (JSON)"), params, picker,
   h("div", { class: "actions" }, h("button", { type: "submit", id: "save-recipe" }, "Save as new version")));
   const errors = fieldErrors(form, params);
   return form;
+}
+
+// A flange_pose recipe's ring colour: a click on the ring in one image gives HSV thresholds
+// (POST /pipelines/flange_pose/propose-thresholds), which a button writes into the parameters.
+function ringPicker(params, showError) {
+  let file = null;
+  const image = h("img", { id: "ring-image", class: "capture", style: "cursor: crosshair",
+    alt: "The chosen image: click on the ring", onclick: (e) => propose(e) });
+  const shown = h("div", {});  // the image, once one is chosen
+  const out = h("div", { id: "ring-result" });
+  const input = h("input", { type: "file", id: "ring-file", accept: "image/png,image/jpeg,image/bmp", onchange: () => {
+    file = input.files[0];
+    if (!file) return;
+    URL.revokeObjectURL(image.src);
+    image.src = URL.createObjectURL(file);
+    shown.replaceChildren(image);
+    out.replaceChildren(h("p", { class: "muted" }, "Click on the ring in the image."));
+  } });
+
+  async function propose(e) {
+    if (!image.naturalWidth) return;  // not decoded yet
+    // the click in the image's own pixels (it is shown reduced to fit)
+    const x = Math.min(image.naturalWidth - 1, Math.floor((e.offsetX / image.clientWidth) * image.naturalWidth));
+    const y = Math.min(image.naturalHeight - 1, Math.floor((e.offsetY / image.clientHeight) * image.naturalHeight));
+    const data = new FormData();
+    data.append("image", file, file.name);
+    data.append("x", x);
+    data.append("y", y);
+    out.replaceChildren(h("p", { class: "muted" }, `Proposing thresholds from (${x}, ${y}) px…`));
+    try {
+      const r = await api("/pipelines/flange_pose/propose-thresholds", { method: "POST", form: data });
+      const written = h("span", { class: "muted", role: "status" });
+      out.replaceChildren(
+        h("p", { class: r.ring_found ? "" : "field-error", role: "status", id: "ring-verdict" }, r.ring_found
+          ? "The ring is found with these thresholds: its two ellipses are drawn in green."
+          : `No ring is found with these thresholds: ${r.ring_problem}`),
+        h("p", { class: "mono", id: "ring-thresholds" }, `hsv_lower [${r.hsv_lower.join(", ")}], hsv_upper [${r.hsv_upper.join(", ")}]`),
+        h("p", { class: "muted" }, `They select ${r.mask_area_px} px (tinted blue), ${r.marked_area_px} px of them in the patch clicked.`),
+        h("p", { class: "actions" }, h("button", { type: "button", id: "use-thresholds", onclick: () => use(r, written) }, "Use these thresholds"), written),
+        h("img", { src: r.preview, id: "ring-preview", class: "capture", alt: "What the thresholds select, and the ring found" }));
+    } catch (err) {
+      out.replaceChildren(h("p", { class: "field-error", role: "alert" }, `No thresholds from (${x}, ${y}) px: ${err.message}`));
+    }
+  }
+
+  function use(r, written) {
+    let current;
+    try {
+      current = JSON.parse(params.value || "{}");
+    } catch (err) {
+      showError({ message: "The parameters are not valid JSON: correct them, then use the thresholds", fields: [{ field: "params", message: err.message }] });
+      return;
+    }
+    params.value = compactJson({ ...current, hsv_lower: r.hsv_lower, hsv_upper: r.hsv_upper });
+    written.textContent = "Written into the parameters; save to keep them.";
+  }
+
+  return h("section", { class: "card", id: "ring-picker" }, h("h3", {}, "Pick the ring's colour"),
+    h("p", { class: "muted" }, "Choose a colour capture of the flange (PNG, JPEG or BMP) and click on its coloured ring: the thresholds proposed, and what they select, are shown here. Nothing is stored."),
+    h("label", {}, "Image ", input), h("div", { class: "grid" }, shown, out));
 }
 
 // Indented JSON with arrays of plain values on one line ([48.34, 65.37]).

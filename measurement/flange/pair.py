@@ -1,0 +1,97 @@
+"""One stereo pair of the flange: the ring found in both frames, its pose by the recipe's
+method, and by the other where the recipe cross-checks."""
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from measurement.errors import MeasurementError
+from measurement.flange.circle3d import PosedCamera, Ring3D, RingView, fit_ring
+from measurement.flange.edges import ring_edges
+from measurement.flange.paper import paper_pose
+from measurement.flange.pose import FlangePose
+from measurement.flange.recipe import FlangePoseParams
+from measurement.flange.segment import find_ring
+from measurement.progress import StageClock
+
+
+@dataclass(frozen=True, eq=False)
+class PairResult:
+    """The pose by the recipe's method; the other method's (``other``) or why it failed
+    (``other_error``; both None without a cross-check); the 3D circle fit and the views it
+    was fitted to (None where the method is the paper's and the cross-check off)."""
+
+    pose: FlangePose
+    other: FlangePose | None
+    other_error: str | None
+    ring: Ring3D | None
+    views: tuple[RingView, ...]
+
+
+def _circle(
+    frames: Mapping[str, np.ndarray],
+    params: FlangePoseParams,
+    cameras: tuple[PosedCamera, PosedCamera],
+    calibration_covariance: np.ndarray | None,
+    clock: StageClock,
+    stage: str,
+) -> tuple[Ring3D, tuple[RingView, ...]]:
+    views = []
+    with clock.stage(f"{stage}.edges"):
+        for role, camera in zip(params.roles, cameras, strict=True):
+            edges = ring_edges(frames[role], find_ring(frames[role], params.colours))
+            for name, contour in (("inner", edges.inner), ("outer", edges.outer)):
+                if contour.sigma_px > params.max_ellipse_rms_px:
+                    raise MeasurementError(
+                        f"camera '{role}': the ring's {name} edge scatters "
+                        f"{contour.sigma_px:.2f} px RMS about its ellipse (limit "
+                        f"{params.max_ellipse_rms_px} px): dirt, glare or a damaged ring?"
+                    )
+            views.append(RingView(camera, edges.inner, edges.outer))
+    with clock.stage(f"{stage}.circle"):
+        ring = fit_ring(views, calibration_covariance)
+    worst = max(ring.rms_ratio)
+    if worst > params.max_fit_ratio:
+        raise MeasurementError(
+            f"the two views disagree on the ring's pose: one 3D circle fits their edges "
+            f"{worst:.1f}x worse than each view's own ellipses (limit {params.max_fit_ratio}); "
+            "has a camera moved since the calibration?"
+        )
+    return ring, tuple(views)
+
+
+def measure_pair(
+    frames: Mapping[str, np.ndarray],
+    params: FlangePoseParams,
+    cameras: tuple[PosedCamera, PosedCamera],
+    calibration_covariance: np.ndarray | None,
+    clock: StageClock,
+    stage: str,
+) -> PairResult:
+    """The pair's pose; MeasurementError with the reason where the recipe's method refuses
+    it (a failing cross-check is reported, not raised)."""
+    fitted: list[tuple[Ring3D, tuple[RingView, ...]]] = []
+
+    def circle() -> FlangePose:
+        fitted.append(_circle(frames, params, cameras, calibration_covariance, clock, stage))
+        return FlangePose.of_ring(fitted[0][0])
+
+    def paper() -> FlangePose:
+        with clock.stage(f"{stage}.paper"):
+            pair = (frames[params.roles[0]], frames[params.roles[1]])
+            rng = np.random.default_rng(0)  # the same pair gives the same plane
+            return FlangePose.of_paper(
+                paper_pose(pair, cameras, params.colours, params.disparities, rng)
+            )
+
+    first, second = (circle, paper) if params.method == "circle_3d" else (paper, circle)
+    pose = first()
+    other, other_error = None, None
+    if params.cross_check:
+        try:
+            other = second()
+        except MeasurementError as exc:
+            other_error = str(exc)
+    ring, views = fitted[0] if fitted else (None, ())
+    return PairResult(pose, other, other_error, ring, views)

@@ -1,0 +1,345 @@
+"""flange_pose: the 3-D centre and normal of a pipe flange's coloured docking interface from a
+calibrated stereo pair, per pair and along an approach (paper 002).
+
+Per frame (one image of each camera): the ring is segmented by its colour (the recipe's HSV
+thresholds) and found as an annulus -> each contour's subpixel edge points on a colour-
+contrast image and an ellipse per contour per view -> the ring fitted as two concentric 3D
+circles to both views' edges (measurement.flange.circle3d), or by the paper's method (SGBM,
+a RANSAC plane, the centroid's ray), the other method run as a cross-check. A sequence of
+frames is smoothed (constant-velocity RTS); the pose features are the last frame's, smoothed.
+
+A frame that is refused (no ring, ring clipped, no annulus, a contour scattering beyond the
+recipe's limit, views that disagree, RANSAC keeping under half) says why in its
+``frame_<k>.range`` feature; the others are measured. A single pair that is refused fails
+the job with the reason.
+"""
+
+import csv
+import io
+from collections.abc import Sequence
+
+import numpy as np
+
+from measurement.camera import Calibration
+from measurement.errors import InvalidInput, MeasurementError
+from measurement.flange.circle3d import PosedCamera
+from measurement.flange.overlay import view_overlay
+from measurement.flange.pair import PairResult, measure_pair
+from measurement.flange.pose import FlangePose, disagreement, pose_values
+from measurement.flange.recipe import (
+    CROSS_CHECK_FEATURES,
+    POSE_FEATURES,
+    FlangePoseParams,
+    features_of,
+)
+from measurement.flange.scene import flange_scene
+from measurement.flange.trajectory import smooth
+from measurement.pipelines.base import (
+    Column,
+    DataFile,
+    FeatureSpec,
+    InputImage,
+    MeasuredFeature,
+    MeasuredVector,
+    Needs,
+    Pipeline,
+    PipelineResult,
+    ResultSection,
+    check_image_size,
+    register,
+)
+from measurement.pipelines.inputs import by_group, posed_cameras
+from measurement.progress import Progress, StageClock
+
+
+def _measure_frame(
+    group: dict[str, InputImage],
+    params: FlangePoseParams,
+    cameras: tuple[PosedCamera, PosedCamera],
+    covariance: np.ndarray | None,
+    clock: StageClock,
+    stage: str,
+) -> tuple[PairResult, dict[str, np.ndarray]]:
+    missing = [r for r in params.roles if r not in group]
+    if missing:
+        raise MeasurementError(f"no image from camera '{missing[0]}'")
+    frames = {}
+    for role, (cam, _, _) in zip(params.roles, cameras, strict=True):
+        pixels = group[role].pixels()
+        check_image_size(group[role], pixels[..., 0] if pixels.ndim == 3 else pixels, cam)
+        frames[role] = pixels
+    return measure_pair(frames, params, cameras, covariance, clock, stage), frames
+
+
+def _features(
+    pose: FlangePose, calibration_share: FlangePose | None, details: dict[str, float | str]
+) -> list[MeasuredFeature]:
+    values = pose_values(pose)
+    shares = pose_values(calibration_share) if calibration_share is not None else {}
+    out = []
+    for name, (value, u) in values.items():
+        d = dict(details)
+        if name in shares:
+            d["u_calibration"] = shares[name][1]
+        else:
+            d["u_calibration_missing"] = "the calibration has no pose covariance"
+        spec = POSE_FEATURES[name]
+        out.append(MeasuredFeature(name, value, spec.unit, u, d, spec.natural_zero))
+    return out
+
+
+def _smoothed_last(
+    measured: Sequence[tuple[int, float, PairResult]], params: FlangePoseParams
+) -> tuple[FlangePose, np.ndarray, dict[int, dict[str, float]]]:
+    """The last frame's pose smoothed along the sequence, the smoothed centres (K, 3), and
+    per frame its smoothed range and tilt."""
+    poses = [r.pose for _, _, r in measured]
+    vals = [pose_values(p) for p in poses]
+    keys = ("centre_x", "centre_y", "centre_z", "normal_angle_x", "normal_angle_y")
+    z = np.array([[v[k][0] for k in keys] for v in vals])
+    s = np.array([[v[k][1] for k in keys] for v in vals])
+    accel = np.array([params.accel_mm_s2] * 3 + [params.angular_accel_deg_s2] * 2)
+    sm = smooth([t for _, t, _ in measured], z, s, accel)
+    per_frame = {}
+    for (k, _, _), x in zip(measured, sm.values, strict=True):
+        ax, ay = np.radians(x[3:5])
+        n = np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
+        per_frame[k] = {
+            "smoothed_range": float(np.linalg.norm(x[:3])),
+            "smoothed_tilt": float(np.degrees(np.arccos(np.clip(-n[2], -1, 1)))),
+        }
+    last = poses[-1]
+    ax, ay = np.radians(sm.values[-1, 3:5])
+    normal = np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
+    ratio = sm.sigmas[-1] / s[-1]
+    scale = np.r_[ratio[:3], [float(np.mean(ratio[3:]))] * 2]
+    cov = last.covariance * np.outer(scale, scale)
+    smoothed = FlangePose(
+        last.method,
+        sm.values[-1, :3],
+        normal,
+        last.tangent,
+        cov,
+        last.radii,
+        last.radii_covariance,
+    )
+    return smoothed, sm.values[:, :3], per_frame
+
+
+def _job_features(
+    pose: FlangePose, last: PairResult, params: FlangePoseParams
+) -> list[MeasuredFeature]:
+    """The pose's features (u_calibration: the calibration's share) and the methods'
+    disagreement (not measured, with the reason, where the other method failed)."""
+    details: dict[str, float | str] = {"method": pose.method}
+    share = None
+    if last.ring is not None and pose.method == "circle_3d":
+        details["fit_birge_ratio"] = last.ring.birge_ratio
+        details["fit_rms_ratio"] = max(last.ring.rms_ratio)
+        cc = last.ring.calibration_covariance
+        if cc is not None:
+            share = FlangePose(
+                pose.method, pose.centre, pose.normal, pose.tangent, cc[:5, :5], pose.radii,
+                cc[5:, 5:],
+            )  # fmt: skip
+    features = _features(pose, share, details)
+    if not params.cross_check:
+        return features
+    if last.other is None:
+        reason = f"the other method failed: {last.other_error}"
+        return features + [
+            MeasuredFeature.missing(name, spec.unit, reason)
+            for name, spec in CROSS_CHECK_FEATURES.items()
+        ]
+    for name, (value, u) in disagreement(last.pose, last.other).items():
+        spec = CROSS_CHECK_FEATURES[name]
+        other = {"other_method": last.other.method}
+        features.append(MeasuredFeature(name, value, spec.unit, u, other, True))
+    return features
+
+
+def _frame_feature(
+    k: int, result: PairResult | str, smoothed: dict[str, float] | None
+) -> list[MeasuredFeature]:
+    if isinstance(result, str):
+        failed: dict[str, float | str] = {"status": "failed", "error": result}
+        return [MeasuredFeature(f"frame_{k}.range", None, "mm", None, failed, not_measured=result)]
+    v = pose_values(result.pose)
+    details: dict[str, float | str] = {"status": "ok", "tilt": v["normal_tilt"][0]}
+    details["tilt_u"] = v["normal_tilt"][1]
+    if smoothed:
+        details.update(smoothed)
+    return [MeasuredFeature(f"frame_{k}.range", v["range"][0], "mm", v["range"][1], details)]
+
+
+def _trajectory_csv(
+    rows: Sequence[tuple[int, float, PairResult | str]], smoothed_centres: dict[int, np.ndarray]
+) -> DataFile:
+    out = io.StringIO()
+    w = csv.writer(out)
+    w.writerow(
+        [
+            "frame",
+            "time_s",
+            "x_mm",
+            "y_mm",
+            "z_mm",
+            "tilt_deg",
+            "smoothed_x_mm",
+            "smoothed_y_mm",
+            "smoothed_z_mm",
+            "problem",
+        ]
+    )
+    for k, t, r in rows:
+        if isinstance(r, str):
+            w.writerow([k, t, "", "", "", "", "", "", "", r])
+            continue
+        v = pose_values(r.pose)
+        sx = smoothed_centres[k]
+        w.writerow(
+            [k, t, *np.round(r.pose.centre, 4), round(v["normal_tilt"][0], 5), *np.round(sx, 4), ""]
+        )
+    return DataFile("trajectory.csv", "text/csv", out.getvalue().encode())
+
+
+def run(
+    images: Sequence[InputImage],
+    calibration: Calibration | None,
+    params: FlangePoseParams,
+    progress: Progress,
+) -> PipelineResult:
+    if calibration is None:
+        raise InvalidInput("flange_pose needs a stereo calibration")
+    cameras = posed_cameras(calibration, params.roles)
+    pair_cams = (cameras[0], cameras[1])
+    covariance = calibration.poses[params.roles[1]].covariance
+    grouped = by_group(images, params.roles, "frame")
+    order = sorted(grouped)
+    stages = [f"frame{k}.{s}" for k in order for s in ("edges", "circle", "paper")]
+    clock = StageClock(progress, [*stages, "trajectory", "overlay", "scene"])
+    results: list[tuple[int, float, PairResult | str]] = []
+    last_frames: dict[str, np.ndarray] = {}
+    timed = all(grouped[k][r].timestamp_s is not None for k in order for r in grouped[k])
+    for k in order:
+        t = float(grouped[k][params.roles[0]].timestamp_s or 0.0) if timed else float(k)
+        try:
+            result, last_frames = _measure_frame(
+                grouped[k], params, pair_cams, covariance, clock, f"frame{k}"
+            )
+            results.append((k, t, result))
+        except MeasurementError as exc:
+            if len(order) == 1:
+                raise
+            results.append((k, t, f"frame {k} refused: {exc}"))
+    measured = [(k, t, r) for k, t, r in results if isinstance(r, PairResult)]
+    if not measured:
+        raise MeasurementError(
+            "no frame of the sequence was measured: " + "; ".join(str(r) for _, _, r in results)
+        )
+    sequence = len(order) > 1
+    with clock.stage("trajectory"):
+        if sequence and len(measured) > 1:
+            pose, centres, per_frame = _smoothed_last(measured, params)
+        else:
+            pose, centres, per_frame = measured[-1][2].pose, None, {}
+    last = measured[-1][2]
+    features = _job_features(pose, last, params)
+    if sequence:
+        for k, _, r in results:
+            features.extend(_frame_feature(k, r, per_frame.get(k)))
+    vectors = (
+        MeasuredVector(
+            "centre", ("x", "y", "z"), ("mm",) * 3, pose.centre, pose.covariance[:3, :3], "rig"
+        ),
+    )
+    files: tuple[DataFile, ...] = ()
+    if sequence:
+        kept = centres if centres is not None else [r.pose.centre for _, _, r in measured]
+        smoothed_centres = {k: c for (k, _, _), c in zip(measured, kept, strict=True)}
+        files = (_trajectory_csv(results, smoothed_centres),)
+    with clock.stage("overlay"):
+        overlays = (
+            tuple(
+                view_overlay(
+                    f"{role}_ring.png",
+                    last_frames[role],
+                    view,
+                    last.pose,
+                    features[: len(POSE_FEATURES)],
+                )
+                for role, view in zip(params.roles, last.views, strict=True)
+            )
+            if last.views and last_frames
+            else ()
+        )
+    with clock.stage("scene"):
+        scene = flange_scene(
+            [(k, r.pose, r.views) for k, _, r in measured],
+            centres,
+            list(zip(params.roles, cameras, strict=True)),
+        )
+    progress(1.0, "done")
+    return PipelineResult(
+        features=tuple(features),
+        overlays=overlays,
+        stage_ms=clock.ms,
+        scene=scene,
+        vectors=vectors,
+        files=files,
+    )
+
+
+PIPELINE = register(
+    Pipeline(
+        name="flange_pose",
+        version="1.0",
+        summary="3-D centre and normal of a pipe flange's coloured docking interface from a "
+        "calibrated stereo pair, per pair and along an approach sequence (paper 002).",
+        params_type=FlangePoseParams,
+        run=run,
+        features={
+            **POSE_FEATURES,
+            **CROSS_CHECK_FEATURES,
+            "frame_<k>.range": FeatureSpec(
+                "mm", "range at frame k of a sequence (details: its tilt, the smoothed values)"
+            ),
+        },
+        features_of=features_of,
+        needs=Needs(
+            cameras=2,
+            calibration=frozenset({"intrinsics", "camera_poses"}),
+            grouping="sequence",
+            images=(2, 400),
+        ),
+        sections=(
+            ResultSection(
+                "frames",
+                "Approach (per frame)",
+                "table",
+                r"^frame_(\d+)\.range$",
+                "Frame",
+                (
+                    Column("Range mm", ("measured",), "number", 2),
+                    Column("Smoothed range mm", ("smoothed_range",), "number", 2),
+                    Column("Tilt deg", ("tilt",), "number", 3),
+                    Column("Smoothed tilt deg", ("smoothed_tilt",), "number", 3),
+                    Column("Status", ("status",), "status"),
+                    Column("Problem", ("error",), "problem"),
+                ),
+            ),
+            ResultSection(
+                "approach",
+                "Approach: range and tilt against frame",
+                "series",
+                r"^frame_(\d+)\.range$",
+                "Frame",
+                (
+                    Column("Range mm", ("measured", "smoothed_range")),
+                    Column("Tilt deg", ("tilt", "smoothed_tilt")),
+                ),
+            ),
+            ResultSection("centre", "Ring centre (rig frame)", "vectors", r"^centre$"),
+        ),
+    )
+)

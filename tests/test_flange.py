@@ -1,0 +1,177 @@
+"""flange_pose against the rendered flange's exact pose: both methods, the refusals, and an
+approach sequence with an occluded and a refused frame."""
+
+import cv2
+import numpy as np
+import pytest
+from pydantic import TypeAdapter
+
+from measurement.camera import Calibration, CameraPose
+from measurement.errors import MeasurementError
+from measurement.flange.segment import HsvRange, find_ring, propose_thresholds
+from measurement.flange.trajectory import smooth
+from measurement.pipelines import get_pipeline
+from measurement.pipelines.base import InputImage, PipelineResult
+from measurement.synthetic.capture import image_points
+from measurement.synthetic.cells import flange, hole_plate
+from measurement.synthetic.sensor import SensorModel
+
+PIPE = get_pipeline("flange_pose")
+SENSOR = SensorModel(noise_sigma_dn=2.0)
+COLOURS = {"hsv_lower": [170, 100, 60], "hsv_upper": [15, 255, 255]}
+
+
+def _params(**overrides: object):  # type: ignore[no-untyped-def]
+    return TypeAdapter(PIPE.params_type).validate_python(COLOURS | overrides)
+
+
+def _capture(spec: flange.FlangeSpec, scale: float, seed: int = 0) -> tuple[dict, dict]:
+    cap = flange.capture(spec, flange.rig(scale=scale), SENSOR, np.random.default_rng(seed))
+    return cap.frames, cap.truth
+
+
+def _run(
+    frames: list[dict[str, np.ndarray]], calibration: Calibration, **params: object
+) -> PipelineResult:
+    images = [
+        InputImage.of(role, f"f{k}_{role}.png", px, k if len(frames) > 1 else None)
+        for k, f in enumerate(frames)
+        for role, px in f.items()
+    ]
+    return PIPE.run(images, calibration, _params(**params), lambda f, s: None)
+
+
+def _value(result: PipelineResult, name: str) -> float:
+    value = next(f for f in result.features if f.name == name).value
+    assert value is not None
+    return value
+
+
+@pytest.fixture(scope="module")
+def tilted() -> tuple[dict, dict, Calibration]:
+    """A 250 mm interface 1.2 m off, tilted 20 deg and 10 deg, half resolution (640 x 480),
+    with the arm across it and a ring-coloured plate beside it."""
+    frames, truth = _capture(flange.FlangeSpec(1200, 20, 10, occluder=True, distractor=True), 0.5)
+    return frames, truth, hole_plate.true_calibration(flange.rig(scale=0.5))
+
+
+def test_both_methods_find_the_pose_through_an_arm_and_beside_a_distractor(tilted) -> None:
+    frames, truth, calibration = tilted
+    result = _run([frames], calibration)
+    centre = np.array([_value(result, f"centre_{a}") for a in "xyz"])
+    n = np.array(truth["normal_world"])
+    c_true = np.array(truth["centre_world_mm"])
+    assert np.linalg.norm(centre - c_true) < 0.5
+    tilt = next(f for f in result.features if f.name == "normal_tilt")
+    assert tilt.value == pytest.approx(np.degrees(np.arccos(-n[2])), abs=0.1)
+    assert tilt.uncertainty is not None and 0 < tilt.uncertainty < 0.1
+    assert _value(result, "diameter") == pytest.approx(2 * truth["ring_radii_mm"][1], abs=0.3)
+    # the paper's method ran as the cross-check: a centroid's ray, centimetres at worst
+    assert 0 < _value(result, "methods.centre_disagreement") < 20
+    assert {o.name for o in result.overlays} == {"left_ring.png", "right_ring.png"}
+    assert result.scene is not None and len(result.scene.cameras) == 2
+    paper = _run([frames], calibration, method="paper", cross_check=False)
+    assert np.linalg.norm(
+        np.array([_value(paper, f"centre_{a}") for a in "xyz"]) - c_true
+    ) < 0.05 * np.linalg.norm(c_true)  # the paper's 1 % of range
+    assert "diameter" not in {f.name for f in paper.features}
+
+
+def _refusal(frames: list[dict], calibration: Calibration, **params: object) -> str:
+    with pytest.raises(MeasurementError) as exc:
+        _run(frames, calibration, **params)
+    return str(exc.value)
+
+
+def test_refusals_say_why(tilted) -> None:
+    frames, _, calibration = tilted
+    assert "no ring found" in _refusal(
+        [frames], calibration, hsv_lower=[60, 100, 60], hsv_upper=[80, 255, 255]
+    )
+    assert "scatters" in _refusal([frames], calibration, max_ellipse_rms_px=0.001)
+    # a calibration whose right camera tipped 0.3 deg since (about X: a vertical offset no
+    # pose of the ring explains): the views disagree
+    pose = calibration.poses["right"]
+    turned = cv2.Rodrigues(np.array([np.radians(0.3), 0.0, 0.0]))[0] @ pose.R_cam_ref
+    moved = Calibration(
+        calibration.cameras, poses={"right": CameraPose("left", turned, pose.t_cam_ref)}
+    )
+    assert "disagree" in _refusal([frames], moved)
+    # a solid ring-coloured disk where the ring was: no annulus
+    filled = {}
+    for role, px in frames.items():
+        blob = find_ring(px, HsvRange((170, 100, 60), (15, 255, 255)))
+        img = px.copy()
+        e = blob.outer
+        box = ((float(e.centre[0]), float(e.centre[1])), (2 * e.a, 2 * e.b), np.degrees(e.angle))
+        cv2.ellipse(img, box, (26, 64, 217), -1)
+        filled[role] = img
+    assert "not an annulus" in _refusal([filled], calibration, cross_check=False)
+
+
+def test_a_ring_cut_by_the_border_is_refused() -> None:
+    frames, _ = _capture(flange.FlangeSpec(1000, 0, 0, offset_mm=(330.0, 0.0)), 0.25)
+    calibration = hole_plate.true_calibration(flange.rig(scale=0.25))
+    assert "image border" in _refusal([frames], calibration)
+
+
+def test_ransac_keeping_under_half_refuses_the_paper_method(tilted) -> None:
+    frames, _, calibration = tilted
+    # the right frame's texture replaced: SGBM matches noise, the ring itself still found
+    rng = np.random.default_rng(5)
+    right = frames["right"].copy()
+    mask = find_ring(right, HsvRange((170, 100, 60), (15, 255, 255))).mask
+    noise = rng.integers(0, 255, right.shape, dtype=np.uint8)
+    right[~mask] = noise[~mask]
+    message = _refusal([{"left": frames["left"], "right": right}], calibration, method="paper")
+    assert "RANSAC" in message or "SGBM" in message
+
+
+def test_thresholds_proposed_from_a_point_select_the_ring(tilted) -> None:
+    frames, _, _ = tilted
+    cam = flange.rig(scale=0.5)[0]
+    R, t = flange.flange_pose(1200, 20, 10)
+    # on the ring's left side (the arm crosses its right)
+    on_ring = image_points(cam, (t + R @ np.array([-115.0, 0.0, 0.0]))[None])[0]
+    x, y = (round(float(v)) for v in on_ring)
+    proposal = propose_thresholds(frames["left"], (x, y, x, y))
+    blob = find_ring(frames["left"], proposal.colours)
+    assert blob.inner.a < blob.outer.a
+    assert proposal.marked_area_px > 1000
+    with pytest.raises(MeasurementError, match="grey"):
+        propose_thresholds(frames["left"], (2, 2, 2, 2))  # the textured grey wall
+
+
+def test_an_approach_smooths_over_an_occluded_and_a_refused_frame() -> None:
+    scale = 0.25
+    cams = flange.rig(scale=scale)
+    distances, tilts = (1500, 1400, 1300, 1200), (12.0, 11.0, 10.0, 9.0)
+    frames = []
+    for k, (d, tilt) in enumerate(zip(distances, tilts, strict=True)):
+        spec = flange.FlangeSpec(d, tilt, 0.0, occluder=k == 1)
+        frames.append(_capture(spec, scale, k)[0])
+    # frame 2: the arm up close hides the ring's right half in both views
+    for px in frames[2].values():
+        px[:, px.shape[1] // 2 :] = 30
+    result = _run(frames, hole_plate.true_calibration(cams))
+    by_name = {f.name: f for f in result.features}
+    assert by_name["frame_2.range"].not_measured is not None
+    assert "frame 2" in by_name["frame_2.range"].not_measured
+    for k in (0, 1, 3):
+        f = by_name[f"frame_{k}.range"]
+        assert f.value == pytest.approx(np.hypot(distances[k], 0), abs=1.0)
+        assert "smoothed_range" in f.details
+    # the pose features are the last frame's, smoothed: within its u of the truth
+    assert by_name["range"].value == pytest.approx(1200, abs=1.0)
+    assert [d.name for d in result.files] == ["trajectory.csv"]
+    assert result.scene is not None and len(result.scene.trajectories) == 1
+
+
+def test_the_smoother_follows_a_steady_approach_and_averages_its_noise() -> None:
+    rng = np.random.default_rng(1)
+    t = np.arange(20.0)
+    truth = 2000.0 - 50.0 * t
+    sigma = np.full((20, 1), 2.0)
+    s = smooth(t, (truth + rng.normal(0, 2.0, 20))[:, None], sigma, np.array([5.0]))
+    assert np.all(s.sigmas[1:-1, 0] < 2.0)  # the neighbours' frames add to each one
+    assert np.sqrt(np.mean((s.values[:, 0] - truth) ** 2)) < 2.0
