@@ -350,14 +350,16 @@ def _seed_weld_plate(ctx: Context, dispatch: Dispatch | None) -> list[int]:
 
 
 def _flange_envelope() -> list[dict[str, object]]:
-    """Where the arm may dock: at 1 m +- 30 mm, on axis within 20 mm, tilted 10 deg at most."""
+    """Where the arm may dock: at 1 m +- 30 mm, on axis within 20 mm, tilted 10 deg at most,
+    and the two methods agreeing on the normal."""
     return [
         {"name": "range", "nominal": 1000.0, "lower_tol": -30.0, "upper_tol": 30.0},
         {"name": "centre_x", "nominal": 0.0, "lower_tol": -20.0, "upper_tol": 20.0},
         {"name": "centre_y", "nominal": 0.0, "lower_tol": -20.0, "upper_tol": 20.0},
         {"name": "normal_tilt", "nominal": 0.0, "upper_tol": 10.0},
         {"name": "diameter", "nominal": 250.0, "lower_tol": -1.0, "upper_tol": 1.0},
-        {"name": "methods.normal_disagreement", "nominal": 0.0, "upper_tol": 1.0},
+        # a gross-error check against the paper's method (its normals hold to about 1 deg)
+        {"name": "methods.normal_disagreement", "nominal": 0.0, "upper_tol": 3.0},
     ]
 
 

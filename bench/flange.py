@@ -49,6 +49,7 @@ class Outcome:
     within: int
     stated: int
     ms: float
+    birge: float = float("nan")
     problem: str | None = None
 
 
@@ -92,12 +93,13 @@ def measure(
     true_values |= {f"centre_{a}": float(c_true[k]) for k, a in enumerate("xyz")}
     true_values["range"] = float(np.linalg.norm(c_true))
     true_values["diameter"] = 2 * float(truth["ring_radii_mm"][1])
-    t0 = time.perf_counter()
     try:
         result = _run(cell, frames, method)
     except Exception as exc:  # a refused pair is a result of the bench, not its end
-        return Outcome(pose, np.nan, np.nan, np.nan, 0, 0, np.nan, str(exc))
-    ms = (time.perf_counter() - t0) * 1e3
+        return Outcome(pose, np.nan, np.nan, np.nan, 0, 0, np.nan, problem=str(exc))
+    # the measurement's stages (the ring's edges and 3D circle, or the paper's), without
+    # the job's pictures
+    ms = sum(v for k, v in result.stage_ms.items() if k.startswith("frame"))
     got = {f.name: f for f in result.features}
     centre = np.array([got[f"centre_{a}"].value for a in "xyz"], dtype=float)
     ax, ay = np.radians([float(got[f"normal_angle_{a}"].value or 0.0) for a in "xy"])
@@ -117,6 +119,7 @@ def measure(
         within,
         stated,
         ms,
+        float(got["range"].details.get("fit_birge_ratio", np.nan)),
     )
 
 
@@ -148,6 +151,9 @@ def _rows(outcomes: Sequence[Outcome]) -> dict[str, str]:
         "centre error max, mm": f"{max((o.centre_mm for o in ok), default=np.nan):.3f}",
         "range error p95, %": f"{_p95([o.range_pct for o in ok]):.4f}",
         "truth within 2u": f"{within / stated:.0%}" if stated else "-",
+        "Birge ratio of the edges about the circle": f"{np.median([o.birge for o in ok]):.2f}"
+        if ok and np.isfinite([o.birge for o in ok]).any()
+        else "-",
         "time per pair, median ms": f"{np.median([o.ms for o in ok]):.0f}" if ok else "-",
         "pairs refused": f"{len(outcomes) - len(ok)}/{len(outcomes)}",
     }
@@ -162,6 +168,7 @@ GOAL_TEXT = {
     "centre error max, mm": f"<= {GOALS['centre']}",
     "range error p95, %": f"<= {GOALS['range']} ({PAPER['range']})",
     "truth within 2u": "90-98 %",
+    "Birge ratio of the edges about the circle": "~1",
     "time per pair, median ms": f"<= {GOALS['ms']:.0f}",
     "pairs refused": "0",
 }
@@ -207,7 +214,8 @@ def _conditions(cell: FlangeCell) -> None:
 
 def _speed(cell: FlangeCell) -> None:
     frames, _ = cell.pair(FlangeSpec(1500, 20, 10), 9)
-    print("\nTime per pair, 1280 x 960, median of 5 (ms per stage)")
+    print("\nTime per pair, 1280 x 960, median of 5 (ms per stage; overlay and scene: the job's")
+    print("pictures, after the measurement)")
     for method in ("circle_3d", "paper"):
         runs = [_run(cell, frames, method) for _ in range(5)]
         stages = {k: float(np.median([r.stage_ms[k] for r in runs])) for k in runs[0].stage_ms}

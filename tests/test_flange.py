@@ -7,7 +7,8 @@ import pytest
 from pydantic import TypeAdapter
 
 from measurement.camera import Calibration, CameraPose
-from measurement.errors import MeasurementError
+from measurement.errors import InvalidInput, MeasurementError
+from measurement.flange import paper
 from measurement.flange.segment import HsvRange, find_ring, propose_thresholds
 from measurement.flange.trajectory import smooth
 from measurement.pipelines import get_pipeline
@@ -115,16 +116,83 @@ def test_a_ring_cut_by_the_border_is_refused() -> None:
     assert "image border" in _refusal([frames], calibration)
 
 
-def test_ransac_keeping_under_half_refuses_the_paper_method(tilted) -> None:
+def test_ransac_keeping_under_half_refuses_the_paper_method(tilted, monkeypatch) -> None:
     frames, _, calibration = tilted
-    # the right frame's texture replaced: SGBM matches noise, the ring itself still found
-    rng = np.random.default_rng(5)
-    right = frames["right"].copy()
-    mask = find_ring(right, HsvRange((170, 100, 60), (15, 255, 255))).mask
-    noise = rng.integers(0, 255, right.shape, dtype=np.uint8)
-    right[~mask] = noise[~mask]
-    message = _refusal([{"left": frames["left"], "right": right}], calibration, method="paper")
-    assert "RANSAC" in message or "SGBM" in message
+    matched = paper._disparities
+
+    def scattered(*args, **kwargs):  # type: ignore[no-untyped-def]
+        """SGBM's disparities, three in five thrown off the ring's plane by up to 8 px."""
+        d = matched(*args, **kwargs)
+        rng = np.random.default_rng(2)
+        off = rng.random(d.shape) < 0.6
+        d[off] += rng.uniform(2.0, 8.0, d.shape)[off]
+        return d
+
+    monkeypatch.setattr(paper, "_disparities", scattered)
+    assert "RANSAC" in _refusal([frames], calibration, method="paper")
+    # as the cross-check it is reported, and the 3D circle still measures the pair
+    result = _run([frames], calibration)
+    missing = next(f for f in result.features if f.name == "methods.normal_disagreement")
+    assert missing.not_measured is not None and "RANSAC" in missing.not_measured
+
+
+def test_frames_of_16_bits_or_with_alpha_are_measured(tilted) -> None:
+    frames, truth, calibration = tilted
+    deep = {role: px.astype(np.uint16) * 257 for role, px in frames.items()}
+    alpha = {
+        role: np.dstack([px, np.full(px.shape[:2], 255, np.uint8)]) for role, px in frames.items()
+    }
+    for variant in (deep, alpha):
+        result = _run([variant], calibration)
+        assert _value(result, "range") == pytest.approx(
+            np.linalg.norm(truth["centre_world_mm"]), abs=0.5
+        )
+        assert _value(result, "methods.centre_disagreement") < 20  # the paper's ran too
+
+
+def test_the_calibrations_uncertainty_is_its_effect_on_the_pose(tilted) -> None:
+    """u_calibration of the range against the range measured with the baseline moved by
+    its stated sigma: the first-order share and the refit agree."""
+    frames, _, calibration = tilted
+    pose = calibration.poses["right"]
+    sigma = 0.05  # mm, of the right camera's translation along X only
+    cov = np.zeros((6, 6))
+    cov[3, 3] = sigma**2
+    stated = Calibration(
+        calibration.cameras,
+        poses={"right": CameraPose("left", pose.R_cam_ref, pose.t_cam_ref, cov)},
+    )
+    result = _run([frames], stated, cross_check=False)
+    rng = next(f for f in result.features if f.name == "range")
+    moved = Calibration(
+        calibration.cameras,
+        poses={
+            "right": CameraPose(
+                "left", pose.R_cam_ref, pose.t_cam_ref + np.array([sigma, 0.0, 0.0])
+            )
+        },
+    )
+    shift = _value(_run([frames], moved, cross_check=False), "range") - rng.value
+    assert rng.details["u_calibration"] == pytest.approx(abs(shift), rel=0.1)
+    assert rng.uncertainty is not None and rng.uncertainty >= rng.details["u_calibration"]
+    # the paper's method takes the 3D circle's share where it ran as the cross-check
+    paper_range = next(
+        f for f in _run([frames], stated, method="paper").features if f.name == "range"
+    )
+    assert paper_range.details["u_calibration"] == pytest.approx(
+        rng.details["u_calibration"], rel=0.2
+    )
+
+
+def test_timestamps_must_rise_with_the_frames(tilted) -> None:
+    frames, _, calibration = tilted
+    images = [
+        InputImage.of(role, f"f{k}_{role}.png", px, k, timestamp_s=t)
+        for k, t in enumerate((0.0, 0.0))
+        for role, px in frames.items()
+    ]
+    with pytest.raises(InvalidInput, match="timestamps must increase"):
+        PIPE.run(images, calibration, _params(), lambda f, s: None)
 
 
 def test_thresholds_proposed_from_a_point_select_the_ring(tilted) -> None:

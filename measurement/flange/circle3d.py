@@ -11,23 +11,28 @@ and its centre up to scale; the pair of normals the two views agree on is kept, 
 triangulated from the two views' centre directions, the radii scaled to it.
 
 Uncertainty: the fit's covariance from the points' scatter, times the correlation of
-neighbouring residuals, plus the calibration's: the parameters' response to the cameras'
-parameters and the pose (implicit differentiation of the fit's normal equations, the
-residuals' derivatives by central differences), through the calibration's covariance.
+neighbouring residuals and the Birge ratio where the residuals' chi-square rejects the
+scatter (measurement.consistency: the views do not quite agree on one circle), plus the
+calibration's: the parameters' response to the cameras' parameters and the pose (implicit
+differentiation of the fit's normal equations, the residuals' derivatives by central
+differences), through the calibration's covariance.
 """
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from measurement.camera import CameraIntrinsics, undistort_points
+from measurement.consistency import Consistency
 from measurement.errors import MeasurementError
 from measurement.fitting import EllipseFit, fit_ellipse_direct
 from measurement.flange.edges import ContourEdge
 from measurement.geometry import PosedCamera
 from measurement.rig_sensitivity import calibration_jacobian
+
+CALIBRATION_STRIDE = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,7 +50,8 @@ class Ring3D:
     radii (inner, outer) mm; covariance (7, 7) of (centre, normal tangent step along
     ``tangent`` (2, 3), radii): the fit's plus the calibration's (``calibration_covariance``,
     None where the calibration states none); rms_ratio: the joint fit's residual RMS over
-    the free ellipses' (1: the views agree on one circle), per view."""
+    the free ellipses' (1: the views agree on one circle), per view; check: the residuals'
+    chi-square against the points' scatter (its factor inflates the fit's share of u)."""
 
     centre: np.ndarray
     normal: np.ndarray
@@ -54,11 +60,7 @@ class Ring3D:
     covariance: np.ndarray
     calibration_covariance: np.ndarray | None
     rms_ratio: tuple[float, ...]
-    birge_ratio: float
-
-    def at(self, step: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(centre, normal, radii) at a parameter step (7,) from the fit."""
-        return _unpack(np.r_[self.centre, 0.0, 0.0, self.radii] + step, self.normal, self.tangent)
+    check: Consistency
 
 
 def tangent_basis(n: np.ndarray) -> np.ndarray:
@@ -217,6 +219,23 @@ class _Problem:
                 out.append(sampson(C, p) / contour.sigma_px)
         return np.concatenate(out)
 
+    def thinned(self, stride: int) -> tuple["_Problem", np.ndarray]:
+        """The problem on every stride-th edge point, and those points' rows (indices into
+        the full problem's residuals)."""
+        views, rows, start = [], [], 0
+        for v in self.views:
+            for contour in (v.inner, v.outer):
+                rows.append(start + np.arange(0, len(contour.points), stride))
+                start += len(contour.points)
+            views.append(
+                replace(
+                    v,
+                    inner=replace(v.inner, points=v.inner.points[::stride]),
+                    outer=replace(v.outer, points=v.outer.points[::stride]),
+                )
+            )
+        return _Problem(views, self.normal0, self.tangent), np.concatenate(rows)
+
 
 def fit_ring(views: Sequence[RingView], calibration_covariance: np.ndarray | None) -> Ring3D:
     """The ring fitted to two views (the rig's reference camera first); the calibration's
@@ -244,8 +263,7 @@ def fit_ring(views: Sequence[RingView], calibration_covariance: np.ndarray | Non
     J = fit.jac
     n, p = J.shape
     dof = n - p
-    chi2 = float(fit.fun @ fit.fun)
-    birge = float(np.sqrt(chi2 / dof))
+    check = Consistency("the edges' residuals about the 3D circle", float(fit.fun @ fit.fun), dof)
     try:
         JtJ_inv = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError as exc:
@@ -253,18 +271,22 @@ def fit_ring(views: Sequence[RingView], calibration_covariance: np.ndarray | Non
     correlation = max(
         max(v.inner.correlation, v.outer.correlation) for v in views
     )  # the worst contour's: one factor for the whole fit
-    cov = JtJ_inv * max(birge, 1.0) ** 2 * correlation
+    cov = JtJ_inv * check.factor**2 * correlation
     cal_cov = None
     if calibration_covariance is not None:
+        # on every 8th point: the calibration moves the whole edge smoothly, and its
+        # derivatives cost two fits' residuals per calibration parameter
+        few, rows = problem.thinned(CALIBRATION_STRIDE)
         D = calibration_jacobian(
-            lambda moved: problem.residuals(fit.x, moved, problem.points(moved)),
+            lambda moved: few.residuals(fit.x, moved, few.points(moved)),
             (cameras[0], cameras[1]),
             calibration_covariance,
         )
-        G = -JtJ_inv @ J.T @ D
+        Js = J[rows]
+        G = -np.linalg.solve(Js.T @ Js, Js.T @ D)
         cal_cov = G @ calibration_covariance @ G.T
         cov = cov + cal_cov
     sizes = [len(v.inner.points) + len(v.outer.points) for v in views]
     split = np.split(fit.fun, np.cumsum(sizes)[:-1])
     ratios = tuple(float(np.sqrt(np.mean(r**2))) for r in split)
-    return Ring3D(centre, normal, radii, problem.tangent, cov, cal_cov, ratios, birge)
+    return Ring3D(centre, normal, radii, problem.tangent, cov, cal_cov, ratios, check)

@@ -26,6 +26,7 @@ from measurement.fitting import (
 from measurement.flange.segment import ARC_BINS, Ellipse, RingBlob
 
 MIN_POINTS = 24
+MIN_WIDTH_PX = 4.5  # at 4 px the two edges' blurs pushed the diameters 0.5 mm (5 u) apart
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +97,7 @@ def contour_edge(
     try:  # outliers judged by the direct fit (cheap), the kept points fitted orthogonally
         _, keep = fit_rejecting_outliers(points, fit_ellipse_direct, lambda m, p: m.distances(p))
         fit = fit_ellipse(points[keep])
-    except DegenerateFit as exc:
+    except (DegenerateFit, np.linalg.LinAlgError) as exc:
         raise MeasurementError(f"no ellipse fits the ring's {what} contour: {exc}") from exc
     kept = points[keep]
     residuals = fit.distances(kept)
@@ -110,8 +111,15 @@ def contour_edge(
 
 def ring_edges(bgr: np.ndarray, blob: RingBlob) -> RingEdges:
     """Both contours' edges; profiles half as long as the ring is narrow (3 to 8 px) so a
-    profile sees one edge only."""
+    profile sees one edge only: a ring narrower than MIN_WIDTH_PX is refused (profiles of
+    3 px each side reach the other edge's blur: a 250 mm ring 4 px wide read 0.5 mm large,
+    5 u, rendered at quarter scale)."""
     width = min(blob.outer.a - blob.inner.a, blob.outer.b - blob.inner.b)
+    if width < MIN_WIDTH_PX:
+        raise MeasurementError(
+            f"the ring is {width:.1f} px wide in the image (at least {MIN_WIDTH_PX} px needed "
+            "to find both its edges): come closer, or use a longer lens"
+        )
     half_length = int(np.clip(0.45 * width, 3, 8))
     contrast = contrast_image(bgr, blob)
     return RingEdges(

@@ -76,7 +76,7 @@ def view_overlay(
     centre_px = project_points((R @ pose.centre + t)[None], cam)[0]
     _mark(canvas, to_canvas(centre_px), CIRCLE_CENTRE, cross=True)
     legend = [
-        "red cross: the circle's centre; blue dot: the outer ellipse's centre",
+        f"red cross: the centre measured ({pose.method}); blue dot: the outer ellipse's centre",
         *(feature_text(f) for f in features),
     ]
     return Overlay(name=name, image=with_legend(canvas, legend))

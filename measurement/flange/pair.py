@@ -9,7 +9,7 @@ import numpy as np
 from measurement.errors import MeasurementError
 from measurement.flange.circle3d import PosedCamera, Ring3D, RingView, fit_ring
 from measurement.flange.edges import ring_edges
-from measurement.flange.paper import paper_pose
+from measurement.flange.paper import PaperPose, paper_pose
 from measurement.flange.pose import FlangePose
 from measurement.flange.recipe import FlangePoseParams
 from measurement.flange.segment import find_ring
@@ -71,27 +71,35 @@ def measure_pair(
 ) -> PairResult:
     """The pair's pose; MeasurementError with the reason where the recipe's method refuses
     it (a failing cross-check is reported, not raised)."""
-    fitted: list[tuple[Ring3D, tuple[RingView, ...]]] = []
 
-    def circle() -> FlangePose:
-        fitted.append(_circle(frames, params, cameras, calibration_covariance, clock, stage))
-        return FlangePose.of_ring(fitted[0][0])
+    def circle() -> tuple[Ring3D, tuple[RingView, ...]]:
+        return _circle(frames, params, cameras, calibration_covariance, clock, stage)
 
-    def paper() -> FlangePose:
+    def paper() -> PaperPose:
         with clock.stage(f"{stage}.paper"):
             pair = (frames[params.roles[0]], frames[params.roles[1]])
             rng = np.random.default_rng(0)  # the same pair gives the same plane
-            return FlangePose.of_paper(
-                paper_pose(pair, cameras, params.colours, params.disparities, rng)
-            )
+            return paper_pose(pair, cameras, params.colours, params.disparities, rng)
 
-    first, second = (circle, paper) if params.method == "circle_3d" else (paper, circle)
-    pose = first()
-    other, other_error = None, None
+    fitted, planar, other_error = None, None, None
+    if params.method == "circle_3d":
+        fitted = circle()
+    else:
+        planar = paper()
     if params.cross_check:
         try:
-            other = second()
+            if fitted is None:
+                fitted = circle()
+            else:
+                planar = paper()
         except MeasurementError as exc:
             other_error = str(exc)
-    ring, views = fitted[0] if fitted else (None, ())
+    ring, views = fitted if fitted is not None else (None, ())
+    poses = {
+        "circle_3d": FlangePose.of_ring(ring) if ring is not None else None,
+        "paper": FlangePose.of_paper(planar, ring) if planar is not None else None,
+    }
+    pose = poses.pop(params.method)
+    assert pose is not None
+    other = next(iter(poses.values()))
     return PairResult(pose, other, other_error, ring, views)

@@ -25,7 +25,7 @@ from measurement.consistency import correlation_factor
 from measurement.errors import DegenerateFit, MeasurementError
 from measurement.fitting import PlaneFit, fit_circle, fit_plane_ransac
 from measurement.flange.circle3d import tangent_basis
-from measurement.flange.segment import Ellipse, HsvRange, find_ring
+from measurement.flange.segment import Ellipse, HsvRange, eight_bit, find_ring
 from measurement.geometry import PosedCamera
 
 BLOCK_PX = 5
@@ -43,22 +43,20 @@ class PaperPose:
     normal: np.ndarray
     tangent: np.ndarray
     covariance: np.ndarray
-    plane: PlaneFit
-    points: np.ndarray
     inlier_fraction: float
 
 
 def _rectified(
     frames: tuple[np.ndarray, np.ndarray], cameras: tuple[PosedCamera, PosedCamera]
 ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
-    """Both frames rectified (Bouguet, no crop), the left's rectifying rotation R1, its new
-    projection P1 and the disparity-to-depth matrix Q."""
+    """Both frames rectified (Bouguet, every pixel kept: alpha 1), the left's rectifying
+    rotation R1, its new projection P1 and the disparity-to-depth matrix Q."""
     (c1, _, _), (c2, R, t) = cameras
     size = (c1.width, c1.height)
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
         c1.camera_matrix, c1.dist_coeffs, c2.camera_matrix, c2.dist_coeffs, size, R,
         t.reshape(3, 1),
-        flags=cv2.CALIB_ZERO_DISPARITY, alpha=0,
+        flags=cv2.CALIB_ZERO_DISPARITY, alpha=1,
     )  # fmt: skip
     out = []
     for frame, cam, Rr, Pr in ((frames[0], c1, R1, P1), (frames[1], c2, R2, P2)):
@@ -113,7 +111,13 @@ def paper_pose(
 ) -> PaperPose:
     """The paper's pose of the ring in a BGR pair; MeasurementError where it finds none, or
     RANSAC keeps fewer than half the contour points."""
-    (left, right), R1, P1, Q = _rectified(frames, cameras)
+    if any(cam.model != "pinhole" for cam, _, _ in cameras):
+        raise MeasurementError("the paper's method rectifies pinhole cameras only, not fisheye")
+    eight = (eight_bit(frames[0]), eight_bit(frames[1]))  # SGBM matches 8-bit images only
+    try:
+        (left, right), R1, P1, Q = _rectified(eight, cameras)
+    except cv2.error as exc:
+        raise MeasurementError(f"the pair could not be rectified: {exc.err}") from exc
     blob_l, blob_r = find_ring(left, colours), find_ring(right, colours)
     d0 = float(blob_l.inner.centre[0] - blob_r.inner.centre[0])
     contours, _ = cv2.findContours(
@@ -165,7 +169,7 @@ def paper_pose(
     locked = z * z / (f * baseline) * DISPARITY_LOCK_PX  # depth bias, mm
     cov[:3, :3] += locked**2 / 3 * np.outer(ray / ray[2], ray / ray[2])
     cov[3:, 3:] = factor * float(np.mean(np.diag(plane.covariance)[:2])) * np.eye(2)
-    return PaperPose(centre, normal, tangent, cov, plane, points, fraction)
+    return PaperPose(centre, normal, tangent, cov, fraction)
 
 
 def _perspective_offset(

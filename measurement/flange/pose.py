@@ -1,7 +1,7 @@
 """A flange pose as either method gives it, and the features it yields with their
 uncertainties (first-order propagation of the pose's covariance)."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -13,7 +13,9 @@ from measurement.flange.paper import PaperPose
 class FlangePose:
     """centre (3,) mm and unit normal (3,) facing the rig, rig frame; covariance (5, 5) of
     (centre, a normal step along ``tangent`` (2, 3), rad); radii (inner, outer) mm with
-    their (2, 2) covariance, None where the method measures none; ``method`` names it."""
+    their (2, 2) covariance, None where the method measures none; ``method`` names it.
+    calibration (5, 5) and radii_calibration (2, 2): the calibration's share of the two
+    covariances (included in them), None where unknown."""
 
     method: str
     centre: np.ndarray
@@ -22,9 +24,12 @@ class FlangePose:
     covariance: np.ndarray
     radii: np.ndarray | None = None
     radii_covariance: np.ndarray | None = None
+    calibration: np.ndarray | None = None
+    radii_calibration: np.ndarray | None = None
 
     @classmethod
     def of_ring(cls, ring: Ring3D) -> "FlangePose":
+        cal = ring.calibration_covariance
         return cls(
             "circle_3d",
             ring.centre,
@@ -33,11 +38,52 @@ class FlangePose:
             ring.covariance[:5, :5],
             ring.radii,
             ring.covariance[5:, 5:],
+            None if cal is None else cal[:5, :5],
+            None if cal is None else cal[5:, 5:],
         )
 
     @classmethod
-    def of_paper(cls, paper: PaperPose) -> "FlangePose":
-        return cls("paper", paper.centre, paper.normal, paper.tangent, paper.covariance)
+    def of_paper(cls, paper: PaperPose, ring: Ring3D | None) -> "FlangePose":
+        """The paper's pose; the calibration's share taken from the 3D circle of the same
+        pair where it was fitted (both methods triangulate the same ring through the same
+        calibration: its error moves them alike, to first order)."""
+        pose = cls("paper", paper.centre, paper.normal, paper.tangent, paper.covariance)
+        if ring is None or ring.calibration_covariance is None:
+            return pose
+        share = FlangePose.of_ring(ring).in_tangent(pose.tangent).calibration
+        assert share is not None
+        return replace(pose, covariance=pose.covariance + share, calibration=share)
+
+    def in_tangent(self, tangent: np.ndarray) -> "FlangePose":
+        """The same pose with its normal's covariance stated along another tangent basis."""
+        T = np.eye(5)
+        T[3:, 3:] = tangent @ self.tangent.T
+
+        def moved(c: np.ndarray | None) -> np.ndarray | None:
+            return None if c is None else T @ c @ T.T
+
+        return replace(
+            self,
+            tangent=tangent,
+            covariance=T @ self.covariance @ T.T,
+            calibration=moved(self.calibration),
+        )
+
+    def calibration_share(self) -> "FlangePose | None":
+        """The pose with the calibration's share as its covariance (None where unknown)."""
+        if self.calibration is None:
+            return None
+        return replace(self, covariance=self.calibration, radii_covariance=self.radii_calibration)
+
+    def without_calibration(self) -> "FlangePose":
+        """The pose with the measurement's own share only (what averaging over frames can
+        reduce: a calibration error is the same in every frame)."""
+        if self.calibration is None:
+            return self
+        radii = self.radii_covariance
+        if radii is not None and self.radii_calibration is not None:
+            radii = radii - self.radii_calibration
+        return replace(self, covariance=self.covariance - self.calibration, radii_covariance=radii)
 
     def normal_at(self, step: np.ndarray) -> np.ndarray:
         n = self.normal + step @ self.tangent

@@ -6,8 +6,8 @@ The annulus is found from the component's boundary pixels, not from its topology
 ring the loading arm crosses (a C, not an O) is still found: the outer ellipse is the one
 most of the convex hull's vertices lie on (RANSAC, hypotheses from the hull), the inner the
 one the remaining boundary pixels mostly lie on. Each must be seen over half its
-circumference; the mask must fill the band between them and leave their inside empty (a
-ring-coloured plate or disk nearby is no annulus).
+circumference, concentric with the other, and the mask must leave the inner one's inside
+empty (a ring-coloured plate or disk nearby is no annulus).
 """
 
 from dataclasses import dataclass
@@ -209,7 +209,7 @@ def find_ring(bgr: np.ndarray, colours: HsvRange, candidates: int = 4) -> RingBl
             "the recipe's colour thresholds (propose-thresholds) and the lighting",
         )
     rng = np.random.default_rng(0)  # the same frame gives the same ring
-    reasons = []
+    reasons, at_border = [], []
     H, W = mask.shape
     for k in order:
         x, y, w, h = stats[k, :4]
@@ -217,19 +217,27 @@ def find_ring(bgr: np.ndarray, colours: HsvRange, candidates: int = 4) -> RingBl
         found = _annulus(crop, np.array([x, y]), rng)
         if isinstance(found, str):
             reasons.append(f"{w}x{h} px patch at ({x}, {y}): {found}")
+            if x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1:
+                at_border.append((x, y))
             continue
         outer, inner, outer_seen, inner_seen = found
         corners = outer.points(np.linspace(0, 2 * np.pi, 64, endpoint=False))[0]
         if (corners.min(axis=0) < 2).any() or (corners.max(axis=0) > [W - 3, H - 3]).any():
-            raise RingRefused(
-                "clipped",
-                f"the ring at ({outer.centre[0]:.0f}, {outer.centre[1]:.0f}) px is cut by the "
-                "image border: aim the cameras so that the whole ring is in both frames",
-            )
+            raise _clipped(outer.centre)
         return RingBlob(labels == k, outer, inner, outer_seen, inner_seen)
+    if at_border:  # no annulus, and a patch the border cuts: most likely the ring, cut
+        raise _clipped(np.array(at_border[0], dtype=float))
     raise RingRefused(
         "not_annulus",
         "the ring-coloured mask is not an annulus: " + "; ".join(reasons),
+    )
+
+
+def _clipped(at: np.ndarray) -> RingRefused:
+    return RingRefused(
+        "clipped",
+        f"the ring at ({at[0]:.0f}, {at[1]:.0f}) px is cut by the image border: aim the "
+        "cameras so that the whole ring is in both frames",
     )
 
 

@@ -17,6 +17,8 @@ the job with the reason.
 import csv
 import io
 from collections.abc import Sequence
+from dataclasses import replace
+from itertools import pairwise
 
 import numpy as np
 
@@ -62,27 +64,32 @@ def _measure_frame(
 ) -> tuple[PairResult, dict[str, np.ndarray]]:
     missing = [r for r in params.roles if r not in group]
     if missing:
-        raise MeasurementError(f"no image from camera '{missing[0]}'")
+        raise InvalidInput(f"no image from camera '{missing[0]}'")
     frames = {}
     for role, (cam, _, _) in zip(params.roles, cameras, strict=True):
         pixels = group[role].pixels()
         check_image_size(group[role], pixels[..., 0] if pixels.ndim == 3 else pixels, cam)
-        frames[role] = pixels
+        frames[role] = pixels[..., :3] if pixels.ndim == 3 else pixels  # alpha: no colour
     return measure_pair(frames, params, cameras, covariance, clock, stage), frames
 
 
-def _features(
-    pose: FlangePose, calibration_share: FlangePose | None, details: dict[str, float | str]
-) -> list[MeasuredFeature]:
+def _features(pose: FlangePose, details: dict[str, float | str]) -> list[MeasuredFeature]:
     values = pose_values(pose)
-    shares = pose_values(calibration_share) if calibration_share is not None else {}
+    share = pose.calibration_share()
+    shares = pose_values(share) if share is not None else {}
+    missing = (
+        "the paper's method alone does not propagate the calibration's uncertainty (with "
+        "cross_check the 3D circle gives its share)"
+        if pose.method == "paper"
+        else "the calibration has no pose covariance"
+    )
     out = []
     for name, (value, u) in values.items():
         d = dict(details)
         if name in shares:
             d["u_calibration"] = shares[name][1]
         else:
-            d["u_calibration_missing"] = "the calibration has no pose covariance"
+            d["u_calibration_missing"] = missing
         spec = POSE_FEATURES[name]
         out.append(MeasuredFeature(name, value, spec.unit, u, d, spec.natural_zero))
     return out
@@ -94,7 +101,9 @@ def _smoothed_last(
     """The last frame's pose smoothed along the sequence, the smoothed centres (K, 3), and
     per frame its smoothed range and tilt."""
     poses = [r.pose for _, _, r in measured]
-    vals = [pose_values(p) for p in poses]
+    # the frames' own scatter is smoothed; the calibration's share, the same in every frame,
+    # is added back as it is
+    vals = [pose_values(p.without_calibration()) for p in poses]
     keys = ("centre_x", "centre_y", "centre_z", "normal_angle_x", "normal_angle_y")
     z = np.array([[v[k][0] for k in keys] for v in vals])
     s = np.array([[v[k][1] for k in keys] for v in vals])
@@ -108,41 +117,31 @@ def _smoothed_last(
             "smoothed_range": float(np.linalg.norm(x[:3])),
             "smoothed_tilt": float(np.degrees(np.arccos(np.clip(-n[2], -1, 1)))),
         }
-    last = poses[-1]
+    last = poses[-1].without_calibration()
     ax, ay = np.radians(sm.values[-1, 3:5])
     normal = np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
     ratio = sm.sigmas[-1] / s[-1]
     scale = np.r_[ratio[:3], [float(np.mean(ratio[3:]))] * 2]
-    cov = last.covariance * np.outer(scale, scale)
-    smoothed = FlangePose(
-        last.method,
-        sm.values[-1, :3],
-        normal,
-        last.tangent,
-        cov,
-        last.radii,
-        last.radii_covariance,
-    )
+    cal = poses[-1].calibration
+    cov = last.covariance * np.outer(scale, scale) + (0.0 if cal is None else cal)
+    smoothed = replace(poses[-1], centre=sm.values[-1, :3], normal=normal, covariance=cov)
     return smoothed, sm.values[:, :3], per_frame
 
 
 def _job_features(
-    pose: FlangePose, last: PairResult, params: FlangePoseParams
+    pose: FlangePose, last: PairResult, frame: int, params: FlangePoseParams
 ) -> list[MeasuredFeature]:
-    """The pose's features (u_calibration: the calibration's share) and the methods'
-    disagreement (not measured, with the reason, where the other method failed)."""
-    details: dict[str, float | str] = {"method": pose.method}
-    share = None
+    """The pose's features (of frame ``frame``; u_calibration: the calibration's share) and
+    the methods' disagreement (not measured, with the reason, where the other failed)."""
+    details: dict[str, float | str] = {"method": pose.method, "frame": float(frame)}
     if last.ring is not None and pose.method == "circle_3d":
-        details["fit_birge_ratio"] = last.ring.birge_ratio
+        check = last.ring.check
+        details["fit_birge_ratio"] = check.birge_ratio
         details["fit_rms_ratio"] = max(last.ring.rms_ratio)
-        cc = last.ring.calibration_covariance
-        if cc is not None:
-            share = FlangePose(
-                pose.method, pose.centre, pose.normal, pose.tangent, cc[:5, :5], pose.radii,
-                cc[5:, 5:],
-            )  # fmt: skip
-    features = _features(pose, share, details)
+        if (warning := check.warning()) is not None:
+            details["u_inflation"] = check.factor
+            details["warning"] = warning
+    features = _features(pose, details)
     if not params.cross_check:
         return features
     if last.other is None:
@@ -203,6 +202,50 @@ def _trajectory_csv(
     return DataFile("trajectory.csv", "text/csv", out.getvalue().encode())
 
 
+def _times(grouped: dict[int, dict[str, InputImage]], order: list[int]) -> list[float]:
+    """Each frame's time: its images' timestamp where every image has one (they must rise
+    with the frame number), else its number (frames 1 s apart)."""
+    stamps = [[i.timestamp_s for i in grouped[k].values()] for k in order]
+    if not all(t is not None for frame in stamps for t in frame):
+        return [float(k) for k in order]
+    times = [float(min(t for t in frame if t is not None)) for frame in stamps]
+    if any(b <= a for a, b in pairwise(times)):
+        raise InvalidInput(
+            "the frames' timestamps must increase with their frame number (group): "
+            + ", ".join(f"frame {k} at {t:g} s" for k, t in zip(order, times, strict=True))
+        )
+    return times
+
+
+def _measure_frames(
+    grouped: dict[int, dict[str, InputImage]],
+    params: FlangePoseParams,
+    cameras: tuple[PosedCamera, PosedCamera],
+    covariance: np.ndarray | None,
+    clock: StageClock,
+) -> tuple[list[tuple[int, float, PairResult | str]], dict[str, np.ndarray]]:
+    """Each frame's result or why it was refused (one frame alone: raised), and the last
+    measured frame's images."""
+    order = sorted(grouped)
+    results: list[tuple[int, float, PairResult | str]] = []
+    last_frames: dict[str, np.ndarray] = {}
+    for k, t in zip(order, _times(grouped, order), strict=True):
+        try:
+            result, frames = _measure_frame(
+                grouped[k], params, cameras, covariance, clock, f"frame{k}"
+            )
+        except InvalidInput:
+            raise  # the job's inputs are wrong, not the frame's view of the ring
+        except MeasurementError as exc:
+            if len(order) == 1:
+                raise
+            results.append((k, t, f"frame {k} refused: {exc}"))
+        else:
+            results.append((k, t, result))
+            last_frames = frames
+    return results, last_frames
+
+
 def run(
     images: Sequence[InputImage],
     calibration: Calibration | None,
@@ -212,65 +255,47 @@ def run(
     if calibration is None:
         raise InvalidInput("flange_pose needs a stereo calibration")
     cameras = posed_cameras(calibration, params.roles)
-    pair_cams = (cameras[0], cameras[1])
     covariance = calibration.poses[params.roles[1]].covariance
     grouped = by_group(images, params.roles, "frame")
-    order = sorted(grouped)
-    stages = [f"frame{k}.{s}" for k in order for s in ("edges", "circle", "paper")]
+    stages = [f"frame{k}.{s}" for k in sorted(grouped) for s in ("edges", "circle", "paper")]
     clock = StageClock(progress, [*stages, "trajectory", "overlay", "scene"])
-    results: list[tuple[int, float, PairResult | str]] = []
-    last_frames: dict[str, np.ndarray] = {}
-    timed = all(grouped[k][r].timestamp_s is not None for k in order for r in grouped[k])
-    for k in order:
-        t = float(grouped[k][params.roles[0]].timestamp_s or 0.0) if timed else float(k)
-        try:
-            result, last_frames = _measure_frame(
-                grouped[k], params, pair_cams, covariance, clock, f"frame{k}"
-            )
-            results.append((k, t, result))
-        except MeasurementError as exc:
-            if len(order) == 1:
-                raise
-            results.append((k, t, f"frame {k} refused: {exc}"))
+    results, last_frames = _measure_frames(
+        grouped, params, (cameras[0], cameras[1]), covariance, clock
+    )
     measured = [(k, t, r) for k, t, r in results if isinstance(r, PairResult)]
     if not measured:
         raise MeasurementError(
             "no frame of the sequence was measured: " + "; ".join(str(r) for _, _, r in results)
         )
-    sequence = len(order) > 1
+    sequence = len(results) > 1
     with clock.stage("trajectory"):
         if sequence and len(measured) > 1:
             pose, centres, per_frame = _smoothed_last(measured, params)
         else:
             pose, centres, per_frame = measured[-1][2].pose, None, {}
-    last = measured[-1][2]
-    features = _job_features(pose, last, params)
+    frame, _, last = measured[-1]
+    features = _job_features(pose, last, frame, params)
+    files: tuple[DataFile, ...] = ()
     if sequence:
         for k, _, r in results:
             features.extend(_frame_feature(k, r, per_frame.get(k)))
+        kept = centres if centres is not None else [r.pose.centre for _, _, r in measured]
+        smoothed_centres = {k: c for (k, _, _), c in zip(measured, kept, strict=True)}
+        files = (_trajectory_csv(results, smoothed_centres),)
     vectors = (
         MeasuredVector(
             "centre", ("x", "y", "z"), ("mm",) * 3, pose.centre, pose.covariance[:3, :3], "rig"
         ),
     )
-    files: tuple[DataFile, ...] = ()
-    if sequence:
-        kept = centres if centres is not None else [r.pose.centre for _, _, r in measured]
-        smoothed_centres = {k: c for (k, _, _), c in zip(measured, kept, strict=True)}
-        files = (_trajectory_csv(results, smoothed_centres),)
     with clock.stage("overlay"):
+        # the last frame as measured (before smoothing): what its pictures show
+        shown = _features(last.pose, {})
         overlays = (
-            tuple(
-                view_overlay(
-                    f"{role}_ring.png",
-                    last_frames[role],
-                    view,
-                    last.pose,
-                    features[: len(POSE_FEATURES)],
-                )
+            tuple(  # none where the paper's method ran alone: no edges to show
+                view_overlay(f"{role}_ring.png", last_frames[role], view, last.pose, shown)
                 for role, view in zip(params.roles, last.views, strict=True)
             )
-            if last.views and last_frames
+            if last.views
             else ()
         )
     with clock.stage("scene"):
