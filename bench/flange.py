@@ -73,16 +73,22 @@ def poses(quick: bool, seed: int = 3) -> list[Pose]:
     return out
 
 
-def _run(cell: FlangeCell, frames: dict[str, np.ndarray], method: str) -> PipelineResult:
+def _run(
+    cell: FlangeCell, frames: dict[str, np.ndarray], method: str, check: bool = False
+) -> PipelineResult:
     params = TypeAdapter(PIPE.params_type).validate_python(
-        {**COLOURS, "method": method, "cross_check": False}
+        {**COLOURS, "method": method, "cross_check": check}
     )
     images = [InputImage.of(role, f"{role}.png", px) for role, px in frames.items()]
     return PIPE.run(images, cell.calibration, params, lambda f, s: None)
 
 
 def measure(
-    cell: FlangeCell, pose: Pose, pair: tuple[dict[str, np.ndarray], dict], method: str
+    cell: FlangeCell,
+    pose: Pose,
+    pair: tuple[dict[str, np.ndarray], dict],
+    method: str,
+    check: bool = False,
 ) -> Outcome:
     frames, truth = pair
     c_true = np.array(truth["centre_world_mm"])
@@ -94,12 +100,14 @@ def measure(
     true_values["range"] = float(np.linalg.norm(c_true))
     true_values["diameter"] = 2 * float(truth["ring_radii_mm"][1])
     try:
-        result = _run(cell, frames, method)
+        result = _run(cell, frames, method, check)
     except Exception as exc:  # a refused pair is a result of the bench, not its end
         return Outcome(pose, np.nan, np.nan, np.nan, 0, 0, np.nan, problem=str(exc))
     # the measurement's stages (the ring's edges and 3D circle, or the paper's), without
     # the job's pictures
     ms = sum(v for k, v in result.stage_ms.items() if k.startswith("frame"))
+    if check:  # the cross-check's stage is not the method's time
+        ms = float("nan")
     got = {f.name: f for f in result.features}
     centre = np.array([got[f"centre_{a}"].value for a in "xyz"], dtype=float)
     ax, ay = np.radians([float(got[f"normal_angle_{a}"].value or 0.0) for a in "xy"])
@@ -139,9 +147,14 @@ def _band(outcomes: Sequence[Outcome], lo: float, hi: float, d_lo: float, d_hi: 
     )
 
 
-def _rows(outcomes: Sequence[Outcome]) -> dict[str, str]:
+def _coverage(outcomes: Sequence[Outcome]) -> str:
     ok = [o for o in outcomes if o.problem is None]
     within, stated = sum(o.within for o in ok), sum(o.stated for o in ok)
+    return f"{within / stated:.0%}" if stated else "-"
+
+
+def _rows(outcomes: Sequence[Outcome], checked: Sequence[Outcome] = ()) -> dict[str, str]:
+    ok = [o for o in outcomes if o.problem is None]
     return {
         "normal p95, tilt >= 15, <= 1.5 m, deg": f"{_band(ok, 15, 90, 0, 1500):.3f}",
         "normal p95, tilt 8-45, 1-2 m, deg": f"{_band(ok, 8, 45, 1000, 2000):.3f}",
@@ -150,7 +163,8 @@ def _rows(outcomes: Sequence[Outcome]) -> dict[str, str]:
         "centre error p95, mm": f"{_p95([o.centre_mm for o in ok]):.3f}",
         "centre error max, mm": f"{max((o.centre_mm for o in ok), default=np.nan):.3f}",
         "range error p95, %": f"{_p95([o.range_pct for o in ok]):.4f}",
-        "truth within 2u": f"{within / stated:.0%}" if stated else "-",
+        "truth within 2u": _coverage(outcomes),
+        "  cross-checked by the other method": _coverage(checked) if checked else "-",
         "Birge ratio of the edges about the circle": f"{np.median([o.birge for o in ok]):.2f}"
         if ok and np.isfinite([o.birge for o in ok]).any()
         else "-",
@@ -168,6 +182,7 @@ GOAL_TEXT = {
     "centre error max, mm": f"<= {GOALS['centre']}",
     "range error p95, %": f"<= {GOALS['range']} ({PAPER['range']})",
     "truth within 2u": "90-98 %",
+    "  cross-checked by the other method": "90-98 %",
     "Birge ratio of the edges about the circle": "~1",
     "time per pair, median ms": f"<= {GOALS['ms']:.0f}",
     "pairs refused": "0",
@@ -250,12 +265,15 @@ def main(quick: bool) -> None:
     for cell in cells:
         t0 = time.perf_counter()
         outcomes: dict[str, list[Outcome]] = {"circle_3d": [], "paper": []}
+        checked: list[Outcome] = []  # the paper's method with the 3D circle as its check
         for k, pose in enumerate(grid):
             pair = cell.pair(pose.spec, k)
             for method, found in outcomes.items():
                 found.append(measure(cell, pose, pair, method))
-        for method, label in (("circle_3d", "CellGauge"), ("paper", "paper SGBM")):
-            columns[f"{label} ({cell.name.split()[0]})"] = _rows(outcomes[method])
+            checked.append(measure(cell, pose, pair, "paper", check=True))
+        name = cell.name.split()[0]
+        columns[f"CellGauge ({name})"] = _rows(outcomes["circle_3d"])
+        columns[f"paper SGBM ({name})"] = _rows(outcomes["paper"], checked)
         print(
             f"({cell.name}: {len(grid)} pairs measured both ways, {time.perf_counter() - t0:.0f} s)"
         )

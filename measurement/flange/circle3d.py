@@ -85,16 +85,20 @@ def ideal_pixels(points_px: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
 
 
 def image_conic(
-    K: np.ndarray, R: np.ndarray, t: np.ndarray, centre: np.ndarray, normal: np.ndarray, r: float
+    K_inv: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    centre: np.ndarray,
+    normal: np.ndarray,
+    r: float,
 ) -> np.ndarray:
-    """(3, 3) the conic of the circle (centre, normal, radius r; rig frame) in a camera's
-    ideal pixels (x^T C x = 0). The ray through x meets the plane at P = (N.C / N.x) x (C, N:
-    the centre and normal in the camera), and |P - C| = r: |M x|^2 = r^2 (N.x)^2 with
-    M = (N.C) I - C N^T."""
+    """(3, 3) the conic of the circle (centre, normal, radius r; rig frame) in the ideal
+    pixels of a camera (K_inv: its inverse camera matrix; x^T C x = 0). The ray through x
+    meets the plane at P = (N.C / N.x) x (C, N: the centre and normal in the camera), and
+    |P - C| = r: |M x|^2 = r^2 (N.x)^2 with M = (N.C) I - C N^T."""
     C, N = R @ centre + t, R @ normal
     M = (N @ C) * np.eye(3) - np.outer(C, N)
-    Ki = np.linalg.inv(K)
-    return Ki.T @ (M.T @ M - r * r * np.outer(N, N)) @ Ki
+    return K_inv.T @ (M.T @ M - r * r * np.outer(N, N)) @ K_inv
 
 
 def sampson(C: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -214,8 +218,9 @@ class _Problem:
         centre, normal, radii = _unpack(x, self.normal0, self.tangent)
         out = []
         for v, (cam, R, t), pts in zip(self.views, cameras, points, strict=True):
+            K_inv = np.linalg.inv(cam.camera_matrix)
             for contour, r, p in zip((v.inner, v.outer), radii, pts, strict=True):
-                C = image_conic(cam.camera_matrix, R, t, centre, normal, r)
+                C = image_conic(K_inv, R, t, centre, normal, r)
                 out.append(sampson(C, p) / contour.sigma_px)
         return np.concatenate(out)
 

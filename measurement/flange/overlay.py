@@ -64,7 +64,7 @@ def view_overlay(
         pose.radii if pose.radii is not None else (None, None),
         strict=True,
     ):
-        for p in to_canvas(contour.points[:: max(1, len(contour.points) // 400)]):
+        for p in to_canvas(contour.points[:: max(1, len(contour.points) // 200)]):
             q = np.round(p * (1 << SHIFT)).astype(np.int32)
             cv2.circle(canvas, (int(q[0]), int(q[1])), 1 << SHIFT, EDGE, -1, cv2.LINE_AA, SHIFT)
         e = contour.ellipse

@@ -2,7 +2,7 @@
 method, and by the other where the recipe cross-checks."""
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -10,7 +10,7 @@ from measurement.errors import MeasurementError
 from measurement.flange.circle3d import PosedCamera, Ring3D, RingView, fit_ring
 from measurement.flange.edges import ring_edges
 from measurement.flange.paper import PaperPose, paper_pose
-from measurement.flange.pose import FlangePose
+from measurement.flange.pose import FlangePose, disagreement
 from measurement.flange.recipe import FlangePoseParams
 from measurement.flange.segment import find_ring
 from measurement.progress import StageClock
@@ -20,13 +20,41 @@ from measurement.progress import StageClock
 class PairResult:
     """The pose by the recipe's method; the other method's (``other``) or why it failed
     (``other_error``; both None without a cross-check); the 3D circle fit and the views it
-    was fitted to (None where the method is the paper's and the cross-check off)."""
+    was fitted to (None where the method is the paper's and the cross-check off);
+    inflation and warning: how much the pose's own u grew, and why, where the cross-check
+    rejected it."""
 
     pose: FlangePose
     other: FlangePose | None
     other_error: str | None
     ring: Ring3D | None
     views: tuple[RingView, ...]
+    inflation: float = 1.0
+    warning: str | None = None
+
+
+def checked_by_circle(
+    paper: FlangePose, circle: FlangePose
+) -> tuple[FlangePose, float, str | None]:
+    """The paper's pose with its own u grown where the 3D circle of the same pair lies more
+    than 2u from it (the circle's u is a tenth of the paper's or less: a reference, as a
+    job's own redundancy is), the factor and the reason; unchanged where it agrees."""
+    d = disagreement(paper, circle)
+    z = max(value / u for value, u in d.values() if u > 0)
+    if z <= 2:
+        return paper, 1.0, None
+    factor = z / 2
+    cal = paper.calibration if paper.calibration is not None else 0.0
+    grown = replace(paper, covariance=(paper.covariance - cal) * factor**2 + cal)
+    return (
+        grown,
+        factor,
+        (
+            f"the paper's pose lies {z:.1f} u from the 3D circle's of the same pair: its "
+            f"measurement's u inflated {factor:.1f}x (SGBM's disparities and the centroid's "
+            "perspective offset err by more than its plane fit states)"
+        ),
+    )
 
 
 def _circle(
@@ -102,4 +130,7 @@ def measure_pair(
     pose = poses.pop(params.method)
     assert pose is not None
     other = next(iter(poses.values()))
-    return PairResult(pose, other, other_error, ring, views)
+    inflation, warning = 1.0, None
+    if pose.method == "paper" and other is not None:
+        pose, inflation, warning = checked_by_circle(pose, other)
+    return PairResult(pose, other, other_error, ring, views, inflation, warning)

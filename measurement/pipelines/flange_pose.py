@@ -141,6 +141,9 @@ def _job_features(
         if (warning := check.warning()) is not None:
             details["u_inflation"] = check.factor
             details["warning"] = warning
+    if last.warning is not None:
+        details["u_inflation"] = last.inflation
+        details["warning"] = last.warning
     features = _features(pose, details)
     if not params.cross_check:
         return features
