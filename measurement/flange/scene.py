@@ -71,8 +71,9 @@ def flange_scene(
         curves.append(
             SceneCurve(
                 f"{tag} normal",
+                # no feature: seen along the cameras' axis its label would sit on the
+                # circles'; the tilt is listed with the other features
                 np.vstack([pose.centre, pose.centre + 0.8 * outer * pose.normal]),
-                "normal_tilt",
             )
         )
         frames.append(_frame(pose, f"{tag} pose", 0.3 * outer))
