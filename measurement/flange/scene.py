@@ -59,11 +59,10 @@ def flange_scene(
         for view in views:
             for name, contour in (("inner", view.inner), ("outer", view.outer)):
                 if i == last:  # edge points of the last frame only: a sequence stays legible
-                    points.append(
-                        ScenePoints(
-                            f"{tag} {name} edge", _on_plane(view, pose, contour.points), "diameter"
-                        )
-                    )
+                    # no feature: the circles carry the diameters' labels, one label at the
+                    # centre (the seen arcs' points would place a second one beside it)
+                    on_plane = _on_plane(view, pose, contour.points)
+                    points.append(ScenePoints(f"{tag} {name} edge", on_plane))
         if pose.radii is not None:
             for name, r in zip(("inner", "outer"), pose.radii, strict=True):
                 feature = "inner_diameter" if name == "inner" else "diameter"
