@@ -6,11 +6,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from measurement.consistency import Consistency
 from measurement.errors import MeasurementError
 from measurement.flange.circle3d import PosedCamera, Ring3D, RingView, fit_ring
 from measurement.flange.edges import ring_edges
 from measurement.flange.paper import PaperPose, paper_pose
-from measurement.flange.pose import FlangePose, disagreement
+from measurement.flange.pose import FlangePose
 from measurement.flange.recipe import FlangePoseParams
 from measurement.flange.segment import find_ring
 from measurement.progress import StageClock
@@ -36,25 +37,33 @@ class PairResult:
 def checked_by_circle(
     paper: FlangePose, circle: FlangePose
 ) -> tuple[FlangePose, float, str | None]:
-    """The paper's pose with its own u grown where the 3D circle of the same pair lies more
-    than 2u from it (the circle's u is a tenth of the paper's or less: a reference, as a
-    job's own redundancy is), the factor and the reason; unchanged where it agrees."""
-    d = disagreement(paper, circle)
-    z = max(value / u for value, u in d.values() if u > 0)
-    if z <= 2:
+    """The paper's pose checked against the 3D circle of the same pair (its u a tenth of the
+    paper's or less: a reference, as a job's own redundancy is): the centres' difference
+    (chi-square on 3 degrees of freedom) and the normals' (on 2) against the two fits' own
+    covariances (the calibration they share cancels in the difference). Where a test
+    rejects (measurement.consistency), that block of the paper's own covariance grows by
+    its Birge ratio. Returns the pose, the larger factor and the reason (None: agreed)."""
+    p, c = paper.without_calibration(), circle.without_calibration().in_tangent(paper.tangent)
+    d_centre = p.centre - c.centre
+    d_normal = paper.tangent @ (c.normal - p.normal)  # the step from the paper's normal
+    checks = [
+        Consistency(
+            f"the paper's {what} against the 3D circle's",
+            float(d @ np.linalg.solve(p.covariance[k, k] + c.covariance[k, k], d)),
+            len(d),
+        )
+        for what, d, k in (
+            ("centre", d_centre, slice(0, 3)),
+            ("normal", d_normal, slice(3, 5)),
+        )
+    ]
+    factors = np.array([checks[0].factor] * 3 + [checks[1].factor] * 2)
+    if np.all(factors == 1.0):
         return paper, 1.0, None
-    factor = z / 2
     cal = paper.calibration if paper.calibration is not None else 0.0
-    grown = replace(paper, covariance=(paper.covariance - cal) * factor**2 + cal)
-    return (
-        grown,
-        factor,
-        (
-            f"the paper's pose lies {z:.1f} u from the 3D circle's of the same pair: its "
-            f"measurement's u inflated {factor:.1f}x (SGBM's disparities and the centroid's "
-            "perspective offset err by more than its plane fit states)"
-        ),
-    )
+    grown = replace(paper, covariance=p.covariance * np.outer(factors, factors) + cal)
+    warning = "; ".join(w for check in checks if (w := check.warning()) is not None)
+    return grown, float(factors.max()), warning
 
 
 def _circle(

@@ -218,7 +218,7 @@ def find_ring(bgr: np.ndarray, colours: HsvRange, candidates: int = 4) -> RingBl
         if isinstance(found, str):
             reasons.append(f"{w}x{h} px patch at ({x}, {y}): {found}")
             if x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1:
-                at_border.append((x, y))
+                at_border.append((x + w / 2, y + h / 2))
             continue
         outer, inner, outer_seen, inner_seen = found
         corners = outer.points(np.linspace(0, 2 * np.pi, 64, endpoint=False))[0]

@@ -78,8 +78,8 @@ def _features(pose: FlangePose, details: dict[str, float | str]) -> list[Measure
     share = pose.calibration_share()
     shares = pose_values(share) if share is not None else {}
     missing = (
-        "the paper's method alone does not propagate the calibration's uncertainty (with "
-        "cross_check the 3D circle gives its share)"
+        "the paper's method does not propagate the calibration's uncertainty itself: the 3D "
+        "circle of the same pair gives its share where it is fitted (cross_check)"
         if pose.method == "paper"
         else "the calibration has no pose covariance"
     )
