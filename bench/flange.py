@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import TypeAdapter
 
 from bench.flange_cells import FlangeCell, mitsuba_cell, own_cell
-from measurement.flange.pose import normal_angles
+from measurement.flange.pose import normal_angles, normal_of_angles
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage, PipelineResult
 from measurement.synthetic.cells.flange import FlangeSpec
@@ -110,8 +110,7 @@ def measure(
         ms = float("nan")
     got = {f.name: f for f in result.features}
     centre = np.array([got[f"centre_{a}"].value for a in "xyz"], dtype=float)
-    ax, ay = np.radians([float(got[f"normal_angle_{a}"].value or 0.0) for a in "xy"])
-    n = np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
+    n = normal_of_angles(*(float(got[f"normal_angle_{a}"].value or 0.0) for a in "xy"))
     within = stated = 0
     for name in (*COVERED, "diameter"):
         f = got.get(name)

@@ -29,6 +29,7 @@ from measurement.consistency import Consistency
 from measurement.errors import MeasurementError
 from measurement.fitting import EllipseFit, fit_ellipse_direct
 from measurement.flange.edges import ContourEdge
+from measurement.flange.segment import Ellipse
 from measurement.geometry import PosedCamera
 from measurement.rig_sensitivity import calibration_jacobian
 
@@ -111,10 +112,7 @@ def sampson(C: np.ndarray, x: np.ndarray) -> np.ndarray:
 def _view_ellipse_conic(fit: EllipseFit, camera: CameraIntrinsics) -> np.ndarray:
     """(3, 3) the ellipse ``fit`` (frame pixels) as a conic in the camera's normalised
     coordinates, through 64 of its points undistorted."""
-    t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
-    c, s = np.cos(fit.angle), np.sin(fit.angle)
-    local = np.column_stack([fit.a * np.cos(t), fit.b * np.sin(t)])
-    pts = local @ np.array([[c, -s], [s, c]]).T + fit.centre
+    pts, _ = Ellipse.of_fit(fit).points(np.linspace(0, 2 * np.pi, 64, endpoint=False))
     conic = fit_ellipse_direct(undistort_points(pts, camera))
     A, B, Cc, D, E, F = conic.coefficients
     Q = np.array([[A, B / 2, D / 2], [B / 2, Cc, E / 2], [D / 2, E / 2, F]])

@@ -10,9 +10,10 @@ import numpy as np
 
 from measurement.camera import project_points
 from measurement.drawing import MIN_WIDTH_PX, SHIFT, feature_text, polyline, with_legend
+from measurement.fitting import EllipseFit
 from measurement.flange.circle3d import RingView, tangent_basis
 from measurement.flange.pose import FlangePose
-from measurement.flange.segment import eight_bit
+from measurement.flange.segment import Ellipse, eight_bit
 from measurement.pipelines.base import MeasuredFeature, Overlay
 
 MARGIN_PX = 30
@@ -20,11 +21,8 @@ EDGE, ELLIPSE, CIRCLE = (0, 170, 0), (60, 200, 60), (0, 140, 255)
 ELLIPSE_CENTRE, CIRCLE_CENTRE = (255, 80, 0), (0, 0, 255)
 
 
-def _ellipse_points(a: float, b: float, angle: float, centre: np.ndarray) -> np.ndarray:
-    t = np.linspace(0, 2 * np.pi, 240)
-    c, s = np.cos(angle), np.sin(angle)
-    local = np.column_stack([a * np.cos(t), b * np.sin(t)])
-    return local @ np.array([[c, -s], [s, c]]).T + centre
+def _ellipse_points(fit: EllipseFit) -> np.ndarray:
+    return Ellipse.of_fit(fit).points(np.linspace(0, 2 * np.pi, 240))[0]
 
 
 def _mark(canvas: np.ndarray, at: np.ndarray, colour: tuple[int, int, int], cross: bool) -> None:
@@ -48,7 +46,7 @@ def view_overlay(
     image = eight_bit(frame)
     h, w = image.shape[:2]
     outer = view.outer.ellipse
-    box = _ellipse_points(outer.a, outer.b, outer.angle, outer.centre)
+    box = _ellipse_points(outer)
     x0, y0 = np.maximum(np.floor(box.min(axis=0)).astype(int) - MARGIN_PX, 0)
     x1, y1 = np.minimum(np.ceil(box.max(axis=0)).astype(int) + MARGIN_PX, [w, h])
     zoom = int(np.clip(np.ceil(MIN_WIDTH_PX / max(x1 - x0, 1)), 1, 8))
@@ -68,7 +66,7 @@ def view_overlay(
             q = np.round(p * (1 << SHIFT)).astype(np.int32)
             cv2.circle(canvas, (int(q[0]), int(q[1])), 1 << SHIFT, EDGE, -1, cv2.LINE_AA, SHIFT)
         e = contour.ellipse
-        polyline(canvas, to_canvas(_ellipse_points(e.a, e.b, e.angle, e.centre)), ELLIPSE)
+        polyline(canvas, to_canvas(_ellipse_points(e)), ELLIPSE)
         if radius is not None:
             ring = pose.centre + radius * (np.outer(np.cos(a), u) + np.outer(np.sin(a), v))
             polyline(canvas, to_canvas(project_points(ring @ R.T + t, cam)), CIRCLE)

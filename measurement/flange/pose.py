@@ -99,6 +99,12 @@ def normal_angles(n: np.ndarray) -> tuple[float, float, float]:
     return float(tilt), float(angle_x), float(angle_y)
 
 
+def normal_of_angles(angle_x_deg: float, angle_y_deg: float) -> np.ndarray:
+    """The unit normal (3,) facing the camera whose normal_angles are (angle_x, angle_y)."""
+    ax, ay = np.radians([angle_x_deg, angle_y_deg])
+    return np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
+
+
 def pose_values(pose: FlangePose) -> dict[str, tuple[float, float]]:
     """Each pose feature's (value, standard uncertainty) by name (recipe.POSE_FEATURES)."""
     c, C = pose.centre, pose.covariance

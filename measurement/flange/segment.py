@@ -18,6 +18,7 @@ import numpy as np
 from measurement.errors import DegenerateFit, MeasurementError
 from measurement.fitting import (
     Conic,
+    EllipseFit,
     ellipse_from_conic,
     fit_ellipse_direct,
     fit_rejecting_outliers,
@@ -82,15 +83,22 @@ class Ellipse:
         rot = np.array([[c, -s], [s, c]])
         return local @ rot.T + self.centre, normal @ rot.T
 
+    @classmethod
+    def of_fit(cls, fit: EllipseFit) -> "Ellipse":
+        return cls(fit.centre, fit.a, fit.b, fit.angle)
+
+    def _local(self, points: np.ndarray) -> np.ndarray:
+        """Points (N, 2) in the ellipse's frame (major axis along x)."""
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        return (points - self.centre) @ np.array([[c, -s], [s, c]])
+
     def parameter_of(self, points: np.ndarray) -> np.ndarray:
         """The parameter t (N,) of the ellipse point in the direction of each point (N, 2)."""
-        c, s = np.cos(self.angle), np.sin(self.angle)
-        u = (points - self.centre) @ np.array([[c, -s], [s, c]])
+        u = self._local(points)
         return np.arctan2(u[:, 1] / self.b, u[:, 0] / self.a)
 
     def inside(self, points: np.ndarray, scale: float = 1.0) -> np.ndarray:
-        c, s = np.cos(self.angle), np.sin(self.angle)
-        u = (points - self.centre) @ np.array([[c, -s], [s, c]])
+        u = self._local(points)
         return (u[:, 0] / (self.a * scale)) ** 2 + (u[:, 1] / (self.b * scale)) ** 2 < 1
 
     @classmethod

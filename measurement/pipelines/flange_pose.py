@@ -27,7 +27,13 @@ from measurement.errors import InvalidInput, MeasurementError
 from measurement.flange.circle3d import PosedCamera
 from measurement.flange.overlay import view_overlay
 from measurement.flange.pair import PairResult, measure_pair
-from measurement.flange.pose import FlangePose, disagreement, pose_values
+from measurement.flange.pose import (
+    FlangePose,
+    disagreement,
+    normal_angles,
+    normal_of_angles,
+    pose_values,
+)
 from measurement.flange.recipe import (
     CROSS_CHECK_FEATURES,
     POSE_FEATURES,
@@ -111,15 +117,12 @@ def _smoothed_last(
     sm = smooth([t for _, t, _ in measured], z, s, accel)
     per_frame = {}
     for (k, _, _), x in zip(measured, sm.values, strict=True):
-        ax, ay = np.radians(x[3:5])
-        n = np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
         per_frame[k] = {
             "smoothed_range": float(np.linalg.norm(x[:3])),
-            "smoothed_tilt": float(np.degrees(np.arccos(np.clip(-n[2], -1, 1)))),
+            "smoothed_tilt": normal_angles(normal_of_angles(x[3], x[4]))[0],
         }
     last = poses[-1].without_calibration()
-    ax, ay = np.radians(sm.values[-1, 3:5])
-    normal = np.array([-np.sin(ay) * np.cos(ax), np.sin(ax), -np.cos(ay) * np.cos(ax)])
+    normal = normal_of_angles(sm.values[-1, 3], sm.values[-1, 4])
     ratio = sm.sigmas[-1] / s[-1]
     scale = np.r_[ratio[:3], [float(np.mean(ratio[3:]))] * 2]
     cal = poses[-1].calibration
