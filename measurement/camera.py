@@ -144,15 +144,44 @@ class CameraPose:
         object.__setattr__(self, "t_cam_ref", t)
 
 
+@dataclass(frozen=True, eq=False)
+class RigSolution:
+    """How a rig of three or more cameras was solved: ``bundle`` (one adjustment of all
+    cameras over every board view, its poses closing by construction) or ``pairwise`` (each
+    further camera from its own pair with the reference). loop_deg, loop_mm: the pairwise
+    calibrations' loop closure (c1 -> c2 -> c3 against c1 -> c3), the rig's check.
+    covariance: the bundle's joint covariance over ``parameters`` ("c1.fx", ..., "c2.rx",
+    "c2.tz": each camera's covariance_params, then each further camera's pose as in
+    CameraPose), which the per-pose covariances hold only pair by pair; None for pairwise."""
+
+    method: Literal["bundle", "pairwise"]
+    loop_deg: float | None = None
+    loop_mm: float | None = None
+    parameters: tuple[str, ...] = ()
+    covariance: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.covariance is not None:
+            cov = np.asarray(self.covariance, dtype=np.float64)
+            if cov.shape != (len(self.parameters),) * 2 or not np.isfinite(cov).all():
+                raise InvalidInput(
+                    f"the rig's joint covariance must be a finite {len(self.parameters)}-square "
+                    "matrix over its parameters"
+                )
+            object.__setattr__(self, "covariance", cov)
+
+
 @dataclass(frozen=True)
 class Calibration:
     """What a pipeline gets from a calibration session: cameras by role, optional plane,
     and for a stereo or multi-camera rig the pose of every further camera in the frame of
-    the reference camera (which has no entry in ``poses``)."""
+    the reference camera (which has no entry in ``poses``); rig: how a rig of three or more
+    cameras was solved (None: two cameras, or not recorded)."""
 
     cameras: Mapping[str, CameraIntrinsics]
     reference_planes: Mapping[str, PlanePose] = field(default_factory=dict)
     poses: Mapping[str, CameraPose] = field(default_factory=dict)
+    rig: RigSolution | None = None
 
     def __post_init__(self) -> None:
         references = {p.reference for p in self.poses.values()}

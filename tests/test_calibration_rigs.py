@@ -4,6 +4,7 @@ test_calibration.py so that the two files run on two cores side by side.)"""
 
 import numpy as np
 
+from app.services.calibration_codec import from_measurement, to_measurement
 from measurement.calibration.cross_check import CORE
 from measurement.calibration.detect import detect_target
 from measurement.calibration.mono import View
@@ -38,6 +39,18 @@ def test_three_cameras_close_the_loop() -> None:
         err = poses[cam.role].t_cam_ref - truth
         assert np.all(np.abs(err) < 4 * np.array([sd["tx"], sd["ty"], sd["tz"]])), err
     assert "bundle adjustment RMS" in res.rule
+    # what a measurement gets: the bundle with its joint covariance and the loop as its check,
+    # kept through the stored JSON; pairwise: the pairs' poses, no joint covariance
+    stored = to_measurement(from_measurement(res.rig_calibration()))
+    assert stored.rig is not None and stored.rig.method == "bundle"
+    assert (stored.rig.loop_deg, stored.rig.loop_mm) == res.loop
+    assert stored.rig.covariance is not None
+    assert np.allclose(stored.rig.covariance, res.bundle.covariance)
+    assert "c3.tz" in stored.rig.parameters
+    pairwise = res.rig_calibration(pairwise=True)
+    assert pairwise.rig is not None and pairwise.rig.method == "pairwise"
+    assert pairwise.rig.covariance is None
+    assert np.allclose(pairwise.poses["c3"].t_cam_ref, res.stereo[("c1", "c3")].t)
 
 
 def test_fisheye_pair() -> None:

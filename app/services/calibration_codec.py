@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, Field
 
-from measurement.camera import Calibration, CameraIntrinsics, CameraPose, PlanePose
+from measurement.camera import Calibration, CameraIntrinsics, CameraPose, PlanePose, RigSolution
 
 Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -64,11 +64,29 @@ class CameraPoseCalibration(BaseModel):
     )
 
 
+class RigSolutionCalibration(BaseModel):
+    method: Literal["bundle", "pairwise"] = Field(
+        description="bundle: one adjustment of all cameras; pairwise: each further camera "
+        "from its pair with the reference camera"
+    )
+    loop_closure_deg: float | None = Field(None, description="the pairwise loop closure")
+    loop_closure_mm: float | None = None
+    parameters: list[str] = Field(
+        [], description="what the joint covariance covers: 'c1.fx', ..., 'c2.rx', 'c2.tz'"
+    )
+    covariance: list[list[float]] | None = Field(
+        None, description="the bundle's joint covariance of all cameras' parameters and poses"
+    )
+
+
 class CalibrationResult(BaseModel):
     cameras: dict[str, CameraCalibration] = Field(min_length=1)
     reference_planes: dict[str, PlaneCalibration] = {}
     extrinsics: dict[str, CameraPoseCalibration] = Field(
         {}, description="pose of each further camera of a stereo or multi-camera rig"
+    )
+    rig: RigSolutionCalibration | None = Field(
+        None, description="how a rig of three or more cameras was solved, and its check"
     )
 
 
@@ -102,7 +120,18 @@ def to_measurement(result: dict[str, Any]) -> Calibration:
         )
         for role, p in r.extrinsics.items()
     }
-    return Calibration(cameras=cameras, reference_planes=planes, poses=poses)
+    rig = (
+        None
+        if r.rig is None
+        else RigSolution(
+            r.rig.method,
+            r.rig.loop_closure_deg,
+            r.rig.loop_closure_mm,
+            tuple(r.rig.parameters),
+            _matrix(r.rig.covariance),
+        )
+    )
+    return Calibration(cameras=cameras, reference_planes=planes, poses=poses, rig=rig)
 
 
 def _rows(a: np.ndarray | None) -> Any:
@@ -141,6 +170,15 @@ def from_measurement(calibration: Calibration) -> dict[str, Any]:
             )
             for role, p in calibration.poses.items()
         },
+        rig=None
+        if (g := calibration.rig) is None
+        else RigSolutionCalibration(
+            method=g.method,
+            loop_closure_deg=g.loop_deg,
+            loop_closure_mm=g.loop_mm,
+            parameters=list(g.parameters),
+            covariance=_rows(g.covariance),
+        ),
     )
     out = result.model_dump(mode="json", exclude_none=True)
     for camera in out["cameras"].values():  # the shape stored before this model existed

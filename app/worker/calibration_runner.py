@@ -20,7 +20,6 @@ from measurement.calibration.bundle import BundleAdjustment
 from measurement.calibration.mono import DistortionModel, MonoCalibration
 from measurement.calibration.session import Mode, SessionResult, Shot, run_session
 from measurement.calibration.stereo import rectify
-from measurement.camera import Calibration
 from measurement.errors import InvalidInput
 from measurement.progress import Progress, StageTimes
 
@@ -81,8 +80,9 @@ def _set_status(ctx: Context, cal_id: int, status: CalibrationStatus) -> None:
 def result_json(r: SessionResult) -> dict[str, Any]:
     """The stored result: cameras, reference planes and each further camera's pose in the
     first camera's frame (what measurement jobs use), plus stereo rectification."""
-    intrinsics, poses = r.rig()
-    out = from_measurement(Calibration(intrinsics, r.reference_planes, poses))
+    calibration = r.rig_calibration()
+    intrinsics = dict(calibration.cameras)
+    out = from_measurement(calibration)
     out["stereo"] = {}
     for a, b in r.stereo:
         pose = r.pair_pose(a, b)

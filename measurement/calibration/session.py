@@ -24,7 +24,7 @@ from measurement.calibration.quality import Quality, assess
 from measurement.calibration.reference import reference_plane
 from measurement.calibration.stereo import StereoCalibration, calibrate_stereo, loop_closure
 from measurement.calibration.target import TargetSpec
-from measurement.camera import CameraIntrinsics, CameraPose, PlanePose
+from measurement.camera import Calibration, CameraIntrinsics, CameraPose, PlanePose, RigSolution
 from measurement.errors import DegenerateFit, InvalidInput
 from measurement.pose import Pose, rotation_angle_deg
 from measurement.progress import Progress
@@ -81,11 +81,13 @@ class SessionResult:
     unpaired: dict[tuple[str, str], tuple[str, ...]] = field(default_factory=dict)
     bundle: BundleAdjustment | None = None
 
-    def rig(self) -> tuple[dict[str, CameraIntrinsics], dict[str, CameraPose]]:
+    def rig(
+        self, pairwise: bool = False
+    ) -> tuple[dict[str, CameraIntrinsics], dict[str, CameraPose]]:
         """The rig's calibration: each camera's intrinsics and each further camera's pose in
-        the first camera's frame; the bundle's where there is one, else each camera's own
-        and the first camera's pairs."""
-        if self.bundle is not None:
+        the first camera's frame; the bundle's where there is one (and not ``pairwise``),
+        else each camera's own and the first camera's pairs."""
+        if self.bundle is not None and not pairwise:
             return dict(self.bundle.intrinsics), dict(self.bundle.poses)
         first = next(iter(self.cameras))
         return (
@@ -96,6 +98,22 @@ class SessionResult:
                 if a == first
             },
         )
+
+    def rig_solution(self, pairwise: bool = False) -> RigSolution | None:
+        """How the rig of 3+ cameras was solved, with its loop closure (None: fewer
+        cameras); pairwise: as if the bundle had not been run (for comparisons)."""
+        if self.loop is None:
+            return None
+        if self.bundle is None or pairwise:
+            return RigSolution("pairwise", *self.loop)
+        b = self.bundle
+        return RigSolution("bundle", *self.loop, b.parameters, b.covariance)
+
+    def rig_calibration(self, pairwise: bool = False) -> Calibration:
+        """The rig's calibration as measurements take it (pairwise: the cameras' own
+        calibrations and the first camera's pairs, even where a bundle was solved)."""
+        intrinsics, poses = self.rig(pairwise)
+        return Calibration(intrinsics, self.reference_planes, poses, self.rig_solution(pairwise))
 
     def pair_pose(self, a: str, b: str) -> Pose:
         """Camera b in camera a's frame (x_b = R x_a + t), as the rig's calibration has it."""
