@@ -13,6 +13,7 @@ from app.api.errors import install_error_handlers
 from app.api.job_feed import JobFeed
 from app.api.limits import BodySizeLimit
 from app.api.routes import (
+    artefacts,
     blobs,
     calibrations,
     events,
@@ -103,7 +104,7 @@ def create_app(settings: Settings | None = None, *, demo: bool = False) -> FastA
     )
     install_error_handlers(app)
     api = APIRouter(prefix="/api/v1")
-    for module in (rigs, calibrations, recipes, flange, blobs, events, jobs, trends):
+    for module in (rigs, calibrations, recipes, flange, blobs, events, jobs, trends, artefacts):
         api.include_router(module.router)
     app.include_router(api)
     app.include_router(health.router)

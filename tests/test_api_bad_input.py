@@ -258,6 +258,7 @@ def test_pipelines_declare_what_they_need(client: TestClient) -> None:
         "grouping": "stations",
         "min_images": 2,
         "max_images": 128,
+        "files": [],
     }
     assert needs["planar_gauge"]["calibration"] == ["intrinsics", "reference_plane"]
     assert needs["test_sleepy"]["calibration"] == []

@@ -359,6 +359,12 @@ class PipelineFeatureOut(BaseModel):
     )
 
 
+class PipelineFileOut(BaseModel):
+    kind: str = Field(description="the file's kind: its file_kinds entry in POST /jobs/upload")
+    description: str
+    max_bytes: int
+
+
 class PipelineNeedsOut(BaseModel):
     """What a pipeline takes; a job that does not give it is refused at submission (422)."""
 
@@ -372,6 +378,10 @@ class PipelineNeedsOut(BaseModel):
     )
     min_images: int
     max_images: int
+    files: list[PipelineFileOut] = Field(
+        description="the kinds of file it takes besides its images (a robot's pose log), at "
+        "most one of each per job"
+    )
 
 
 class PipelineOut(BaseModel):
@@ -400,18 +410,29 @@ class UploadedImage(BlobOut):
 
 
 class JobInputIn(BaseModel):
-    """A job's input image, the same shape read (GET /jobs/{id}: inputs) and written: a job's
-    inputs as read post back as a new job's."""
+    """A job's input, the same shape read (GET /jobs/{id}: inputs) and written: a job's
+    inputs as read post back as a new job's. An image names its camera; a file the pipeline
+    takes besides its images (a robot's pose log) names its kind and has no camera role,
+    group or timestamp."""
 
+    kind: str = Field(
+        "image",
+        pattern=r"^[a-z][a-z0-9_]{0,31}$",
+        description="'image', or the kind of a file the recipe's pipeline takes (GET "
+        "/pipelines: needs.files, e.g. robot_log), at most one file of each kind",
+    )
     sha256: str = Field(
         pattern=r"^[0-9a-f]{64}$",
         validation_alias=AliasChoices("sha256", "blob_sha256"),
-        description="the uploaded image's SHA-256 (POST /blobs); 'blob_sha256' is accepted",
+        description="the uploaded image's or file's SHA-256 (POST /blobs, ?kind=file for a "
+        "file); 'blob_sha256' is accepted",
     )
     role: str = Field(
-        pattern=r"^[A-Za-z0-9_-]{1,32}$",
+        "",
+        pattern=r"^[A-Za-z0-9_-]{0,32}$",
         validation_alias=AliasChoices("role", "camera_role"),
-        description="Camera role: c1, left, right, c2...; 'camera_role' is accepted",
+        description="Camera role: c1, left, right, c2...; 'camera_role' is accepted; empty "
+        "or left out for a file",
     )
     filename: str = Field("", max_length=255)
     group: int | None = Field(
@@ -424,6 +445,18 @@ class JobInputIn(BaseModel):
     timestamp_s: float | None = Field(
         None, allow_inf_nan=False, description="when the image was taken, seconds"
     )
+
+    @model_validator(mode="after")
+    def _image_or_file(self) -> "JobInputIn":
+        if self.kind == "image" and not self.role:
+            raise ValueError("an image needs its camera role (role)")
+        if self.kind != "image" and (
+            self.role or self.group is not None or self.timestamp_s is not None
+        ):
+            raise ValueError(
+                f"a {self.kind} file has no camera role, group or timestamp: leave them out"
+            )
+        return self
 
 
 class JobMeta(BaseModel):
@@ -557,6 +590,62 @@ class JobPage(BaseModel):
     total: int
     limit: int
     offset: int
+
+
+class SphereIn(BaseModel):
+    """A sphere of an artefact as calibrated (a CMM): centre and diameter, mm, artefact frame."""
+
+    id: str = Field(min_length=1, description="its name, unique in the artefact")
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    z: float = Field(allow_inf_nan=False)
+    diameter: float = Field(gt=0, allow_inf_nan=False)
+
+
+class ArtefactIn(BaseModel):
+    name: str = Field(min_length=1, max_length=100)
+    description: str = ""
+    spheres: list[SphereIn] = Field(min_length=3, max_length=200)
+
+
+class ArtefactOut(BaseModel):
+    """A calibrated sphere artefact (paper 003's coded target)."""
+
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    name: str
+    description: str
+    created_at: datetime
+    spheres: list[SphereIn]
+
+
+class DesignCheckOut(BaseModel):
+    """Whether any three visible spheres identify themselves under the tolerances: the
+    smallest margins identification relies on, mm."""
+
+    length_tolerance_mm: float
+    diameter_tolerance_mm: float
+    triangle_margin_mm: float | None = Field(
+        description="how close two labellings of three spheres come to being congruent with "
+        "compatible diameters (largest side difference); null: no two are compatible"
+    )
+    triangle_pair: list[list[str]] | None = Field(
+        description="those two triples' sphere ids, in corresponding order"
+    )
+    distance_gap_mm: float = Field(description="the smallest difference of two centre distances")
+    distance_pair: list[list[str]] = Field(description="those two distances' sphere pairs")
+    diameter_gap_mm: float | None = Field(
+        description="between the closest two diameter classes; null: one class"
+    )
+    mirror_margin_mm: float | None = Field(
+        description="RMS of the best rigid fit onto the mirror image; null: a planar artefact"
+    )
+    ok: bool = Field(description="no two labellings can both match within the tolerances")
+    warnings: list[str]
+
+
+class ArtefactDetailOut(ArtefactOut):
+    design_check: DesignCheckOut
 
 
 class TrendOut(BaseModel):

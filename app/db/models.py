@@ -3,6 +3,7 @@
 rig -> cameras (roles); calibration sessions per rig (one active); recipes (immutable versions
 with features); jobs (one recipe version, inputs by blob hash, lifecycle state) -> feature
 results and artifacts. Blobs are content-addressed files; the table holds their metadata.
+Sphere artefacts are the CMM-measured references a sphere target is tracked by.
 """
 
 from datetime import UTC, datetime
@@ -300,13 +301,15 @@ class Job(Base):
 
 
 class JobInput(Base):
-    """One input image of a job: blob, camera role, original file name, group index (its
-    station, for a moving part; its frame, for a sequence) and when it was taken."""
+    """One input of a job: an image (blob, camera role, original file name, group index (its
+    station, for a moving part; its frame, for a sequence) and when it was taken), or a file
+    the pipeline takes besides (kind: one of its Needs.files; no camera role, group or time)."""
 
     __tablename__ = "job_inputs"
     id: Mapped[int] = mapped_column(primary_key=True)
     job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
     index: Mapped[int]
+    kind: Mapped[str] = mapped_column(String(32), default="image", server_default="image")
     camera_role: Mapped[str] = mapped_column(String(32))
     filename: Mapped[str] = mapped_column(String(255))
     group: Mapped[int | None] = mapped_column("group_index")
@@ -363,4 +366,16 @@ class Artifact(Base):
     name: Mapped[str] = mapped_column(String(255))
     media_type: Mapped[str] = mapped_column(String(100))
     blob_sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256", ondelete="RESTRICT"))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class SphereArtefactRecord(Base):
+    """A calibrated sphere artefact (measurement.spheres.artefact): its spheres as measured
+    on a CMM, [{"id", "x", "y", "z", "diameter"}] in mm in the artefact's frame."""
+
+    __tablename__ = "artefacts"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    spheres: Mapped[list[Any]]
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -1,5 +1,5 @@
-"""Measurement jobs: creation (checked against recipe, rig, calibration and inputs), queries,
-cancellation."""
+"""Measurement jobs: creation (checked against recipe, rig, calibration and inputs, images
+and files), queries, cancellation."""
 
 import hashlib
 import json
@@ -11,6 +11,7 @@ from typing import Any
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, selectinload
 
+from app.blobs import BlobStore
 from app.db.engine import rows_updated
 from app.db.models import Blob, Job, JobInput, JobStatus, Recipe, Rig
 from app.errors import Conflict, NotFound, Unprocessable
@@ -20,7 +21,7 @@ from app.services.job_lifecycle import ended, settle_calibration
 from app.services.recipes import pipeline_or_422
 from app.services.retirement import refuse_retired
 from app.services.rigs import get_rig
-from measurement.pipelines.base import Pipeline
+from measurement.pipelines.base import FileSlot, Pipeline
 
 GROUP_WORD = {"frames": "frame", "stations": "station", "sequence": "frame"}
 """What a pipeline's image groups are called in messages, by its grouping."""
@@ -36,6 +37,15 @@ class InputRef:
 
 
 @dataclass(frozen=True)
+class FileRef:
+    """A file the pipeline takes besides the images (one of its Needs.files), by its kind."""
+
+    sha256: str
+    kind: str
+    filename: str
+
+
+@dataclass(frozen=True)
 class JobRequest:
     recipe_id: int
     rig_id: int
@@ -46,10 +56,14 @@ class JobRequest:
     lot: str | None = None
     station: str | None = None
     webhook_url: str | None = None
+    files: tuple[FileRef, ...] = ()
 
     def fingerprint(self) -> str:
         """Hash of everything that defines the request, for Idempotency-Key comparison."""
-        body = json.dumps(self, default=lambda o: o.__dict__, sort_keys=True)
+        fields = dict(self.__dict__)
+        if not self.files:  # hashed as before files existed: a retry across the upgrade matches
+            del fields["files"]
+        body = json.dumps(fields, default=lambda o: o.__dict__, sort_keys=True)
         return hashlib.sha256(body.encode()).hexdigest()
 
 
@@ -77,7 +91,9 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
         raise Unprocessable(exc.detail, exc.code) from exc
     refuse_retired(rig)
     cameras = {c.role: c for c in rig.cameras}
-    _check_cameras_and_count(pipeline, f"recipe '{recipe.name}' ({pipeline.name})", rig, req)
+    what = f"recipe '{recipe.name}' ({pipeline.name})"
+    _check_cameras_and_count(pipeline, what, rig, req)
+    files = _stored_files(session, pipeline, what, req)
     calibration = None
     if pipeline.needs.calibration:
         calibration = resolve_for_job(session, rig=rig, calibration_id=req.calibration_id)
@@ -110,6 +126,12 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
         blob = session.get(Blob, ref.sha256)
         if blob is None:
             raise Unprocessable(f"no uploaded image with hash {ref.sha256}", "unknown_blob")
+        if blob.width is None:
+            raise Unprocessable(
+                f"'{ref.filename}' ({ref.sha256}) is not stored as an image (a file, or a "
+                "job's result): upload it to POST /blobs as an image",
+                "not_an_image",
+            )
         cam = cameras[ref.role]
         if (blob.width, blob.height) != (cam.width, cam.height):
             raise Unprocessable(
@@ -140,11 +162,79 @@ def create_job(session: Session, req: JobRequest, *, idempotency_key: str | None
                 blob_sha256=r.sha256,
             )
             for i, r in enumerate(inputs)
+        ]
+        + [
+            JobInput(
+                index=i, kind=r.kind, camera_role="", filename=r.filename, blob_sha256=r.sha256
+            )
+            for i, (r, _) in enumerate(files, start=len(inputs))
         ],
     )
     session.add(job)
     session.flush()
     return job
+
+
+def _stored_files(
+    session: Session, pipeline: Pipeline[Any], what: str, req: JobRequest
+) -> list[tuple[FileRef, FileSlot]]:
+    """Each file with the slot it fills: a kind the pipeline takes, one file of each, stored
+    and within the slot's size (its content is checked by check_files)."""
+    slots = {s.kind: s for s in pipeline.needs.files}
+    taken = f"the files it takes: {', '.join(slots)}" if slots else "it takes no files"
+    out: list[tuple[FileRef, FileSlot]] = []
+    for ref in req.files:
+        slot = slots.get(ref.kind)
+        if slot is None:
+            raise Unprocessable(
+                f"'{ref.filename}' is a {ref.kind} file, but {what} takes no such file ({taken})",
+                "file_kind_unknown",
+            )
+        if any(r.kind == ref.kind for r, _ in out):
+            raise Unprocessable(
+                f"two {ref.kind} files given: {what} takes one of each kind", "file_kind_twice"
+            )
+        blob = session.get(Blob, ref.sha256)
+        if blob is None:
+            raise Unprocessable(
+                f"no uploaded file with hash {ref.sha256} (the {ref.kind} '{ref.filename}'): "
+                "upload it to POST /blobs?kind=file first",
+                "file_missing",
+            )
+        if blob.size > slot.max_bytes:
+            raise Unprocessable(
+                f"'{ref.filename}' is {blob.size} bytes; {what} takes a {ref.kind} of at "
+                f"most {slot.max_bytes} bytes",
+                "file_too_large",
+            )
+        out.append((ref, slot))
+    return out
+
+
+def check_files(session: Session, blobs: BlobStore, req: JobRequest) -> None:
+    """The request's files through their slots' checks, so a file the pipeline cannot use is
+    refused (422) before the job exists. It reads the files: call it before the write
+    transaction. What else is wrong with the request is left to create_job."""
+    recipe = session.get(Recipe, req.recipe_id)
+    if recipe is None or not req.files:
+        return
+    pipeline = pipeline_or_422(recipe.pipeline)
+    what = f"recipe '{recipe.name}' ({pipeline.name})"
+    for ref, slot in _stored_files(session, pipeline, what, req):
+        if slot.check is None:
+            continue
+        if not blobs.exists(ref.sha256):
+            raise Unprocessable(
+                f"the stored {ref.kind} '{ref.filename}' ({ref.sha256}) is gone from the "
+                "blob store: upload it again",
+                "file_missing",
+            )
+        try:
+            slot.check(blobs.path(ref.sha256).read_bytes())
+        except ValueError as exc:  # InvalidInput, and a decoding error a check let through
+            raise Unprocessable(
+                f"{what} cannot use '{ref.filename}' as its {ref.kind}: {exc}", "file_refused"
+            ) from exc
 
 
 def _check_cameras_and_count(pipeline: Pipeline[Any], what: str, rig: Rig, req: JobRequest) -> None:

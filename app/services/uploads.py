@@ -1,4 +1,4 @@
-"""Uploaded images: streamed to disk, hashed, validated, stored once.
+"""Uploaded images and files: streamed to disk, hashed, validated (images), stored once.
 
 File I/O (staging, hashing, decoding) happens before any database transaction, so a large
 upload never holds the database's write lock.
@@ -21,6 +21,7 @@ from app.images import ImageInfo, InvalidImage, inspect_image
 from app.settings import Settings
 
 MAX_NAME = 255  # the name columns' width
+FILE_MEDIA_TYPE = "application/octet-stream"  # a job's file is read by its pipeline, not shown
 
 
 def stored_name(filename: str) -> str:
@@ -69,20 +70,51 @@ def store_image_file(
     return StoredImage(sha, size, stored_name(filename), info)
 
 
+@dataclass(frozen=True)
+class StoredFile:
+    sha256: str
+    size: int
+    filename: str
+
+
+def store_file(blobs: BlobStore, settings: Settings, source: BinaryIO, filename: str) -> StoredFile:
+    """Put a job's non-image input (a robot log) in the blob store as given: the pipeline's
+    file slot checks it when a job names it."""
+    try:
+        with blobs.staged(source, int(settings.max_upload_mb * 1e6)) as (sha, size, tmp):
+            blobs.commit(tmp, sha)
+    except BlobTooLarge as exc:
+        raise PayloadTooLarge(f"'{filename}': {exc}", "upload_too_large") from exc
+    return StoredFile(sha, size, stored_name(filename))
+
+
+def record_file(session: Session, file: StoredFile) -> None:
+    record_blob(session, sha256=file.sha256, size=file.size, media_type=FILE_MEDIA_TYPE)
+
+
 def record_blob(
     session: Session, *, sha256: str, size: int, media_type: str, info: ImageInfo | None = None
 ) -> None:
-    """Insert the blob's row unless another request stored the same content first."""
+    """Insert the blob's row unless another request stored the same content first; an
+    image's metadata is added to a row stored before as a file (the same bytes uploaded as
+    one by mistake), which image jobs could not use otherwise."""
     values: dict[str, object] = {"sha256": sha256, "size": size, "media_type": media_type}
-    if info is not None:
-        values |= {
-            "width": info.width,
-            "height": info.height,
-            "channels": info.channels,
-            "bit_depth": info.bit_depth,
-        }
     insert = pg_insert if session.get_bind().dialect.name == "postgresql" else sqlite_insert
-    session.execute(insert(Blob).values(**values).on_conflict_do_nothing())
+    if info is None:
+        session.execute(insert(Blob).values(**values).on_conflict_do_nothing())
+        return
+    image = {
+        "media_type": media_type,
+        "width": info.width,
+        "height": info.height,
+        "channels": info.channels,
+        "bit_depth": info.bit_depth,
+    }
+    session.execute(
+        insert(Blob)
+        .values(**(values | image))
+        .on_conflict_do_update(index_elements=["sha256"], set_=image, where=Blob.width.is_(None))
+    )
 
 
 def record_image(session: Session, image: StoredImage) -> None:

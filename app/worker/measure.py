@@ -1,5 +1,5 @@
 """Measurement jobs: run the recipe's pipeline on the job's images (decoded on demand) and
-store its features, vectors and artifacts."""
+files (read on demand), and store its features, vectors and artifacts."""
 
 from collections.abc import Callable, Sequence
 
@@ -21,7 +21,7 @@ from app.viewer.artifacts import scene_artifact
 from app.worker.outcome import Outcome
 from measurement.errors import MeasurementError
 from measurement.pipelines import get_pipeline
-from measurement.pipelines.base import InputImage
+from measurement.pipelines.base import InputFile, InputImage
 from measurement.progress import Progress
 
 
@@ -37,6 +37,15 @@ def job_images(blobs: BlobStore, inputs: Sequence[JobInput]) -> list[InputImage]
     ]
 
 
+def job_files(blobs: BlobStore, inputs: Sequence[JobInput]) -> list[InputFile]:
+    """The job's non-image inputs, each read only when the pipeline asks for its bytes."""
+
+    def loader(sha: str) -> Callable[[], bytes]:
+        return lambda: blobs.path(sha).read_bytes()
+
+    return [InputFile(i.kind, i.filename, loader(i.blob_sha256)) for i in inputs]
+
+
 def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
     """Run the job's recipe pipeline; judge each feature against the recipe's tolerance."""
     with ctx.db.session() as s:
@@ -50,9 +59,15 @@ def measure(ctx: Context, claim: Claim, progress: Progress) -> Outcome:
         calibration = None
         if job.calibration_id is not None:
             calibration = to_measurement(get_calibration(s, job.calibration_id).result or {})
-        images = job_images(ctx.blobs, job.inputs)
+        images = job_images(ctx.blobs, [i for i in job.inputs if i.kind == "image"])
+        input_files = job_files(ctx.blobs, [i for i in job.inputs if i.kind != "image"])
     progress(0.0, "started")
-    result = pipeline.run(images, calibration, params, progress)
+    # without files, four arguments: a plug-in written before files existed takes four
+    result = (
+        pipeline.run(images, calibration, params, progress, input_files)
+        if input_files
+        else pipeline.run(images, calibration, params, progress)
+    )
     features = [feature_row(f, specs.get(f.name)) for f in result.features]
     missing = set(specs) - {r.name for r in features}
     if missing:

@@ -6,7 +6,7 @@ import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
-from typing import Any, Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, Protocol, TypeVar
 
 import numpy as np
 
@@ -43,6 +43,25 @@ class InputImage:
 
     def pixels(self) -> np.ndarray:
         """(H, W) or (H, W, 3) BGR, uint8 or uint16."""
+        return self.load()
+
+
+@dataclass(frozen=True, eq=False)
+class InputFile:
+    """A job input that is not an image (a robot's pose log): its kind (one of the
+    pipeline's ``Needs.files``), its file name, its bytes read on demand (each call reads
+    them again: keep them where they are needed twice)."""
+
+    kind: str
+    name: str
+    load: Callable[[], bytes] = field(repr=False, compare=False)
+
+    @classmethod
+    def of(cls, kind: str, name: str, content: bytes) -> "InputFile":
+        """A file already in memory (tests, benchmarks, the demo)."""
+        return cls(kind, name, lambda: content)
+
+    def content(self) -> bytes:
         return self.load()
 
 
@@ -215,6 +234,29 @@ class ResultSection:
             )
 
 
+FILE_KIND = re.compile(r"^[a-z][a-z0-9_]{0,31}$")  # stored in a 32-character column
+
+
+@dataclass(frozen=True)
+class FileSlot:
+    """A kind of non-image input a pipeline takes (at most one file of it per job, which may
+    leave it out). check(content) raises InvalidInput for a file it cannot use: run at
+    submission, so a bad file is refused before a job exists."""
+
+    kind: str  # e.g. "robot_log"
+    description: str
+    check: Callable[[bytes], None] | None = None
+    max_bytes: int = 20_000_000
+
+    def __post_init__(self) -> None:
+        if not FILE_KIND.match(self.kind) or self.kind == "image":
+            raise ValueError(
+                f"file kind {self.kind!r}: lower-case letters, digits and _, not 'image'"
+            )
+        if self.max_bytes <= 0:
+            raise ValueError(f"file kind {self.kind!r}: max_bytes must be positive")
+
+
 CalibrationPart = Literal["intrinsics", "reference_plane", "camera_poses"]
 Grouping = Literal["frames", "stations", "sequence"]
 
@@ -227,18 +269,23 @@ class Needs:
     calibration it reads, for each of those cameras (none: it runs uncalibrated;
     camera_poses: the cameras' poses in the rig); grouping: how several images of one
     camera relate (frames of one still view, stacked; stations of a moving part, each image
-    carrying its station; a time sequence); images: the accepted count, all cameras together.
+    carrying its station; a time sequence); images: the accepted count, all cameras together;
+    files: the kinds of non-image input it takes, at most one file of each per job.
     """
 
     cameras: int = 1
     calibration: frozenset[CalibrationPart] = frozenset({"intrinsics"})
     grouping: Grouping = "frames"
     images: tuple[int, int] = (1, 1)
+    files: tuple[FileSlot, ...] = ()
 
     def __post_init__(self) -> None:
         lo, hi = self.images
         if not (self.cameras >= 1 and self.cameras <= lo <= hi):
             raise ValueError(f"needs {self.cameras} cameras and {lo}..{hi} images: inconsistent")
+        kinds = [f.kind for f in self.files]
+        if len(set(kinds)) != len(kinds):
+            raise ValueError(f"file kinds must be unique, got {kinds}")
         if "camera_poses" in self.calibration and self.cameras < 2:
             raise ValueError("camera poses need at least two cameras")
 
@@ -267,6 +314,24 @@ class Needs:
 
 
 P = TypeVar("P")
+P_contra = TypeVar("P_contra", contravariant=True)
+
+
+class Run(Protocol[P_contra]):
+    """A pipeline's work. files: the job's non-image inputs, one per kind of ``Needs.files``
+    given; the service passes it only when the job has files, so a plug-in written before
+    files existed, taking four arguments, still runs. Passed by position: a pipeline names
+    its parameters as it likes."""
+
+    def __call__(
+        self,
+        images: Sequence[InputImage],
+        calibration: Calibration | None,
+        params: P_contra,
+        progress: Progress,
+        files: Sequence[InputFile] = (),
+        /,
+    ) -> PipelineResult: ...
 
 
 @dataclass(frozen=True)
@@ -274,8 +339,8 @@ class Pipeline(Generic[P]):
     """A registered pipeline.
 
     params_type is a dataclass whose fields are the recipe parameters (validated at the API
-    edge); run(images, calibration, params, progress) does the work; ``needs`` says what it
-    takes. ``features`` documents what the pipeline can measure; ``features_of(params)``
+    edge); run(images, calibration, params, progress, files) does the work; ``needs`` says
+    what it takes. ``features`` documents what the pipeline can measure; ``features_of(params)``
     gives the names a recipe with these parameters may put tolerances on. ``sections``: how
     the job page shows its results beyond the feature table.
     """
@@ -284,7 +349,7 @@ class Pipeline(Generic[P]):
     version: str
     summary: str
     params_type: type[P]
-    run: Callable[[Sequence[InputImage], Calibration | None, P, Progress], PipelineResult]
+    run: Run[P]
     features: Mapping[str, FeatureSpec]
     features_of: Callable[[P], Mapping[str, FeatureSpec]]
     needs: Needs = Needs()

@@ -33,6 +33,7 @@ from measurement.gauging import (
 from measurement.images import to_display_bgr, to_grey
 from measurement.pipelines.base import (
     FeatureSpec,
+    InputFile,
     InputImage,
     MeasuredFeature,
     Needs,
@@ -115,6 +116,7 @@ def run(
     calibration: Calibration | None,
     params: CircleGaugeParams,
     progress: Progress,
+    files: Sequence[InputFile] = (),
 ) -> PipelineResult:
     if len(images) != 1:
         raise InvalidInput(f"circle_gauge measures one image, got {len(images)}")

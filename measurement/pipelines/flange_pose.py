@@ -46,6 +46,7 @@ from measurement.pipelines.base import (
     Column,
     DataFile,
     FeatureSpec,
+    InputFile,
     InputImage,
     MeasuredFeature,
     MeasuredVector,
@@ -257,6 +258,7 @@ def run(
     calibration: Calibration | None,
     params: FlangePoseParams,
     progress: Progress,
+    input_files: Sequence[InputFile] = (),  # none taken; `files` are its result files
 ) -> PipelineResult:
     if calibration is None:
         raise InvalidInput("flange_pose needs a stereo calibration")

@@ -40,6 +40,7 @@ from measurement.holes.stitch import (
 from measurement.pipelines.base import (
     Column,
     FeatureSpec,
+    InputFile,
     InputImage,
     Needs,
     Pipeline,
@@ -56,6 +57,7 @@ def run(
     calibration: Calibration | None,
     params: HoleArrayParams,
     progress: Progress,
+    files: Sequence[InputFile] = (),
 ) -> PipelineResult:
     if calibration is None:
         raise InvalidInput("hole_array needs a stereo calibration")

@@ -17,6 +17,7 @@ from measurement.errors import InvalidInput
 from measurement.gauging import FORM_KINDS, ROUND_KINDS
 from measurement.pipelines.base import (
     FeatureSpec,
+    InputFile,
     InputImage,
     Needs,
     Pipeline,
@@ -46,6 +47,7 @@ def run(
     calibration: Calibration | None,
     params: PlanarGaugeParams,
     progress: Progress,
+    files: Sequence[InputFile] = (),
 ) -> PipelineResult:
     if calibration is None:
         raise InvalidInput("planar_gauge needs a calibration with a reference plane")

@@ -1,5 +1,6 @@
 """Pipelines that exist only for tests of the job machinery: a slow, crashing or failing
-one, and a spot tracker written against the pipeline contract as a plant's own would be."""
+one, a spot tracker written against the pipeline contract as a plant's own would be, and
+one that reads a robot log (a non-image input)."""
 
 import io
 import itertools
@@ -13,12 +14,14 @@ import numpy as np
 from annotated_types import Ge, Le
 
 from measurement.camera import Calibration
-from measurement.errors import PatternNotFound
+from measurement.errors import InvalidInput, PatternNotFound
 from measurement.images import to_grey
 from measurement.pipelines.base import (
     Column,
     DataFile,
     FeatureSpec,
+    FileSlot,
+    InputFile,
     InputImage,
     MeasuredFeature,
     MeasuredVector,
@@ -45,6 +48,7 @@ def run(
     calibration: Calibration | None,
     params: SleepyParams,
     progress: Progress,
+    files: Sequence[InputFile] = (),
 ) -> PipelineResult:
     for i in range(params.steps):
         progress(i / params.steps, f"step {i}")
@@ -107,6 +111,7 @@ def track_spot(
     calibration: Calibration | None,
     params: SpotParams,
     progress: Progress,
+    files: Sequence[InputFile] = (),
 ) -> PipelineResult:
     """A bright spot's track over a time sequence: one frame decoded at a time."""
     frames = sorted(images, key=lambda i: i.group or 0)
@@ -173,6 +178,93 @@ register(
                 ),
             ),
             ResultSection("start", "Where the spot started", "vectors", r"^spot\."),
+        ),
+    )
+)
+
+
+@dataclass(frozen=True)
+class RobotLogParams:
+    pass
+
+
+LOG_HEADER = "t,x,y,z"
+LOG_FEATURES = {
+    "log_rows": FeatureSpec("count", "poses in the robot log"),
+    "path_mm": FeatureSpec("mm", "length of the logged TCP path"),
+}
+
+
+def log_rows(content: bytes) -> np.ndarray:
+    """A robot log's poses (N, 4): the header t,x,y,z, then four numbers a line."""
+    try:
+        lines = content.decode().splitlines()
+    except UnicodeDecodeError:
+        raise InvalidInput("the robot log is not UTF-8 text") from None
+    if not lines or lines[0].strip() != LOG_HEADER:
+        raise InvalidInput(f"the robot log's first line must be the header {LOG_HEADER}")
+    rows = []
+    for n, line in enumerate(lines[1:], start=2):
+        try:
+            row = [float(v) for v in line.split(",")]
+        except ValueError:
+            row = []
+        if len(row) != 4:
+            raise InvalidInput(f"robot log line {n}: four numbers {LOG_HEADER} expected")
+        rows.append(row)
+    return np.array(rows, np.float64).reshape(-1, 4)
+
+
+def check_log(content: bytes) -> None:
+    log_rows(content)
+
+
+def replay_log(
+    images: Sequence[InputImage],
+    calibration: Calibration | None,
+    params: RobotLogParams,
+    progress: Progress,
+    files: Sequence[InputFile] = (),
+) -> PipelineResult:
+    """The robot log's pose count and path length (the bytes reached the pipeline), or why
+    not measured without a log."""
+    log = next((f for f in files if f.kind == "robot_log"), None)
+    if log is None:
+        reason = "the job has no robot log"
+        return PipelineResult(
+            features=tuple(
+                MeasuredFeature.missing(k, v.unit, reason) for k, v in LOG_FEATURES.items()
+            )
+        )
+    rows = log_rows(log.content())
+    path = float(np.linalg.norm(np.diff(rows[:, 1:], axis=0), axis=1).sum())
+    return PipelineResult(
+        features=(
+            MeasuredFeature("log_rows", float(len(rows)), "count", None, {"file": log.name}),
+            MeasuredFeature("path_mm", path, "mm", None),
+        )
+    )
+
+
+register(
+    Pipeline(
+        name="test_robot_log",
+        version="0.1",
+        summary="Reads a robot's TCP log beside its image (tests only).",
+        params_type=RobotLogParams,
+        run=replay_log,
+        features=LOG_FEATURES,
+        features_of=lambda _params: LOG_FEATURES,
+        needs=Needs(
+            calibration=frozenset(),
+            files=(
+                FileSlot(
+                    "robot_log",
+                    f"The robot's TCP log (CSV: {LOG_HEADER})",
+                    check=check_log,
+                    max_bytes=10_000,
+                ),
+            ),
         ),
     )
 )

@@ -1,22 +1,60 @@
-from typing import Annotated
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, File, UploadFile, status
+from fastapi import APIRouter, File, Query, UploadFile, status
 from fastapi.responses import FileResponse
 
 from app.api.deps import CtxDep, SessionDep
 from app.api.schemas import BlobOut, UploadedImage
 from app.errors import NotFound
-from app.services.uploads import get_blob, record_image, store_image_file
+from app.services.uploads import (
+    FILE_MEDIA_TYPE,
+    get_blob,
+    record_file,
+    record_image,
+    store_file,
+    store_image_file,
+)
 
 router = APIRouter(prefix="/blobs", tags=["images"])
 
 
 @router.post("", status_code=status.HTTP_201_CREATED)
 def upload_images(
-    images: Annotated[list[UploadFile], File(description="JPEG, PNG, TIFF, BMP or PGM/PPM files")],
+    images: Annotated[
+        list[UploadFile],
+        File(description="JPEG, PNG, TIFF, BMP or PGM/PPM files (with kind=file: any files)"),
+    ],
     ctx: CtxDep,
+    kind: Annotated[
+        Literal["image", "file"],
+        Query(
+            description="image: each file is checked as an image; file: a job's non-image "
+            "input (a robot's TCP log), stored as given and checked by the pipeline when a job "
+            "names it (POST /jobs: inputs[].kind)"
+        ),
+    ] = "image",
 ) -> list[UploadedImage]:
-    """Store images once (by SHA-256) for jobs that reference them by hash."""
+    """Store images (or files) once (by SHA-256) for jobs that reference them by hash."""
+    if kind == "file":
+        files = [
+            store_file(ctx.blobs, ctx.settings, f.file, f.filename or "upload") for f in images
+        ]
+        with ctx.db.transaction() as s:
+            for file in files:
+                record_file(s, file)
+        return [
+            UploadedImage(
+                filename=f.filename,
+                sha256=f.sha256,
+                size=f.size,
+                media_type=FILE_MEDIA_TYPE,
+                width=None,
+                height=None,
+                channels=None,
+                bit_depth=None,
+            )
+            for f in files
+        ]
     stored = [
         store_image_file(ctx.blobs, ctx.settings, f.file, f.filename or "upload") for f in images
     ]

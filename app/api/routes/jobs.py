@@ -11,10 +11,10 @@ from app.context import Context
 from app.db.models import JobStatus
 from app.errors import NotFound, Unprocessable
 from app.services import jobs
-from app.services.jobs import InputRef, JobFilter, JobRequest
+from app.services.jobs import FileRef, InputRef, JobFilter, JobRequest
 from app.services.rigs import get_rig
 from app.services.submission import submit_job
-from app.services.uploads import record_image, store_image_file
+from app.services.uploads import record_file, record_image, store_file, store_image_file
 from app.worker.supervisor import Supervisor
 from app.worker.webhooks import deliver_webhook
 
@@ -36,6 +36,8 @@ def _submit(
     response: Response,
 ) -> JobDetailOut:
     dispatch = supervisor.dispatcher.submit if supervisor is not None else None
+    with ctx.db.session() as s:  # the files are read here, outside the write transaction
+        jobs.check_files(s, ctx.blobs, req)
     job_id, created = submit_job(ctx.db, req, key, dispatch)
     response.status_code = 201 if created else 200
     with ctx.db.session() as s:
@@ -50,12 +52,20 @@ def create_job(
     response: Response,
     idempotency_key: IdempotencyKey = None,
 ) -> JobDetailOut:
-    """A job on images uploaded before (``POST /api/v1/blobs``), referenced by hash."""
+    """A job on images (and files) uploaded before (``POST /api/v1/blobs``), referenced by
+    hash: an input of kind ``image`` names its camera role; one of a file kind the recipe's
+    pipeline takes (``GET /api/v1/pipelines``: needs.files), e.g. ``robot_log``, gives no
+    role."""
     req = JobRequest(
         recipe_id=body.recipe_id,
         rig_id=body.rig_id,
         inputs=tuple(
-            InputRef(i.sha256, i.role, i.filename, i.group, i.timestamp_s) for i in body.inputs
+            InputRef(i.sha256, i.role, i.filename, i.group, i.timestamp_s)
+            for i in body.inputs
+            if i.kind == "image"
+        ),
+        files=tuple(
+            FileRef(i.sha256, i.kind, i.filename) for i in body.inputs if i.kind != "image"
         ),
         **_meta(body),
     )
@@ -98,9 +108,29 @@ def create_job_with_images(
     timestamps: Annotated[
         list[float] | None, Form(description="When each image was taken, seconds, in order")
     ] = None,
+    files: Annotated[
+        list[UploadFile] | None,
+        File(
+            description="Files the recipe's pipeline takes besides its images (GET "
+            "/pipelines: needs.files), e.g. a robot's TCP log; each with its kind in "
+            "file_kinds"
+        ),
+    ] = None,
+    file_kinds: Annotated[
+        list[str] | None,
+        Form(description="The kind of each file, in order (e.g. robot_log); one per file"),
+    ] = None,
     idempotency_key: IdempotencyKey = None,
 ) -> JobDetailOut:
-    """A job with its images in the same multipart request."""
+    """A job with its images in the same multipart request, and the files its pipeline takes
+    besides them (``files``, each with its kind in ``file_kinds``: at most one of each kind
+    the pipeline declares; checked by the pipeline before the job is made)."""
+    if len(files or []) != len(file_kinds or []):
+        raise Unprocessable(
+            f"got {len(file_kinds or [])} file_kinds for {len(files or [])} files: give one "
+            "kind per file",
+            "file_kinds_mismatch",
+        )
     if groups is not None and stations is not None:
         raise Unprocessable("give groups or stations (its former name), not both", "groups_twice")
     groups = groups if groups is not None else stations
@@ -126,9 +156,15 @@ def create_job_with_images(
         store_image_file(ctx.blobs, ctx.settings, f.file, f.filename or f"image{i}")
         for i, f in enumerate(images)
     ]
+    stored_files = [
+        store_file(ctx.blobs, ctx.settings, f.file, f.filename or kind)
+        for f, kind in zip(files or [], file_kinds or [], strict=True)
+    ]
     with ctx.db.transaction() as s:
         for img in stored:
             record_image(s, img)
+        for file in stored_files:
+            record_file(s, file)
     none: list[None] = [None] * len(stored)
     req = JobRequest(
         recipe_id=recipe_id,
@@ -136,6 +172,10 @@ def create_job_with_images(
         inputs=tuple(
             InputRef(i.sha256, r, i.filename, g, t)
             for i, r, g, t in zip(stored, roles, groups or none, timestamps or none, strict=True)
+        ),
+        files=tuple(
+            FileRef(f.sha256, kind, f.filename)
+            for f, kind in zip(stored_files, file_kinds or [], strict=True)
         ),
         **_meta(meta),
     )

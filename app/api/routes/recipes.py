@@ -6,6 +6,7 @@ from app.api.deps import CtxDep, SessionDep
 from app.api.routes.retirement import add_retirement_routes
 from app.api.schemas import (
     PipelineFeatureOut,
+    PipelineFileOut,
     PipelineNeedsOut,
     PipelineOut,
     RecipeIn,
@@ -31,6 +32,10 @@ def list_pipelines() -> list[PipelineOut]:
                 grouping=p.needs.grouping,
                 min_images=p.needs.images[0],
                 max_images=p.needs.images[1],
+                files=[
+                    PipelineFileOut(kind=f.kind, description=f.description, max_bytes=f.max_bytes)
+                    for f in p.needs.files
+                ],
             ),
             features={
                 k: PipelineFeatureOut(

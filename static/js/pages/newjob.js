@@ -1,4 +1,5 @@
-// New job: recipe, rig and calibration; images per camera role, checked before upload.
+// New job: recipe, rig and calibration; images per camera role, checked before upload; the
+// files the recipe's pipeline takes besides them (a robot's log), one input per kind.
 import { api, upload } from "../api.js";
 import { add, h } from "../dom.js";
 import { dropZone } from "../dropzone.js";
@@ -17,11 +18,13 @@ export async function render(main, { query }) {
   const serial = h("input", { name: "part_serial", id: "part-serial", placeholder: "e.g. SN-1042" });
   const lot = h("input", { name: "lot", placeholder: "optional" });
   const zones = h("div", { class: "grid", id: "zones" });
+  const fileSlots = h("div", { id: "file-slots" });
   const summary = h("div", { class: "field-error", role: "alert", id: "form-error" });
   const submit = h("button", { type: "submit", id: "submit" }, "Upload and measure");
   const stationNote = h("p", { class: "muted", id: "station-note", hidden: true });
   const sent = h("progress", { max: 100, value: 0, hidden: true, "aria-label": "upload progress" });
   let roles = [];
+  let fileInputs = [];
 
   const recipe = () => recipes.find((r) => String(r.id) === recipeSel.value);
   const rig = () => rigs.find((r) => String(r.id) === rigSel.value);
@@ -34,6 +37,14 @@ export async function render(main, { query }) {
     roles = (r?.cameras ?? []).map((c) => ({ role: c.role, zone: dropZone(c.role, { onChange: check, hint: `${c.width} × ${c.height} px` }) }));
     zones.replaceChildren(...roles.map((z) => h("div", {}, z.zone.el)));
     check();
+  }
+
+  // One file input per kind the pipeline takes (GET /pipelines: needs.files), each optional.
+  function drawFiles() {
+    const slots = byPipeline[recipe()?.pipeline]?.needs.files ?? [];
+    fileInputs = slots.map((s) => ({ slot: s, input: h("input", { type: "file", id: `file-${s.kind}`, onchange: check }) }));
+    fileSlots.replaceChildren(...(slots.length ? [h("h2", {}, "Files"), h("div", { class: "filters" },
+      fileInputs.map((f) => h("label", { for: `file-${f.slot.kind}` }, f.slot.description, f.input)))] : []));
   }
 
   // What the pipeline declares it needs (GET /pipelines: needs): its image count, its
@@ -67,6 +78,9 @@ export async function render(main, { query }) {
       problem = `${p.name} measures with ${needs.cameras} camera(s); images of ${used.length} added (${used.map((z) => z.role).join(", ")}).`;
     } else if (grouped && new Set(usedCounts).size > 1) {
       problem = `One image per ${word} for every camera: ${used.map((z, i) => `${z.role} has ${usedCounts[i]}`).join(", ")}.`;
+    } else {
+      const big = fileInputs.find((f) => f.input.files[0]?.size > f.slot.max_bytes);
+      if (big) problem = `${big.input.files[0].name} is larger than the ${big.slot.max_bytes} bytes a ${big.slot.kind} file may have.`;
     }
     summary.textContent = total === 0 && !rigTooSmall ? "" : problem;
     submit.disabled = Boolean(problem);
@@ -91,6 +105,12 @@ export async function render(main, { query }) {
         if (grouping !== "frames") data.append("groups", String(group));
       });
     }
+    for (const f of fileInputs) {
+      const file = f.input.files[0];
+      if (!file) continue;
+      data.append("files", file, file.name);
+      data.append("file_kinds", f.slot.kind);
+    }
     submit.disabled = true;
     sent.hidden = false;
     summary.textContent = "";
@@ -108,7 +128,7 @@ export async function render(main, { query }) {
   h("div", { class: "filters" },
     h("label", { for: "recipe" }, "Recipe", recipeSel), h("label", {}, "Rig", rigSel),
     h("label", {}, "Calibration", calSel), h("label", {}, "Part serial", serial), h("label", {}, "Lot", lot)),
-  h("h2", {}, "Images per camera"), stationNote, zones,
+  h("h2", {}, "Images per camera"), stationNote, zones, fileSlots,
   h("div", { class: "actions" }, submit, sent, summary));
   // The rig this recipe ran on last is the likely one.
   async function rigOfRecipe() {
@@ -122,10 +142,12 @@ export async function render(main, { query }) {
     }
     check();
   }
+  recipeSel.addEventListener("change", drawFiles);
   recipeSel.addEventListener("change", rigOfRecipe);
   rigSel.addEventListener("change", drawRig);
   add(main, h("h1", {}, "New job"), recipes.length && rigs.length ? form
     : h("p", { class: "banner warn" }, "A job needs a recipe and a rig: create them first (Recipes, or the API docs)."));
+  drawFiles();
   drawRig();
   if (!query.get("rig")) await rigOfRecipe();
   return null;
