@@ -1,0 +1,175 @@
+"""sphere_target (paper 003) on rendered image sets of the coded artefact with the exact
+calibration: centres, lengths and the TCP against the truth, the cone-corrected centre
+against the ellipse centre, path errors against a robot log with known errors, and the
+refusals (a calibration that does not close, too few spheres, a log that does not cover the
+stops)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from app.services.recipes import validate_params
+from measurement.camera import RigSolution, project_points
+from measurement.errors import InvalidInput, MeasurementError
+from measurement.images import to_grey
+from measurement.pipelines import get_pipeline
+from measurement.pipelines.base import InputImage, PipelineResult
+from measurement.spheres.cone import fit_cone
+from measurement.spheres.outline import outlines
+from measurement.spheres.path import Stop, path_errors
+from measurement.spheres.robot_log import parse_robot_log
+from tests.support import sphere_frames as sf
+
+PIPE = get_pipeline("sphere_target")
+
+
+def _run(stops: range, path: bool = False, files: tuple = (), calibration=None) -> PipelineResult:
+    params = validate_params(PIPE, sf.recipe_params(path))
+    cal = calibration or sf.sphere_cell().calibration
+    return PIPE.run(sf.images(stops), cal, params, lambda f, s: None, files)
+
+
+def _features(res: PipelineResult) -> dict:
+    return {f.name: f for f in res.features}
+
+
+def test_one_set_measures_the_tcp_and_the_spheres_against_the_truth() -> None:
+    res = _run(range(1))
+    f = _features(res)
+    R_true, tcp = sf.true_tcp(0)
+    for axis, name in enumerate(("tcp_x", "tcp_y", "tcp_z")):
+        err = f[name].value - tcp[axis]
+        # measured on these renders: errors 0.01-0.05 mm at half resolution, u 0.04-0.1 mm
+        assert abs(err) < max(3 * f[name].uncertainty, 0.05), (name, err, f[name].uncertainty)
+        assert f[name].uncertainty < 0.3
+    turn = Rotation.from_euler("xyz", [f[f"tcp_r{a}"].value for a in "xyz"], degrees=True)
+    assert np.rad2deg((turn * Rotation.from_matrix(R_true).inv()).magnitude()) < 0.02
+    assert f["spheres_used"].value >= 9
+    assert f["length_error_rms"].value < 0.15
+    ok = [k for k, v in f.items() if k.startswith("sphere_") and v.value is not None]
+    assert len(ok) == f["spheres_used"].value
+    assert {o.name for o in res.overlays} == {"c1_spheres.png", "c2_spheres.png", "c3_spheres.png"}
+    assert res.scene is not None and len(res.scene.spheres) >= 9 and len(res.scene.cameras) == 3
+
+
+def test_the_cone_axis_is_the_centre_image_not_the_ellipse_centre() -> None:
+    """The naive method triangulates the outlines' centres: off the optical axis they miss
+    the centre's image by tenths of a pixel, a bias the cone's axis does not have."""
+    c = sf.sphere_cell()
+    frames = sf.stop_frames(0)
+    cam = c.cameras[0]
+    expected = project_points(sf.true_centres(0), cam.intrinsics)
+    cone_err, ellipse_err = [], []
+    for o in outlines(to_grey(frames[cam.role])):
+        if o.coverage < 0.9:
+            continue
+        seen = fit_cone(o.points, cam.intrinsics).centre_image(cam.intrinsics)
+        k = int(np.argmin(np.linalg.norm(expected - seen, axis=1)))
+        cone_err.append(np.linalg.norm(seen - expected[k]))
+        ellipse_err.append(np.linalg.norm(o.coarse.centre - expected[k]))
+    assert len(cone_err) >= 7
+    assert np.median(cone_err) < 0.06 and np.median(ellipse_err) > 3 * np.median(cone_err)
+
+
+def test_a_path_job_reports_each_stop_and_iso_9283() -> None:
+    stops = range(4)
+    log, errors = sf.robot_log(stops, error_mm=0.3)
+    res = _run(stops, path=True, files=(sf.log_file(log),))
+    f = _features(res)
+    for k in stops:
+        assert f[f"stop_{k}.position_error"].value is not None
+    # the alignment absorbs what the stops' errors share; what is left is each stop's own
+    left = errors - errors.mean(axis=0)
+    measured = np.array(
+        [[f[f"stop_{k}.position_error"].details[f"d{a}"] for a in "xyz"] for k in stops]
+    )
+    assert np.sqrt(np.mean((measured + left) ** 2)) < 0.12, (measured, -left)
+    assert f["iso9283.RP_l"].not_measured is not None  # no pose visited twice
+    assert 0.05 < f["path.alignment_rms"].value < 0.5
+    assert res.files and res.files[0].name == "stop_errors.csv"
+    assert res.files[0].content.decode().count("\n") == len(stops) + 1
+
+
+def test_iso_9283_repeatability_of_repeated_visits() -> None:
+    """Three commanded poses visited four times each, the attained positions scattered by a
+    known amount about a known offset: AP and RP as ISO 9283 defines them."""
+    rng = np.random.default_rng(2)
+    stops, attained = [], []
+    commanded = [
+        np.array([1000.0, 0, 500]),
+        np.array([1200.0, 300, 600]),
+        np.array([800, -200, 700]),
+    ]
+    for n in range(12):
+        c = commanded[n % 3]
+        a = c + np.array([0.2, 0, 0]) * (n % 3 == 0) + rng.normal(0, 0.03, 3)
+        attained.append(a)
+        stops.append(
+            Stop(n, float(n), np.eye(3), a, np.eye(3) * 1e-4, np.eye(3) * 1e-8, np.eye(3), c)
+        )
+    res = path_errors(stops)
+    assert len(res.poses) == 3 and all(len(p.visits) == 4 for p in res.poses)
+    for p in res.poses:
+        visits = np.array([attained[v] for v in p.visits])
+        bary = visits.mean(axis=0)
+        dist = np.linalg.norm(visits - bary, axis=1)
+        assert p.rp_l == pytest.approx(dist.mean() + 3 * dist.std(ddof=1), rel=0.05, abs=0.005)
+    # the alignment takes out the common offset: AP is what differs between the poses
+    assert max(p.ap_p for p in res.poses) > 0.08
+
+
+def test_a_calibration_that_does_not_close_is_refused() -> None:
+    cal = sf.sphere_cell().calibration
+    broken = replace(cal, rig=RigSolution("pairwise", 0.5, 3.0))
+    with pytest.raises(MeasurementError, match="does not close"):
+        _run(range(1), calibration=broken)
+
+
+def test_a_pairwise_rig_is_measured_with_a_warning() -> None:
+    cal = replace(sf.sphere_cell().calibration, rig=RigSolution("pairwise", 0.01, 0.1))
+    f = _features(_run(range(1), calibration=cal))
+    assert "pair by pair" in str(f["tcp_x"].details["warning"])
+
+
+def test_a_log_that_misses_a_stop_is_refused() -> None:
+    log, _ = sf.robot_log(range(2))
+    with pytest.raises(InvalidInput, match="does not cover"):
+        _run(range(3), path=True, files=(sf.log_file(log),))
+
+
+def test_too_few_spheres_are_refused() -> None:
+    """Two spheres: the pose needs three."""
+    frames = sf.stop_frames(0)
+    c = sf.sphere_cell()
+    R, t = sf.stop_pose(0)
+    world = c.artefact.centres @ R.T + t
+    masked = {}
+    for cam in c.cameras:
+        px = project_points(cam.world_to_cam(world), cam.intrinsics)
+        img = frames[cam.role].copy()
+        bg = np.median(img)
+        yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
+        for p in px[2:]:
+            img[(xx - p[0]) ** 2 + (yy - p[1]) ** 2 < 40**2] = bg
+        masked[cam.role] = img
+    images = [InputImage.of(r, f"{r}.png", m) for r, m in masked.items()]
+    params = validate_params(PIPE, sf.recipe_params())
+    with pytest.raises(MeasurementError, match="needs 3"):
+        PIPE.run(images, c.calibration, params, lambda f, s: None)
+
+
+def test_robot_log_refusals() -> None:
+    good = b"t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,0,0\n1,1,2,3,1,0,0,0\n"
+    assert len(parse_robot_log(good).times) == 2
+    for bad, why in (
+        (b"t,x,y,z\n0,1,2,3\n", "lacks qw"),
+        (b"t,x,y,z,qw,qx,qy,qz\n0,1,2,3,2,0,0,0\n", "line 2"),
+        (b"t,x,y,z,qw,qx,qy,qz\n1,1,2,3,1,0,0,0\n0,1,2,3,1,0,0,0\n", "must rise"),
+        (b"t,x,y,z,qw,qx,qy,qz\n0,1,nan,3,1,0,0,0\n", "not finite"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00", "not"),
+        (b"t,x,y,z,qw,qx,qy,qz\n", "no rows"),
+    ):
+        with pytest.raises(InvalidInput, match=why):
+            parse_robot_log(bad)
