@@ -173,3 +173,36 @@ def test_robot_log_refusals() -> None:
     ):
         with pytest.raises(InvalidInput, match=why):
             parse_robot_log(bad)
+
+
+def test_a_sphere_whose_diameter_is_not_the_artefacts_is_left_out() -> None:
+    """The recipe says sphere 5 is 10 mm larger than it is: identified by its position, it
+    is left out of the pose with the reason."""
+    raw = sf.recipe_params()
+    raw["spheres"][4]["diameter"] += 10.0
+    params = validate_params(PIPE, raw)
+    res = PIPE.run(sf.images(range(1)), sf.sphere_cell().calibration, params, lambda f, s: None)
+    f = _features(res)
+    assert f["sphere_5.residual"].value is None
+    assert "diameter" in str(f["sphere_5.residual"].not_measured)
+    assert f["sphere_4.residual"].value is not None
+
+
+def test_an_outline_cut_short_is_not_fitted_as_a_whole() -> None:
+    """Half of a sphere's outline covered in one view: that view does not measure it (its
+    coverage says so), the other two still do."""
+    c = sf.sphere_cell()
+    R, t = sf.stop_pose(0)
+    world = c.artefact.centres @ R.T + t
+    cam = c.cameras[1]
+    px = project_points(cam.world_to_cam(world[5:6]), cam.intrinsics)[0]
+    frames = dict(sf.stop_frames(0))
+    img = frames[cam.role].copy()
+    x, y = int(px[0]), int(px[1])
+    img[y - 60 : y + 60, x : x + 60] = np.median(img)  # the right half, background
+    frames[cam.role] = img
+    images = [InputImage.of(r, f"{r}.png", m) for r, m in frames.items()]
+    params = validate_params(PIPE, sf.recipe_params())
+    res = PIPE.run(images, c.calibration, params, lambda f, s: None)
+    views = _features(res)["sphere_6.residual"].details["views"]
+    assert "c2" not in str(views) and "c1" in str(views), views

@@ -46,7 +46,7 @@ from measurement.progress import Progress, StageClock
 from measurement.spheres.calibration_share import rig_covariance
 from measurement.spheres.measure import SetResult, measure_set
 from measurement.spheres.overlay import view_overlay
-from measurement.spheres.path import PathResult, Stop, path_errors
+from measurement.spheres.path import PathResult, PoseStatistics, Stop, path_errors
 from measurement.spheres.recipe import (
     PATH_FEATURES,
     POSE_FEATURES,
@@ -127,7 +127,7 @@ def _pose_features(
     L = pose.length_errors
     k_max = int(np.argmax(np.abs(L)))
     ids = params.artefact.ids
-    idx = [result.spheres[i].index for i in result.used]
+    idx = [k for k, _ in result.identified()]
     a, b = pose.pairs[k_max]
     rms_u = float(np.sqrt(np.mean(np.diag(pose.length_covariance))))
     out += [
@@ -153,7 +153,7 @@ def _pose_features(
             float(abs(L[k_max])),
             "mm",
             float(np.sqrt(pose.length_covariance[k_max, k_max])),
-            {"between": f"{ids[idx[a] or 0]}-{ids[idx[b] or 0]}"},
+            {"between": f"{ids[idx[a]]}-{ids[idx[b]]}"},
             natural_zero=True,
         ),
     ]
@@ -228,79 +228,47 @@ def _path_features(
         u = float(np.sqrt(np.trace(e.position_covariance) / 3))
         out.append(MeasuredFeature(name, float(np.linalg.norm(e.position)), "mm", u, d, True))
     for j, p in enumerate(path.poses, start=1):
-        d = {"visits": ", ".join(str(v) for v in p.visits)}
+        d = {"visits": _visits(p)}
         d |= {f"AP_{a}": float(v) for a, v in zip("abc", p.ap_abc, strict=True)}
         if p.rp_l is not None and p.rp_abc is not None:
             d["RP_l"] = p.rp_l
             d |= {f"RP_{a}": float(v) for a, v in zip("abc", p.rp_abc, strict=True)}
         out.append(MeasuredFeature(f"pose_{j}.AP_p", p.ap_p, "mm", p.ap_p_u, d, True))
-    norms = np.array([np.linalg.norm(e.position) for e in path.errors])
-    angles = np.array([e.angle_deg for e in path.errors])
-    repeated = [p for p in path.poses if p.rp_l is not None and p.rp_abc is not None]
+    norms = [float(np.linalg.norm(e.position)) for e in path.errors]
     worst_ap = max(path.poses, key=lambda p: p.ap_p)
-    spec = PATH_FEATURES
-    out += [
-        MeasuredFeature(
-            "path.alignment_rms",
-            path.alignment_rms_mm,
-            "mm",
-            None,
-            {"stops": float(len(stops))},
-            True,
-        ),
-        MeasuredFeature(
-            "path.position_error_max",
-            float(norms.max()),
-            spec["path.position_error_max"].unit,
-            None,
-            {},
-            True,
-        ),
-        MeasuredFeature("path.orientation_error_max", float(angles.max()), "deg", None, {}, True),
-        MeasuredFeature(
-            "iso9283.AP_p",
-            worst_ap.ap_p,
-            "mm",
-            worst_ap.ap_p_u,
-            {"visits": ", ".join(map(str, worst_ap.visits))},
-            True,
-        ),
-        MeasuredFeature(
+    repeated = [p for p in path.poses if p.rp_l is not None and p.rp_abc is not None]
+    summary: list[tuple[str, float, float | None, dict[str, float | str]]] = [
+        ("path.alignment_rms", path.alignment_rms_mm, None, {"stops": float(len(stops))}),
+        ("path.position_error_max", max(norms), None, {}),
+        ("path.orientation_error_max", max(e.angle_deg for e in path.errors), None, {}),
+        ("iso9283.AP_p", worst_ap.ap_p, worst_ap.ap_p_u, {"visits": _visits(worst_ap)}),
+        (
             "iso9283.AP_orientation",
-            float(max(np.abs(p.ap_abc).max() for p in path.poses)),
-            "deg",
+            max(float(np.abs(p.ap_abc).max()) for p in path.poses),
             None,
             {},
-            True,
         ),
     ]
     if repeated:
         worst_rp = max(repeated, key=lambda p: p.rp_l or 0.0)
-        out += [
-            MeasuredFeature(
-                "iso9283.RP_l",
-                float(worst_rp.rp_l or 0.0),
-                "mm",
-                None,
-                {"visits": ", ".join(map(str, worst_rp.visits))},
-                True,
-            ),
-            MeasuredFeature(
-                "iso9283.RP_orientation",
-                float(max(float(np.max(p.rp_abc)) for p in repeated if p.rp_abc is not None)),
-                "deg",
-                None,
-                {},
-                True,
-            ),
+        rp_abc = max(float(np.max(p.rp_abc)) for p in repeated if p.rp_abc is not None)
+        summary += [
+            ("iso9283.RP_l", worst_rp.rp_l or 0.0, None, {"visits": _visits(worst_rp)}),
+            ("iso9283.RP_orientation", rp_abc, None, {}),
         ]
-    else:
+    for name, value, stated, about in summary:
+        out.append(MeasuredFeature(name, value, PATH_FEATURES[name].unit, stated, about, True))
+    if not repeated:
         why = "no commanded pose was visited twice: repeatability needs repeated visits"
         out += [
-            MeasuredFeature.missing("iso9283.RP_l", "mm", why),
-            MeasuredFeature.missing("iso9283.RP_orientation", "deg", why),
+            MeasuredFeature.missing(name, PATH_FEATURES[name].unit, why)
+            for name in ("iso9283.RP_l", "iso9283.RP_orientation")
         ]
     return out
+
+
+def _visits(p: PoseStatistics) -> str:
+    return ", ".join(str(v) for v in p.visits)
 
 
 def _stops_csv(path: PathResult, stops: Sequence[Stop]) -> DataFile:

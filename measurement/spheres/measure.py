@@ -20,7 +20,7 @@ from measurement.progress import StageClock
 from measurement.spheres.calibration_share import centres_share
 from measurement.spheres.centres import MeasuredSphere, match, measure_sphere
 from measurement.spheres.cone import Cone, fit_cone
-from measurement.spheres.identify import identify
+from measurement.spheres.identify import Identification, identify
 from measurement.spheres.outline import Outline, outlines
 from measurement.spheres.pose import ArtefactPose, ToolOffset, artefact_pose
 from measurement.spheres.recipe import SphereTargetParams
@@ -57,6 +57,15 @@ class SetResult:
     views: Mapping[str, ViewCones]
     rays_check: Consistency
     warnings: tuple[str, ...] = field(default=())
+
+    def identified(self) -> list[tuple[int, MeasuredSphere]]:
+        """The spheres the pose was fitted to, in its order: artefact index and sphere."""
+        out = []
+        for i in self.used:
+            k = self.spheres[i].index
+            if k is not None:
+                out.append((k, self.spheres[i].sphere))
+        return out
 
 
 def view_cones(grey: np.ndarray, camera: PosedCamera, min_coverage: float) -> ViewCones:
@@ -96,6 +105,24 @@ def _tracks(
     return out
 
 
+def _by_position(
+    ident: Identification, centres: np.ndarray, reference: np.ndarray, tolerance_mm: float
+) -> list[int | None]:
+    """The identification's labels, and for a measured sphere it left out (its diameter
+    did not fit) the artefact sphere it sits on, if that one is free: so that the sphere is
+    reported with its wrong diameter rather than as not seen."""
+    labels = list(ident.sphere)
+    mapped = reference @ ident.R_measured_artefact.T + ident.t_measured_artefact
+    for i, k in enumerate(labels):
+        if k is not None:
+            continue
+        gaps = np.linalg.norm(mapped - centres[i], axis=1)
+        j = int(np.argmin(gaps))
+        if gaps[j] < tolerance_mm and j not in labels:
+            labels[i] = j
+    return labels
+
+
 def measure_set(
     frames: Mapping[str, np.ndarray],
     cameras: Mapping[str, PosedCamera],
@@ -124,8 +151,9 @@ def measure_set(
         ident = identify(
             centres, diameters, art, params.length_tolerance_mm, params.diameter_tolerance_mm
         )
+    labels = _by_position(ident, centres, art.centres, params.length_tolerance_mm)
     reports = []
-    for (sphere, coverage), k in zip(tracks, ident.sphere, strict=True):
+    for (sphere, coverage), k in zip(tracks, labels, strict=True):
         problem = ""
         if k is None:
             problem = "not a sphere of the artefact (no identity fits it)"
