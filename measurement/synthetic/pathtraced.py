@@ -13,8 +13,11 @@ ring-coloured plate, under a sky and a distant light, on an RGB film. Mitsuba th
 the light transport, light bounced between surfaces inside the holes included, and its
 own pixel filter stands in for the lens's PSF (a Gaussian of the PSF's and the pixel's
 combined width). Its perspective camera has no lens distortion: rigs rendered here have
-distortion-free lenses (``undistorted``), and their calibrations say so. Colour scenes need
-an RGB variant (``load(rgb=True)``); grey ones render in either.
+distortion-free lenses (``undistorted``), and their calibrations say so; or a real lens is
+rendered through a distortion-free camera whose film holds all of its image (``covering``)
+and remapped onto the lens's pixels (``lens_map``, ``through_lens``). Paper 003's white
+spheres (``sphere_shapes``) are rendered in film windows about each one (``render_window``).
+Colour scenes need an RGB variant (``load(rgb=True)``); grey ones render in either.
 
 Mitsuba is an optional dependency (``pip install -e ".[validation]"``). Its fast CPU variant
 needs LLVM 17 or newer (Debian 12: ``apt-get install libllvm19``); without it, the
@@ -27,15 +30,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+import cv2
 import numpy as np
 from scipy.spatial import Delaunay
 
 from measurement.calibration.target import TargetSpec
 from measurement.camera import CameraIntrinsics, undistort_points
 from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.cells import spheres
 from measurement.synthetic.cells.flange import BAR_RGB, RING_RGB, FlangeScene
 from measurement.synthetic.plate import PerforatedPlate, bump_heights
-from measurement.synthetic.render import Radiance
+from measurement.synthetic.render import Radiance, RayGrid
 from measurement.synthetic.shading import Lighting, Metal, PointLight
 
 SEGMENTS = 1440  # per circle: the chord sags 1e-5 of the radius, 0.0006 px at 12 MP
@@ -657,3 +662,242 @@ def flange_shapes(mi: Any, scene: FlangeScene, cameras: Sequence[RigCamera]) -> 
             "bsdf": _paint(_rgb(plate.rgb)),
         }
     return shapes
+
+
+# paper 003's artefact: white nylon spheres (matt) under the hall's diffuse light (a sky) and
+# a distant light from behind the cameras, above and to the right in their images, before a
+# dark backdrop: the ray caster's look (cells.spheres) with a physical shading, darker
+# towards the outline
+SPHERE_ALBEDO = 0.8
+SPHERE_SKY = 0.5
+SPHERE_LIGHT = ((-0.3, 0.5, 1.0), 1.6)  # direction of travel, irradiance
+SPHERE_BACKGROUND = spheres.BACKGROUND  # the backdrop's radiance, as the ray caster's
+SPHERE_VERSION = 1  # of the sphere scene drawn here: a part of its renders' keys
+
+
+def sphere_shapes(
+    mi: Any,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    cameras: Sequence[RigCamera],
+    background: float = SPHERE_BACKGROUND,
+) -> dict:
+    """White diffuse spheres (world centres (N, 3), radii (N,) mm) under SPHERE_SKY and
+    SPHERE_LIGHT, before a backdrop far behind them (20 m past the cameras, square to their
+    mean axis) that every camera ray meets: an emitter of radiance ``background`` that
+    reflects nothing, so the frame is exactly that level wherever no sphere is."""
+    direction, irradiance = SPHERE_LIGHT
+    out: dict = {
+        "sky": {"type": "constant", "radiance": _rgb(SPHERE_SKY)},
+        "sun": {
+            "type": "directional",
+            "direction": list(direction),
+            "irradiance": _rgb(irradiance),
+        },
+    }
+    for k, (c, r) in enumerate(zip(np.asarray(centres), np.asarray(radii), strict=True)):
+        out[f"sphere{k}"] = {
+            "type": "sphere",
+            "center": [float(v) for v in c],
+            "radius": float(r),
+            "bsdf": {"type": "diffuse", "reflectance": _rgb(SPHERE_ALBEDO)},
+        }
+    axis = np.mean([c.R_world_cam[:, 2] for c in cameras], axis=0)
+    axis /= np.linalg.norm(axis)
+    eye = np.mean([c.t_world_cam for c in cameras], axis=0)
+    x = np.cross(axis, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    behind = np.eye(4)
+    behind[:3, :3] = np.column_stack([x, np.cross(axis, x), axis]) @ np.diag([1e5, 1e5, -1.0])
+    behind[:3, 3] = eye + 2e4 * axis
+    out["backdrop"] = {
+        "type": "rectangle",
+        "to_world": mi.ScalarTransform4f(behind.tolist()),
+        "bsdf": {"type": "diffuse", "reflectance": _rgb(0.0)},
+        "emitter": {"type": "area", "radiance": _rgb(background)},
+    }
+    return out
+
+
+def render_window(
+    mi: Any,
+    shapes: dict,
+    camera: RigCamera,
+    window: tuple[int, int, int, int],
+    spp: int = 64,
+    max_depth: int = 4,
+    seed: int = 0,
+    tile_px: int = TILE_PX,
+) -> np.ndarray:
+    """The radiance (h, w) of the window (x, y, w, h) of a distortion-free camera's film,
+    luminance, in tiles of ``tile_px``; each tile's border pixels take the samples beyond it
+    that their filter reaches (Mitsuba's sample_border), so tiles and windows join
+    seamlessly."""
+    x0, y0, w, h = window
+    out = np.zeros((h, w))
+    for y in range(y0, y0 + h, tile_px):
+        for x in range(x0, x0 + w, tile_px):
+            crop = (x, y, min(tile_px, x0 + w - x), min(tile_px, y0 + h - y))
+            spec = sensor(mi, camera, spp, crop)
+            spec["film"]["sample_border"] = True
+            scene = mi.load_dict(
+                {
+                    "type": "scene",
+                    "integrator": {"type": "path", "max_depth": max_depth},
+                    "sensor": spec,
+                    **shapes,
+                }
+            )
+            tile = np.array(mi.render(scene, spp=spp, seed=seed + y * camera.intrinsics.width + x))
+            out[y - y0 : y - y0 + crop[3], x - x0 : x - x0 + crop[2]] = tile.reshape(
+                crop[3], crop[2], -1
+            )[:, :, 0]
+    return out
+
+
+BATCH_GUARD_PX = 6  # about each window of a batch: its filter's reach (4 sigma) and more
+BATCH_SAMPLES = 16_000_000  # samples per batch at most (memory: a wavefront holds them all)
+
+
+def _batches(sizes: Sequence[tuple[int, int]], spp: int) -> list[list[int]]:
+    """Windows (w, h) grouped into batches, largest first: a batch renders all of its
+    windows on the size of its widest and tallest (and guards); a window joins the last
+    batch while the batch keeps 60 % of its pixels useful and no more samples than
+    BATCH_SAMPLES."""
+    order = sorted(range(len(sizes)), key=lambda k: -sizes[k][0] * sizes[k][1])
+    groups: list[list[int]] = []
+    for k in order:
+        if groups:
+            g = [*groups[-1], k]
+            W = max(sizes[i][0] for i in g) + 2 * BATCH_GUARD_PX
+            H = max(sizes[i][1] for i in g) + 2 * BATCH_GUARD_PX
+            useful = sum(sizes[i][0] * sizes[i][1] for i in g) / (len(g) * W * H)
+            if useful >= 0.6 and len(g) * W * H * spp <= BATCH_SAMPLES:
+                groups[-1] = g
+                continue
+        groups.append([k])
+    return groups
+
+
+def render_batch(
+    mi: Any,
+    shapes: dict,
+    views: Sequence[tuple[RigCamera, tuple[int, int, int, int]]],
+    spp: int = 64,
+    max_depth: int = 4,
+    seed: int = 0,
+) -> list[np.ndarray]:
+    """The radiance (h, w) of each window (x, y, w, h) of a distortion-free camera's film
+    (``views``: camera and window), luminance, many windows path traced in one pass
+    (Mitsuba's batch sensor, one sub-camera per window: each Mitsuba render has a fixed
+    cost of about half a second on 2 cores, whatever its size). A batch renders its windows
+    on one size, the largest, with a guard of BATCH_GUARD_PX about each: the filter of the
+    pixels at a sub-camera's edge takes samples of its neighbour's in the batch's film."""
+    out: list[np.ndarray] = [np.zeros(0)] * len(views)
+    sizes = [(w, h) for _, (_, _, w, h) in views]
+    g_px = BATCH_GUARD_PX
+    for b, group in enumerate(_batches(sizes, spp)):
+        W = max(sizes[k][0] for k in group) + 2 * g_px
+        H = max(sizes[k][1] for k in group) + 2 * g_px
+        batch: dict = {"type": "batch"}
+        for i, k in enumerate(group):
+            cam, (x, y, _, _) = views[k]
+            sub = sensor(
+                mi, spheres.window_camera(cam, (x - g_px, y - g_px, W, H)), spp, (0, 0, W, H)
+            )
+            film = sub["film"]
+            batch[f"view{i:03d}"] = sub
+        batch["film"] = {
+            **{k: v for k, v in film.items() if not k.startswith("crop_")},
+            "width": W * len(group),
+            "height": H,
+        }
+        batch["sampler"] = {"type": "multijitter", "sample_count": spp}
+        scene = mi.load_dict(
+            {
+                "type": "scene",
+                "integrator": {"type": "path", "max_depth": max_depth},
+                "sensor": batch,
+                **shapes,
+            }
+        )
+        image = np.array(mi.render(scene, spp=spp, seed=seed + b))[:, :, 0]
+        for i, k in enumerate(group):
+            w, h = sizes[k]
+            out[k] = image[g_px : g_px + h, i * W + g_px : i * W + g_px + w].astype(np.float64)
+    return out
+
+
+def covering(camera: RigCamera, margin_px: int = 8) -> RigCamera:
+    """A distortion-free camera in the pose of ``camera`` (a real lens), focal length fx on
+    both axes, whose film holds the image of every pixel of the lens's (and ``margin_px``
+    more): what Mitsuba renders for it. Pixel (u, v) of the lens's camera sees what pixel
+    lens_map gives of this one."""
+    intr = camera.intrinsics
+    W, H = intr.width, intr.height
+    edge = np.linspace(0.0, 1.0, 257)
+    border = np.vstack(
+        [
+            np.column_stack([edge * (W - 1), np.zeros_like(edge)]),
+            np.column_stack([edge * (W - 1), np.full_like(edge, H - 1)]),
+            np.column_stack([np.zeros_like(edge), edge * (H - 1)]),
+            np.column_stack([np.full_like(edge, W - 1), edge * (H - 1)]),
+        ]
+    )
+    f, cx, cy = intr.camera_matrix[0, 0], intr.camera_matrix[0, 2], intr.camera_matrix[1, 2]
+    xy = undistort_points(border, intr) * f + [cx, cy]
+    left = int(np.ceil(max(-xy[:, 0].min(), 0))) + margin_px
+    top = int(np.ceil(max(-xy[:, 1].min(), 0))) + margin_px
+    right = int(np.ceil(max(xy[:, 0].max() - (W - 1), 0))) + margin_px
+    bottom = int(np.ceil(max(xy[:, 1].max() - (H - 1), 0))) + margin_px
+    K = np.array([[f, 0.0, cx + left], [0.0, f, cy + top], [0.0, 0.0, 1.0]])
+    cover = CameraIntrinsics(K, np.zeros(5), W + left + right, H + top + bottom)
+    return replace(camera, intrinsics=cover)
+
+
+def lens_map(
+    camera: RigCamera,
+    cover: RigCamera,
+    window: tuple[int, int, int, int],
+    rays: RayGrid | None = None,
+) -> np.ndarray:
+    """Where the centres of the window (x, y, w, h) of ``camera``'s pixels lie on the film
+    of ``cover`` (covering(camera)): (h, w, 2) float64 pixels. rays: the camera's RayGrid,
+    to reuse (built here otherwise)."""
+    x, y, w, h = window
+    grid = rays if rays is not None else RayGrid(camera.intrinsics)
+    xy = grid.normalised_grid(
+        np.arange(x, x + w, dtype=np.float64), np.arange(y, y + h, dtype=np.float64)
+    )
+    K = cover.intrinsics.camera_matrix
+    return np.stack([K[0, 0] * xy[..., 0] + K[0, 2], K[1, 1] * xy[..., 1] + K[1, 2]], axis=-1)
+
+
+def source_window(
+    where: np.ndarray, cover: RigCamera, pad_px: int = 4
+) -> tuple[int, int, int, int]:
+    """The window (x, y, w, h) of ``cover``'s film that through_lens needs for the film
+    positions ``where`` (h, w, 2): their bounding box and the interpolator's reach."""
+    W, H = cover.intrinsics.width, cover.intrinsics.height
+    x0 = max(int(np.floor(where[..., 0].min())) - pad_px, 0)
+    y0 = max(int(np.floor(where[..., 1].min())) - pad_px, 0)
+    x1 = min(int(np.ceil(where[..., 0].max())) + pad_px + 1, W)
+    y1 = min(int(np.ceil(where[..., 1].max())) + pad_px + 1, H)
+    return x0, y0, x1 - x0, y1 - y0
+
+
+def through_lens(
+    film: np.ndarray, film_window: tuple[int, int, int, int], where: np.ndarray
+) -> np.ndarray:
+    """The distortion-free film's radiance ``film`` (its window (x, y, w, h)) resampled at
+    the film positions ``where`` (h, w, 2) of a real lens's pixels (lens_map): the lens's
+    image, (h, w) float32. Lanczos (8 x 8) interpolation: the film is band-limited by its
+    filter (the PSF and the pixel), so edges keep their place."""
+    x0, y0, _, _ = film_window
+    return cv2.remap(
+        np.ascontiguousarray(film, dtype=np.float32),
+        np.ascontiguousarray(where[..., 0] - x0, dtype=np.float32),
+        np.ascontiguousarray(where[..., 1] - y0, dtype=np.float32),
+        cv2.INTER_LANCZOS4,
+        borderMode=cv2.BORDER_REPLICATE,
+    )

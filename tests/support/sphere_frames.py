@@ -1,7 +1,8 @@
 """Rendered image sets of the coded sphere artefact (paper 003) for the sphere_target tests:
 the three-camera rig at half resolution (2736 x 1824), its exact calibration as a bundle-
 adjusted rig, a few stops of a robot path and the robot's TCP log of them, cached per
-process (each set takes seconds to render)."""
+process (each set of three frames takes about 2 s to render, in windows about each sphere:
+cells.spheres.artefact_radiance, the full render's frames to 1 DN in a pixel or two)."""
 
 from dataclasses import dataclass
 from functools import cache
@@ -11,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from measurement.camera import Calibration, CameraPose, RigSolution
 from measurement.pipelines.base import InputFile, InputImage
+from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import spheres as cell
 from measurement.synthetic.sensor import SensorModel
 
@@ -19,6 +21,7 @@ TOOL_MM = (0.0, 0.0, 150.0)
 # the robot's base in the rig frame (camera c1's): 3.5 m in front, turned 30 degrees
 R_RIG_BASE = Rotation.from_euler("z", 30, degrees=True).as_matrix()
 T_RIG_BASE = np.array([0.0, 500.0, 3500.0])
+SENSOR = SensorModel()
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,8 +57,12 @@ def stop_pose(k: int) -> tuple[np.ndarray, np.ndarray]:
 def stop_frames(k: int) -> dict[str, np.ndarray]:
     c = sphere_cell()
     R, t = stop_pose(k)
+    world = c.artefact.centres @ R.T + t
     rng = np.random.default_rng(100 + k)
-    return cell.artefact_capture(c.artefact, R, t, list(c.cameras), SensorModel(), rng).frames
+    return {
+        cam.role: exposure(cell.artefact_radiance(world, c.artefact.diameters, cam), SENSOR, rng)
+        for cam in c.cameras
+    }
 
 
 def true_centres(k: int) -> np.ndarray:

@@ -4,22 +4,34 @@ Diameters come from {35, 40, 60} mm and centre spacings from {225, 240, ..., 300
 window of three neighbouring spheres (two diameters' neighbours and the two spacings
 between them) is unique, so any visible triplet names its spheres. World frame: camera c1 at
 the origin looking along +Z; the artefact moves through a volume about 3 m in front.
+
+A sphere's image is its tangent cone's section (``outline``): the spheres are all there is
+before a uniform background, so a frame can be rendered sphere by sphere in windows about
+their outlines (``artefact_radiance``), the same frame as a full render, for 20 MP frames.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from measurement.camera import CameraIntrinsics, project_points
 from measurement.synthetic.cameras import ACA5472, RigCamera, look_at, make_intrinsics
 from measurement.synthetic.capture import Capture, camera_truth, image_points, shoot
-from measurement.synthetic.render import Scene
+from measurement.synthetic.render import Radiance, Scene, render_radiance
 from measurement.synthetic.sensor import SensorModel
 from measurement.synthetic.surfaces import Sphere
 
 DIAMETERS = (35.0, 40.0, 60.0)
 SPACINGS = tuple(225.0 + 15.0 * k for k in range(6))
 BASELINES = (528.7865, 391.4946, 507.9919)  # |c1c2|, |c1c3|, |c2c3| from the paper, mm
+# what the ray caster draws: white spheres shaded by a light from the cameras' side (upper
+# right in the images) before a dark background
+BACKGROUND = 0.08
+ALBEDO = 0.9
+SHADING = 0.4
+LIGHT_DIR = (0.3, -0.5, -1.0)  # towards the light
+OUTLINE_POINTS = 180
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,11 +123,7 @@ def artefact_capture(
     rng: np.random.Generator,
 ) -> Capture:
     world = art.centres @ R_world_art.T + t_world_art
-    spheres = [
-        Sphere(c, d / 2, (0.9,), shading=0.4, light_dir=(0.3, -0.5, -1.0))
-        for c, d in zip(world, art.diameters, strict=True)
-    ]
-    frames, _ = shoot(Scene(spheres, background=(0.08,)), cams, sensor, rng)
+    frames, _ = shoot(artefact_scene(world, art.diameters), cams, sensor, rng)
     return Capture(
         frames,
         {
@@ -129,3 +137,149 @@ def artefact_capture(
             "centres_px": {c.role: image_points(c, world) for c in cams},
         },
     )
+
+
+def artefact_scene(centres_world: np.ndarray, diameters: np.ndarray) -> Scene:
+    """The ray caster's scene: the spheres (world centres (N, 3), diameters (N,) mm)."""
+    spheres = [
+        Sphere(c, d / 2, (ALBEDO,), shading=SHADING, light_dir=LIGHT_DIR)
+        for c, d in zip(centres_world, diameters, strict=True)
+    ]
+    return Scene(spheres, background=(BACKGROUND,))
+
+
+def outline(
+    cam: RigCamera, centre_world: np.ndarray, radius: float, n: int = OUTLINE_POINTS
+) -> np.ndarray:
+    """The sphere's image outline, (n, 2) pixels (lens distortion applied): the circle where
+    the cone from the camera's centre touches the sphere, projected. NaN if the camera's
+    centre is inside the sphere or the sphere is not wholly in front of the camera."""
+    c = cam.world_to_cam(np.asarray(centre_world, dtype=np.float64)[None])[0]
+    d = float(np.linalg.norm(c))
+    if d <= radius or c[2] <= radius:
+        return np.full((n, 2), np.nan)
+    u = c / d
+    e1 = np.cross(u, [0.0, 1.0, 0.0] if abs(u[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rim_centre = c * (1 - radius**2 / d**2)
+    rho = radius * np.sqrt(1 - radius**2 / d**2)
+    rim = rim_centre + rho * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
+    return project_points(rim, cam.intrinsics)
+
+
+def outlines(
+    centres_world: np.ndarray, diameters: np.ndarray, cam: RigCamera, n: int = OUTLINE_POINTS
+) -> np.ndarray:
+    """Every sphere's outline in ``cam``: (N, n, 2) pixels."""
+    return np.stack(
+        [outline(cam, c, d / 2, n) for c, d in zip(centres_world, diameters, strict=True)]
+    )
+
+
+def outline_radius_px(points: np.ndarray) -> float:
+    """The radius of the circle with an outline's area (points (n, 2) around it)."""
+    x, y = points[:, 0], points[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    return float(np.sqrt(area / np.pi))
+
+
+def inside_image(points: np.ndarray, cam: RigCamera, margin_px: float = 0.0) -> bool:
+    """Whether an outline (n, 2) lies wholly in the image, ``margin_px`` from its border."""
+    w, h = cam.intrinsics.width, cam.intrinsics.height
+    return bool(
+        np.isfinite(points).all()
+        and (points >= margin_px).all()
+        and (points[:, 0] <= w - 1 - margin_px).all()
+        and (points[:, 1] <= h - 1 - margin_px).all()
+    )
+
+
+def occlusions(
+    centres_world: np.ndarray, diameters: np.ndarray, cam: RigCamera, gap_px: float = 0.0
+) -> np.ndarray:
+    """(N, N) bool: [i, j] when sphere j, nearer the camera, hides part of sphere i, or their
+    outlines come closer than ``gap_px`` (at the image's scale, fx): their tangent cones
+    meet. Distortion moves outlines but keeps them apart or not."""
+    c = cam.world_to_cam(np.asarray(centres_world, dtype=np.float64))
+    d = np.linalg.norm(c, axis=1)
+    half = np.arcsin(np.clip(np.asarray(diameters) / 2 / d, 0, 1))
+    u = c / d[:, None]
+    between = np.arccos(np.clip(u @ u.T, -1, 1))
+    gap = gap_px / cam.intrinsics.camera_matrix[0, 0]
+    meet = between < half[:, None] + half[None] + gap
+    np.fill_diagonal(meet, False)
+    return meet & (d[None] < d[:, None])
+
+
+def seen(
+    centres_world: np.ndarray,
+    diameters: np.ndarray,
+    cam: RigCamera,
+    margin_px: float = 0.0,
+    gap_px: float = 0.0,
+) -> np.ndarray:
+    """(N,) bool: which spheres ``cam`` sees whole (inside its image, ``margin_px`` from the
+    border, and no nearer sphere within ``gap_px`` of its outline)."""
+    rims = outlines(centres_world, diameters, cam)
+    inside = np.array([inside_image(r, cam, margin_px) for r in rims])
+    return inside & ~occlusions(centres_world, diameters, cam, gap_px).any(axis=1)
+
+
+def crop_windows(
+    centres_world: np.ndarray, diameters: np.ndarray, cam: RigCamera, margin_px: int = 32
+) -> list[tuple[int, int, int, int] | None]:
+    """Per sphere, the window (x, y, w, h) of the image holding its outline and a margin of
+    ``margin_px`` (clipped to the image), None where nothing of it is in the image."""
+    W, H = cam.intrinsics.width, cam.intrinsics.height
+    out: list[tuple[int, int, int, int] | None] = []
+    for rim in outlines(centres_world, diameters, cam):
+        if not np.isfinite(rim).all():
+            out.append(None)
+            continue
+        x0 = max(int(np.floor(rim[:, 0].min())) - margin_px, 0)
+        y0 = max(int(np.floor(rim[:, 1].min())) - margin_px, 0)
+        x1 = min(int(np.ceil(rim[:, 0].max())) + margin_px + 1, W)
+        y1 = min(int(np.ceil(rim[:, 1].max())) + margin_px + 1, H)
+        out.append((x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else None)
+    return out
+
+
+def window_camera(cam: RigCamera, window: tuple[int, int, int, int]) -> RigCamera:
+    """The camera cut to the window (x, y, w, h) of its image: pixel (u, v) of the window is
+    pixel (x + u, y + v) of the image, lens distortion and all."""
+    x, y, w, h = window
+    i = cam.intrinsics
+    K = i.camera_matrix.copy()
+    K[0, 2] -= x
+    K[1, 2] -= y
+    return replace(cam, intrinsics=CameraIntrinsics(K, i.dist_coeffs, w, h, i.model))
+
+
+def artefact_radiance(
+    centres_world: np.ndarray,
+    diameters: np.ndarray,
+    cam: RigCamera,
+    margin_px: int = 32,
+    supersample: int = 8,
+) -> Radiance:
+    """The ray caster's radiance (H, W, 1) float32 of the spheres, rendered window by window
+    about each sphere's outline (crop_windows) on the uniform background: the full render's
+    frame wherever the margin holds the PSF's reach. Depth: not rendered (NaN)."""
+    W, H = cam.intrinsics.width, cam.intrinsics.height
+    image = np.full((H, W, 1), BACKGROUND, dtype=np.float32)
+    scene = artefact_scene(centres_world, diameters)
+    # each window is rendered with a frame of the PSF's reach and pasted without it: where
+    # windows overlap, a window's edge may cross another sphere's image
+    pad = int(np.ceil(4 * cam.psf_sigma_px)) + 2
+    for window in crop_windows(centres_world, diameters, cam, margin_px):
+        if window is None:
+            continue
+        x, y, w, h = window
+        x0, y0 = max(x - pad, 0), max(y - pad, 0)
+        x1, y1 = min(x + w + pad, W), min(y + h + pad, H)
+        padded = window_camera(cam, (x0, y0, x1 - x0, y1 - y0))
+        rad = render_radiance(scene, padded, supersample=supersample)
+        image[y : y + h, x : x + w] = rad.image[y - y0 : y - y0 + h, x - x0 : x - x0 + w]
+    return Radiance(image, np.broadcast_to(np.float32(np.nan), (H, W)))
