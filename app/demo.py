@@ -18,9 +18,11 @@ The images come from the synthetic renderer, so every measured value has an exac
 import io
 import logging
 from collections.abc import Callable
+from dataclasses import replace
 from datetime import timedelta
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -36,14 +38,21 @@ from app.gauge_cell import (
     gauge_cell,
     png,
 )
-from app.services import calibrations, recipes, rigs
-from app.services.jobs import InputRef, JobRequest
+from app.services import calibrations, recipes, rigs, sphere_artefacts
+from app.services.jobs import FileRef, InputRef, JobRequest
 from app.services.submission import Dispatch, submit_calibration_run, submit_job
-from app.services.uploads import StoredImage, record_image, store_image_file
-from measurement.camera import Calibration
+from app.services.uploads import (
+    StoredImage,
+    record_file,
+    record_image,
+    store_file,
+    store_image_file,
+)
+from measurement.camera import Calibration, CameraPose, RigSolution
+from measurement.spheres.artefact import SphereArtefact
 from measurement.synthetic.cameras import RigCamera
 from measurement.synthetic.capture import exposure
-from measurement.synthetic.cells import flange, hole_plate
+from measurement.synthetic.cells import flange, hole_plate, spheres
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
 from measurement.synthetic.sensor import SensorModel
 
@@ -60,6 +69,13 @@ FLANGE_SCALE = 0.5  # 640 x 480 px: four pairs render in about 25 s
 APPROACH = ((1600.0, 14.0, -6.0), (1400.0, 11.0, -4.0), (1200.0, 8.0, -3.0), (1000.0, 6.0, -2.0))
 FLANGE_COLOURS = {"hsv_lower": [170, 100, 60], "hsv_upper": [15, 255, 255]}
 PLATE_SENSOR = SensorModel(noise_sigma_dn=2.0)
+SPHERE_RIG = "demo-sphere-cell"
+SPHERE_SCALE = 0.5  # 2736 x 1824 px: four stops of three cameras render in about 10 s
+SPHERE_TOOL_MM = (0.0, 0.0, 150.0)  # the TCP in the artefact's frame
+SPHERE_VISITS = (0, 1, 2, 0)  # the commanded pose of each stop: the first visited again
+SPHERE_STOP_S = 10.0  # the robot stops every 10 s; the log has a row 1 s before and after
+# the robot's base in the rig frame (camera c1's): 3.5 m in front, turned 30 degrees
+SPHERE_BASE = (Rotation.from_euler("z", 30, degrees=True).as_matrix(), np.array([0, 500, 3500]))
 GAUGE_PARTS = 8  # measured blocks in the history, every 90 minutes up to now
 CALIBRATION_VIEWS = 6
 # (file name, true diameter in mm): the last hole is out of tolerance.
@@ -77,6 +93,7 @@ def seed_demo(
         (GAUGE_RIG, _seed_gauge_cell),
         (PLATE_RIG, _seed_weld_plate),
         (FLANGE_RIG, _seed_flange),
+        (SPHERE_RIG, _seed_spheres),
     )
     jobs: list[int] = []
     for rig, seed in cells:
@@ -401,4 +418,131 @@ def _seed_flange(ctx: Context, dispatch: Dispatch | None) -> list[int]:
         )
     job_ids = _submit(ctx, [request], dispatch)
     log.info("demo flange cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
+    return job_ids
+
+
+def _sphere_pose(j: int) -> tuple[np.ndarray, np.ndarray]:
+    """Commanded pose j of the artefact (R_world_art, t_world_art; world: camera c1's
+    frame), 2.4-2.6 m from the cameras, turning."""
+    R = Rotation.from_euler("xyz", [180 + 10 * np.sin(j), 5, 20 * j], degrees=True).as_matrix()
+    return R, np.array([200.0 + 60 * j, -150.0, 2450.0 + 40 * j])
+
+
+def _sphere_calibration(cams: list[RigCamera]) -> Calibration:
+    """The rig's exact calibration, as a bundle adjustment gives it: c2's and c3's poses in
+    c1's frame, the loop closed."""
+    ref = cams[0]
+    poses = {
+        c.role: CameraPose(
+            ref.role,
+            c.R_world_cam.T @ ref.R_world_cam,
+            c.R_world_cam.T @ (ref.t_world_cam - c.t_world_cam),
+        )
+        for c in cams[1:]
+    }
+    return Calibration(
+        {c.role: c.intrinsics for c in cams}, {}, poses, RigSolution("bundle", 0.0, 0.0)
+    )
+
+
+def _robot_path(
+    cams: list[RigCamera], rng: np.random.Generator
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], bytes]:
+    """The artefact's attained pose at each stop (its commanded pose, off by that pose's
+    accuracy error of 0.2-0.4 mm and a visit's scatter of 0.03 mm) and the robot's TCP log of
+    the commanded poses in its base frame."""
+    R_rig_base, t_rig_base = SPHERE_BASE
+    ref = cams[0]
+    offsets = {j: rng.normal(size=3) for j in set(SPHERE_VISITS)}
+    rows, attained = ["t,x,y,z,qw,qx,qy,qz"], []
+    for k, j in enumerate(SPHERE_VISITS):
+        R, t = _sphere_pose(j)
+        off = offsets[j] / np.linalg.norm(offsets[j]) * (0.2 + 0.1 * j)
+        attained.append((R, t + off + rng.normal(0, 0.03, 3)))
+        R_rig_tcp = ref.R_world_cam.T @ R
+        p_rig_tcp = ref.world_to_cam((R @ np.array(SPHERE_TOOL_MM) + t)[None])[0]
+        p = R_rig_base.T @ (p_rig_tcp - t_rig_base)
+        q = Rotation.from_matrix(R_rig_base.T @ R_rig_tcp).as_quat(scalar_first=True)
+        times = (SPHERE_STOP_S * k + dt for dt in (-1, 0, 1))
+        rows += [",".join(f"{v:.6f}" for v in (t_s, *p, *q)) for t_s in times]
+    return attained, ("\n".join(rows) + "\n").encode()
+
+
+def _seed_spheres(ctx: Context, dispatch: Dispatch | None) -> list[int]:
+    cams = spheres.rig(scale=SPHERE_SCALE)
+    art = spheres.coded_artefact(np.random.default_rng(1))
+    ids = tuple(str(k + 1) for k in range(len(art.diameters)))
+    artefact = SphereArtefact(ids, art.centres, art.diameters)
+    rng = np.random.default_rng(41)
+    attained, tcp_log = _robot_path(cams, rng)
+    stored = []
+    for k, (R, t) in enumerate(attained):
+        world = art.centres @ R.T + t
+        for c in cams:  # rendered in windows about each sphere: a full frame's in 1/6 the time
+            radiance = spheres.artefact_radiance(world, art.diameters, c)
+            px = exposure(radiance, SensorModel(), rng)
+            stored.append((k, c.role, _store(ctx, f"path-stop{k}-{c.role}.png", px)))
+    log_file = store_file(ctx.blobs, ctx.settings, io.BytesIO(tcp_log), "robot-path-1.csv")
+    with ctx.db.transaction() as s:
+        for *_, img in stored:
+            record_image(s, img)
+        record_file(s, log_file)
+        w, h = cams[0].intrinsics.width, cams[0].intrinsics.height
+        rig = rigs.create_rig(
+            s,
+            name=SPHERE_RIG,
+            description="Three synthetic 20 MP cameras (half scale), 12 mm lenses, the paper's "
+            "baselines, tracking a coded sphere artefact on a robot 2.5 m away",
+            cameras=[
+                {"role": c.role, "width": w, "height": h, "model": "synthetic acA5472, 12 mm"}
+                for c in cams
+            ],
+        )
+        truth = calibrations.import_exact(
+            s,
+            rig_id=rig.id,
+            name="sphere cell: renderer truth (bundle)",
+            mode="multi",
+            camera_model="pinhole_k3",
+            calibration=_sphere_calibration(cams),
+        )
+        sphere_artefacts.create_artefact(
+            s,
+            name="demo-artefact",
+            description="The robot's coded target: 11 white spheres of 35, 40 and 60 mm, "
+            "as the CMM measured them",
+            artefact=artefact,
+        )
+        recipe = recipes.create_recipe(
+            s,
+            name="sphere-path-11",
+            pipeline="sphere_target",
+            params={
+                "spheres": sphere_artefacts.spheres_of(artefact),
+                "tool_offset_mm": list(SPHERE_TOOL_MM),
+                "path": True,
+            },
+            features=[
+                {"name": "iso9283.AP_p", "nominal": 0.0, "upper_tol": 1.0},
+                {"name": "iso9283.RP_l", "nominal": 0.0, "upper_tol": 0.5},
+                {"name": "path.position_error_max", "nominal": 0.0, "upper_tol": 1.0},
+            ],
+            description="The robot's path against its TCP log: each stop's error, ISO 9283 "
+            "pose accuracy to 1 mm and repeatability to 0.5 mm",
+        )
+        request = replace(
+            _demo_job(
+                recipe.id,
+                rig.id,
+                truth.id,
+                tuple(
+                    InputRef(img.sha256, role, img.filename, k, SPHERE_STOP_S * k)
+                    for k, role, img in stored
+                ),
+                "ROBOT-PATH-1",
+            ),
+            files=(FileRef(log_file.sha256, "robot_log", log_file.filename),),
+        )
+    job_ids = _submit(ctx, [request], dispatch)
+    log.info("demo sphere cell: rig %s, recipe %s, jobs %s", rig.id, recipe.id, job_ids)
     return job_ids

@@ -5,7 +5,7 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from app.demo import GAUGE_PARTS, HOLES
+from app.demo import GAUGE_PARTS, HOLES, SPHERE_RIG, SPHERE_VISITS
 from app.main import create_app
 from tests.conftest import eventually, make_settings, wait_for
 
@@ -27,8 +27,8 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         assert status["state"] == "ready", status
         jobs = c.get("/api/v1/jobs", params={"limit": 100}).json()["items"]
         # holes, the gauge blocks (one of them too long), the empty backlight, a calibration,
-        # two weld plates, a flange's approach
-        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3 + 2 + 1
+        # two weld plates, a flange's approach, a robot's path
+        assert len(jobs) == len(HOLES) + GAUGE_PARTS + 3 + 2 + 1 + 1
         done = {j["id"]: wait_for(c, j["id"], timeout=120) for j in jobs}
         by_serial = {j["part_serial"]: j for j in done.values()}
         for i, (_, diameter) in enumerate(HOLES):
@@ -65,7 +65,22 @@ def test_demo_seeds_both_cells_once(tmp_path) -> None:  # type: ignore[no-untype
         result = {r["name"]: r for r in approach["results"]}
         assert abs(result["range"]["measured"] - 1000.0) < 2.0
         assert result["frame_2.range"]["details"]["status"] == "ok"  # the arm across the ring
+        path = by_serial["ROBOT-PATH-1"]
+        assert path["status"] == "succeeded", path["error"]
+        assert path["decision"] == "conforms", path["results"]
+        result = {r["name"]: r for r in path["results"]}
+        stops = [result[f"stop_{k}.position_error"] for k in range(len(SPHERE_VISITS))]
+        assert all(s["details"]["status"] == "ok" and s["measured"] < 1.0 for s in stops)
+        assert result["iso9283.RP_l"]["details"]["visits"] == "0, 3"  # the first pose again
+        assert {a["name"] for a in path["artifacts"]} >= {"stop_errors.csv", "scene.npz"}
+        assert [i["kind"] for i in path["inputs"]].count("robot_log") == 1
+        rig = next(r for r in c.get("/api/v1/rigs").json() if r["name"] == SPHERE_RIG)
+        assert [cam["role"] for cam in rig["cameras"]] == ["c1", "c2", "c3"]
+        artefacts = c.get("/api/v1/artefacts").json()
+        assert [a["name"] for a in artefacts] == ["demo-artefact"]
+        assert len(artefacts[0]["spheres"]) == 11
         cals = {cal["name"]: cal for cal in c.get("/api/v1/calibrations").json()}
+        assert cals["sphere cell: renderer truth (bundle)"]["result"]["rig"]["method"] == "bundle"
         computed = cals["weekly board check"]
         assert computed["status"] == "succeeded" and computed["quality"]["advice"]
         assert computed["quality"]["cameras"]["c1"]["residuals_px"]

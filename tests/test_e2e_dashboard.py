@@ -25,10 +25,12 @@ from app.gauge_cell import (
 from app.main import create_app
 from app.viewer.scene_codec import decode_scene
 from measurement.scene import Scene3D
+from measurement.spheres.artefact import SphereArtefact, to_csv
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import flange, hole_plate
 from measurement.synthetic.sensor import SensorModel
 from tests.conftest import import_calibration, make_settings
+from tests.support import sphere_frames as sf
 from tests.support.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, require_browser, serve
 from tests.support.ring_frames import ON_RING, ring_frame
 
@@ -582,3 +584,118 @@ def test_the_ring_colour_is_picked_into_a_new_flange_recipe(page, app_url, tmp_p
         params["hsv_lower"],
         params["hsv_upper"],
     )
+
+
+def _add_sphere_path_cell(
+    api: httpx.Client, folder: Path, stops: range = range(3)
+) -> tuple[int, dict[str, list[str]], Path]:
+    """The three-camera sphere rig (paper 003), its exact bundle calibration, the artefact by
+    its CMM report and a path recipe made from it (ISO 9283 AP to 1 mm); the stops' frames
+    (files per camera) and the robot's log of them written to ``folder``."""
+    cams = sf.sphere_cell().cameras
+    body = {
+        "name": "sphere-cell",
+        "cameras": [
+            {"role": c.role, "width": c.intrinsics.width, "height": c.intrinsics.height}
+            for c in cams
+        ],
+    }
+    rig = api.post("/api/v1/rigs", json=body).json()["id"]
+    import_calibration(api, rig, sf.sphere_cell().calibration, "multi")
+    art = sf.sphere_cell().artefact
+    ids = tuple(str(k + 1) for k in range(len(art.diameters)))
+    report = to_csv(SphereArtefact(ids, art.centres, art.diameters)).encode()
+    r = api.post(
+        "/api/v1/artefacts/upload",
+        data={"name": "robot-target"},
+        files=[("file", ("cmm.csv", report, "text/csv"))],
+    )
+    assert r.status_code == 201, r.text
+    params = {"spheres": r.json()["spheres"], "tool_offset_mm": list(sf.TOOL_MM), "path": True}
+    accuracy = [{"name": "iso9283.AP_p", "nominal": 0.0, "upper_tol": 1.0}]
+    r = api.post(
+        "/api/v1/recipes",
+        json={
+            "name": "robot-path",
+            "pipeline": "sphere_target",
+            "params": params,
+            "features": accuracy,
+        },
+    )
+    assert r.status_code == 201, r.text
+    frames: dict[str, list[str]] = {c.role: [] for c in cams}
+    for k in stops:
+        for role, px in sf.stop_frames(k).items():
+            (folder / f"{role}_stop{k}.png").write_bytes(png(px))
+            frames[role].append(str(folder / f"{role}_stop{k}.png"))
+    log = folder / "tcp_log.csv"
+    log.write_bytes(sf.robot_log(stops)[0])
+    return rig, frames, log
+
+
+def test_a_robot_path_of_sphere_stops_and_its_log(page, app_url, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Three cameras' images of three stops and the robot's TCP log through the New job page;
+    the path job's page: its chart of the errors against stop, the stops and ISO 9283 tables,
+    the log among its inputs and the 3D view."""
+    url, api, app = app_url
+    _, frames, log = _add_sphere_path_cell(api, tmp_path)
+    cams = sf.sphere_cell().cameras
+    stops = range(3)
+
+    page.goto(f"{url}/#/new")
+    page.locator("#recipe").select_option(label="robot-path v1 (sphere_target)")
+    page.locator("#rig").select_option(label="sphere-cell (3 cameras)")
+    assert "sequence of frames" in page.locator("#station-note").inner_text()
+    for role, files in frames.items():
+        page.locator(f"#files-{role}").set_input_files(files)
+    page.locator(".thumb").nth(3 * len(stops) - 1).wait_for()  # every image decoded
+    page.locator("#file-robot_log").set_input_files(str(log))
+    page.locator("#submit:enabled").wait_for()
+    shot(page, "new-sphere-path-job")
+    sent_id = submit_and_wait(page)
+    sent = api.get(f"/api/v1/jobs/{sent_id}").json()
+    assert [(i["kind"], i["role"], i["group"]) for i in sent["inputs"]] == [
+        ("image", c.role, k) for c in cams for k in stops
+    ] + [("robot_log", "", None)]
+    assert page.locator("td", has_text="robot_log").count() == 1  # its kind, not a camera
+    # the page sends no capture times: the stops are matched to the log's stretches of
+    # standing still, in order
+    job_id = sent_id
+    page.goto(f"{url}/#/jobs/{job_id}")
+    page.locator("#outcome.pass").wait_for(timeout=LONG_WAIT_MS)
+    assert page.locator("#outcome").get_attribute("data-decision") == "conforms"
+    page.get_by_role("heading", name="Path: errors against stop").wait_for()
+    charts = page.locator("#path figure")
+    assert charts.count() == 2  # position and orientation error
+    assert {charts.nth(n).get_attribute("data-column") for n in range(2)} == {
+        "Position error mm",
+        "Orientation error deg",
+    }
+    assert page.locator("#path svg.chart circle.point").count() >= 2 * len(stops)
+    assert page.locator("#stops tbody tr").count() == len(stops)
+    for k in stops:
+        assert "ok" in page.locator(f'#stops tr[data-key="{k}"]').inner_text()
+    assert page.locator("#iso9283 tbody tr").count() == len(stops)  # each pose visited once
+    assert page.locator('#features tr[data-feature="iso9283.AP_p"]').count() == 1
+    assert "stop_errors.csv" in page.locator("#result-files").inner_text()
+    assert page.locator("td", has_text="robot_log").count() == 1
+    page.locator("#path").scroll_into_view_if_needed()
+    shot(page, "sphere-path-job")
+    # the 3D view: the link and the embedded viewer with the spheres, the TCP and its path
+    link = page.get_by_role("link", name="Open the 3D view in a new tab")
+    assert link.get_attribute("href") == f"/viewer/{job_id}/"
+    page.locator("iframe.viewer").scroll_into_view_if_needed()
+    frame = page.frame_locator("iframe.viewer")
+    frame.locator("canvas").first.wait_for(timeout=30_000)
+    frame.get_by_text("Connected").wait_for(timeout=30_000)
+    page.wait_for_timeout(3000)  # software WebGL paints a few frames
+    shot(page, "sphere-path-job-3d")
+    viewer = app.state.viewers.get(job_id)
+    assert viewer is not None and viewer.viewers >= 1
+    node = viewer.server.scene.get_handle_by_name
+    root = f"/job/{job_id}"
+    assert node(f"{root}/spheres/sphere 1") is not None
+    assert node(f"{root}/frames/TCP") is not None
+    assert node(f"{root}/trajectories/TCP path") is not None
+    for c in cams:
+        assert node(f"{root}/cameras/{c.role}/frustum") is not None

@@ -206,3 +206,18 @@ def test_an_outline_cut_short_is_not_fitted_as_a_whole() -> None:
     res = PIPE.run(images, c.calibration, params, lambda f, s: None)
     views = _features(res)["sphere_6.residual"].details["views"]
     assert "c2" not in str(views) and "c1" in str(views), views
+
+
+def test_stops_without_timestamps_take_the_logs_still_stretches() -> None:
+    """A browser upload carries no capture times: the log's stretches of rows standing
+    still are the stops, in order; a log with another number of them is refused."""
+    stops = range(3)
+    log, _ = sf.robot_log(stops)
+    untimed = [InputImage.of(i.role, i.name, i.pixels(), i.group) for i in sf.images(stops)]
+    params = validate_params(PIPE, sf.recipe_params(path=True))
+    cal = sf.sphere_cell().calibration
+    res = PIPE.run(untimed, cal, params, lambda f, s: None, (sf.log_file(log),))
+    assert _features(res)["stop_2.position_error"].value is not None
+    short, _ = sf.robot_log(range(2))
+    with pytest.raises(InvalidInput, match="stands still 2 times for the job's 3 stops"):
+        PIPE.run(untimed, cal, params, lambda f, s: None, (sf.log_file(short),))

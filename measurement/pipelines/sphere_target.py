@@ -226,6 +226,7 @@ def _path_features(
         d |= {f"d{a}": float(v) for a, v in zip("xyz", e.position, strict=True)}
         d |= {"orientation_error": e.angle_deg, "orientation_error_u": e.angle_u_deg}
         u = float(np.sqrt(np.trace(e.position_covariance) / 3))
+        d["u"] = u
         out.append(MeasuredFeature(name, float(np.linalg.norm(e.position)), "mm", u, d, True))
     for j, p in enumerate(path.poses, start=1):
         d = {"visits": _visits(p)}
@@ -306,17 +307,25 @@ def _stops_csv(path: PathResult, stops: Sequence[Stop]) -> DataFile:
     return DataFile("stop_errors.csv", "text/csv", out.getvalue().encode())
 
 
-def _times(grouped: dict[int, dict[str, InputImage]], order: list[int]) -> list[float]:
-    """Each stop's time (its images' earliest timestamp); a path needs them, rising."""
-    times = []
-    for k in order:
-        stamps = [i.timestamp_s for i in grouped[k].values()]
-        if any(t is None for t in stamps):
+def _times(
+    grouped: dict[int, dict[str, InputImage]], order: list[int], log: RobotLog | None
+) -> list[float]:
+    """Each stop's time: its images' earliest timestamp (they must rise with the stop
+    number); without timestamps, the log's stops in their order (its stretches of rows
+    standing still: as many as the job's stops), or without a log the stop numbers."""
+    stamps = [[i.timestamp_s for i in grouped[k].values()] for k in order]
+    if not all(t is not None for stop in stamps for t in stop):
+        if log is None:
+            return [float(k) for k in order]
+        still = log.stops()
+        if len(still) != len(order):
             raise InvalidInput(
-                f"stop {k} has images without a timestamp: a path job matches each stop to "
-                "the robot's log by the time its images were taken"
+                f"the images have no timestamps and the robot log stands still {len(still)} "
+                f"times for the job's {len(order)} stops: give each image the time it was "
+                "taken (timestamps), or a log with one row or one still stretch per stop"
             )
-        times.append(float(min(t for t in stamps if t is not None)))
+        return still
+    times = [float(min(t for t in stop if t is not None)) for stop in stamps]
     if any(b <= a for a, b in pairwise(times)):
         raise InvalidInput("the stops' timestamps must rise with their stop number (group)")
     return times
@@ -346,7 +355,7 @@ def run(
     log = _robot_log(files, params)
     grouped = by_group(images, params.roles, "stop")
     order = sorted(grouped)
-    times = _times(grouped, order) if log is not None else [float(k) for k in order]
+    times = _times(grouped, order, log)
     if log is not None:
         outside = [t for t in times if not log.covers(t)]
         if outside:
@@ -501,6 +510,7 @@ PIPELINE = register(
                 "Stop",
                 (
                     Column("Position error mm", ("measured",), "number", 4),
+                    Column("u mm", ("u",), "number", 4),
                     Column("dx mm", ("dx",), "number", 4),
                     Column("dy mm", ("dy",), "number", 4),
                     Column("dz mm", ("dz",), "number", 4),

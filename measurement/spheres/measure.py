@@ -100,7 +100,11 @@ def _tracks(
             sphere = measure_sphere(cones, cameras)
         except MeasurementError:
             continue
-        coverage = {r: views[r].outlines[index[r][n]].coverage for r, n in track.cones.items()}
+        coverage = {  # in the views' order
+            r: views[r].outlines[index[r][track.cones[r]]].coverage
+            for r in views
+            if r in track.cones
+        }
         out.append((sphere, coverage))
     return out
 

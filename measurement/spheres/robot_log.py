@@ -15,6 +15,9 @@ from measurement.errors import InvalidInput
 COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
 MAX_ROWS = 1_000_000
 UNIT_TOLERANCE = 1e-3  # a quaternion this far from unit length is a wrong column, not rounding
+# rows of one stop: the same pose (within these) and no longer gap than GAP_FACTOR times the
+# log's typical row interval
+STILL_MM, STILL_DEG, GAP_FACTOR = 0.05, 0.005, 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +43,23 @@ class RobotLog:
             return self.rotations.as_matrix()[0], self.positions[0]
         p = np.array([np.interp(t, self.times, self.positions[:, k]) for k in range(3)])
         return Slerp(self.times, self.rotations)([t]).as_matrix()[0], p
+
+    def stops(self) -> list[float]:
+        """The middle time of each stretch of rows where the robot stood still: a log of
+        one row per stop (a teach pendant's readings) gives its rows' times."""
+        if len(self.times) == 1:
+            return [float(self.times[0])]
+        gaps = np.diff(self.times)
+        typical = float(np.median(gaps))
+        moved = np.linalg.norm(np.diff(self.positions, axis=0), axis=1) > STILL_MM
+        turn = (self.rotations[1:] * self.rotations[:-1].inv()).magnitude()
+        new = moved | (np.rad2deg(turn) > STILL_DEG) | (gaps > GAP_FACTOR * typical)
+        starts = np.r_[0, np.flatnonzero(new) + 1]
+        ends = np.r_[starts[1:], len(self.times)]
+        return [
+            float((self.times[a] + self.times[b - 1]) / 2)
+            for a, b in zip(starts, ends, strict=True)
+        ]
 
 
 def _rows(content: bytes) -> list[list[str]]:

@@ -203,11 +203,15 @@ const tickDigits = (span) => Math.max(0, Math.min(4, 1 - Math.floor(Math.log10(s
 
 // One quantity against frame number: points (y) with bars of ±2u, a line through the smoothed
 // values (line; broken where a frame is missing), frames not measured marked ✕ with their
-// reason (hover). points: [{ x, y, u, line, reason }], y null where not measured.
+// reason (hover). points: [{ x, y, u, line, reason }], y null where not measured. Where no
+// value is negative (a distance, an error's size) the bars stop at zero: such a quantity
+// cannot be below it, whatever its u.
 export function seriesChart(points, yLabel, xLabel) {
   const W = 480, H = 260, L = 64, R = 14, T = 26, B = 42, SMOOTHED = "#a15c00";
   const shown = points.filter((p) => p.y !== null);
-  const ends = [...shown.flatMap((p) => [p.y - 2 * (p.u ?? 0), p.y + 2 * (p.u ?? 0)]),
+  const floor = shown.every((p) => p.y >= 0) ? 0 : -Infinity;
+  const low = (p) => Math.max(floor, p.y - 2 * (p.u ?? 0));
+  const ends = [...shown.flatMap((p) => [low(p), p.y + 2 * (p.u ?? 0)]),
     ...points.filter((p) => p.line !== null).map((p) => p.line)];
   let lo = Math.min(...ends), hi = Math.max(...ends);
   const pad = (hi - lo || Math.abs(hi) * 1e-3 || 1) * 0.08;
@@ -243,7 +247,7 @@ export function seriesChart(points, yLabel, xLabel) {
       continue;
     }
     const bar = 2 * (p.u ?? 0);
-    if (bar) g.append(svg("line", { x1: x(p.x), x2: x(p.x), y1: y(p.y - bar), y2: y(p.y + bar), stroke: ACCENT }));
+    if (bar) g.append(svg("line", { x1: x(p.x), x2: x(p.x), y1: y(low(p)), y2: y(p.y + bar), stroke: ACCENT }));
     g.append(svg("circle", { cx: x(p.x), cy: y(p.y), r: 3.5, fill: ACCENT, class: "point" },
       svg("title", {}, `frame ${p.x}: ${fmt(p.y, 4)}${p.u === null ? "" : ` ± ${fmt(bar, 4)} (2u)`}${p.line === null ? "" : `, smoothed ${fmt(p.line, 4)}`}`)));
   }

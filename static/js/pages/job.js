@@ -277,7 +277,7 @@ function inputs(job) {
   const timed = job.inputs.some((i) => i.timestamp_s !== null);
   return table(["#", "Camera role", ...(grouped ? ["Group"] : []), ...(timed ? ["Time s"] : []), "File", "SHA-256", "Image"],
     job.inputs.map((i) => h("tr", {},
-    h("td", {}, i.index), h("td", {}, i.role), grouped ? h("td", {}, i.group ?? "–") : null,
+    h("td", {}, i.index), h("td", {}, i.role || h("span", { class: "muted" }, i.kind ?? "–")), grouped ? h("td", {}, i.group ?? "–") : null,
     timed ? h("td", { class: "num" }, i.timestamp_s ?? "–") : null, h("td", {}, i.filename),
     h("td", { class: "mono", title: i.sha256 }, i.sha256),
     h("td", {}, h("a", { href: `/api/v1/blobs/${i.sha256}`, target: "_blank" }, "open")))));
