@@ -2,7 +2,7 @@
 
 import argparse
 
-from bench import calibration, circle, dispatch, edges, flange, holes, planar, render
+from bench import calibration, circle, dispatch, edges, flange, holes, planar, render, spheres
 
 
 def main() -> None:
@@ -19,6 +19,7 @@ def main() -> None:
         "planar-others": lambda quick: planar.main(quick, "others"),
         "planar-renderers": lambda quick: planar.main(quick, "renderers"),
         "dispatch": dispatch.main,
+        "spheres": spheres.main,
     }
     parser.add_argument("which", choices=sorted(benches))
     parser.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
