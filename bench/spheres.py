@@ -170,8 +170,10 @@ def _p95(values: Sequence[float]) -> float:
     return float(np.percentile(values, 95)) if len(values) else float("nan")
 
 
-def _renderer(cell: SphereCell, poses: int, degraded: int, seed: int) -> dict[str, str]:
-    """The renderer's column of the table."""
+def _renderer(
+    cell: SphereCell, poses: int, degraded: int, seed: int
+) -> tuple[dict[str, str], Calibration]:
+    """The renderer's column of the table, and its rig's bundle-adjusted calibration."""
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     session = cell.calibrate()
@@ -187,7 +189,7 @@ def _renderer(cell: SphereCell, poses: int, degraded: int, seed: int) -> dict[st
     params = _params(cell, tool)
     chosen = _length_pairs(cell)
     errors = {k: Errors() for k in cals}
-    centre_err, naive_err, off_axis = [], [], []
+    centre_err, naive_err, off_axis, radial_dirs = [], [], [], []
     for k, (R, t) in enumerate(bench_poses(poses, rng, cell.artefact, cell.cameras)):
         frames, truth = cell.capture(R, t, 1000 + k)
         centres, p_true, R_true = _truth_rig(cell, truth, tool)
@@ -208,6 +210,8 @@ def _renderer(cell: SphereCell, poses: int, degraded: int, seed: int) -> dict[st
                 naive_err += list(_naive_centres(res, cal) - truth_used)
                 cos = truth_used[:, 2] / np.linalg.norm(truth_used, axis=1)
                 off_axis += list(np.degrees(np.arccos(cos)))
+                across = truth_used * [1.0, 1.0, 0.0]  # away from c1's axis
+                radial_dirs += list(across / np.linalg.norm(across, axis=1, keepdims=True))
     flagged, few = 0, 0
     for k, (R, t) in enumerate(
         degraded_poses(degraded, rng, (3, 5), art=cell.artefact, cameras=cell.cameras)
@@ -220,10 +224,14 @@ def _renderer(cell: SphereCell, poses: int, degraded: int, seed: int) -> dict[st
         few += 1
         flagged += any(w.startswith("degraded") for w in res.warnings)
     ce, ne, off = np.array(centre_err), np.array(naive_err), np.array(off_axis)
+    radial = np.array(radial_dirs)
     wide = off >= 15
     col = {
         "centre bias / RMS, exact calibration": f"{_bias(ce):.4f} / {_rms(ce):.4f} mm",
         "naive (ellipse centres): bias / RMS": f"{_bias(ne):.3f} / {_rms(ne):.3f} mm",
+        "radial bias (off c1's axis): CellGauge / naive": (
+            f"{np.mean(np.sum(ce * radial, 1)):+.4f} / {np.mean(np.sum(ne * radial, 1)):+.3f} mm"
+        ),
         "bias >= 15 deg off-axis: CellGauge / naive": (
             f"{_bias(ce[wide]):.4f} / {_bias(ne[wide]):.3f} mm ({wide.sum()} spheres)"
             if wide.any()
@@ -243,11 +251,12 @@ def _renderer(cell: SphereCell, poses: int, degraded: int, seed: int) -> dict[st
     col["3-5 spheres seen: flagged degraded"] = f"{flagged} of {few}"
     col["time per image set (median)"] = f"{np.median(errors['exact'].ms):.0f} ms"
     col["render per triplet (median)"] = f"{np.median(cell.render_s):.1f} s"
-    return col
+    return col, cals["bundle"]
 
 
 def _path_job(cell: SphereCell, robot: RobotPath, cal: Calibration) -> tuple[dict[str, str], float]:
-    """The path's stops as one job: measured per-stop errors against the truth."""
+    """The path's stops as one job (the rig's calibration from rendered boards): measured
+    per-stop errors against the truth."""
     images = []
     for k, (R, t) in enumerate(robot.poses):
         frames, _ = cell.capture(R, t, 9000 + k)
@@ -294,11 +303,14 @@ def _path_job(cell: SphereCell, robot: RobotPath, cal: Calibration) -> tuple[dic
 
 
 def main(quick: bool) -> None:
-    poses, degraded = (4, 2) if quick else (20, 6)
-    stops, repeats = (3, 2) if quick else (10, 10)
+    poses, degraded = (4, 2) if quick else (12, 4)
+    # a path of 100 stops on the own renderer; Mitsuba's 30 s a triplet allow 12
+    paths = ((3, 2), (3, 2)) if quick else ((10, 10), (4, 3))
     print(
         f"Paper 003 sphere target: {poses} poses per renderer (2-3 m, 0-30 deg), "
-        f"{degraded} with 3-5 spheres seen, a path of {stops} x {repeats} stops"
+        f"{degraded} with 3-5 spheres seen, paths of "
+        + " and ".join(f"{n} x {r}" for n, r in paths)
+        + " stops"
     )
     cells = [own_cell()]
     try:
@@ -307,7 +319,8 @@ def main(quick: bool) -> None:
         print(f"(Mitsuba not installed, second renderer skipped: {exc})")
     columns = []
     for k, cell in enumerate(cells):
-        col = _renderer(cell, poses, degraded, 7 + k)
+        col, bundle = _renderer(cell, poses, degraded, 7 + k)
+        stops, repeats = paths[k]
         robot = path(
             stops,
             np.random.default_rng(11 + k),
@@ -316,7 +329,7 @@ def main(quick: bool) -> None:
             art=cell.artefact,
             cameras=cell.cameras,
         )
-        extra, _ = _path_job(cell, robot, _exact(cell))
+        extra, _ = _path_job(cell, robot, bundle)
         columns.append(col | extra)
     rows = list(columns[0])
     names = [c.name for c in cells]

@@ -14,6 +14,8 @@ CameraModel = Literal["pinhole", "fisheye"]
 # Intrinsic parameter names; k1..k4 are the Kannala-Brandt coefficients for fisheye lenses.
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2")
 PINHOLE_DIST_ORDER = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")  # OpenCV's order
+# a further camera's pose in a rig's joint covariance: rotation-vector increment, translation
+RIG_POSE_PARAMETERS = ("rx", "ry", "rz", "tx", "ty", "tz")
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,7 +170,18 @@ class RigSolution:
                     f"the rig's joint covariance must be a finite {len(self.parameters)}-square "
                     "matrix over its parameters"
                 )
+            if not np.allclose(cov, cov.T, rtol=1e-6, atol=0) or np.any(np.diag(cov) < 0):
+                raise InvalidInput(
+                    "the rig's joint covariance must be symmetric, its variances >= 0"
+                )
             object.__setattr__(self, "covariance", cov)
+        for name in self.parameters:
+            role, _, param = name.partition(".")
+            if not role or param not in (*PARAMETER_NAMES, *RIG_POSE_PARAMETERS):
+                raise InvalidInput(
+                    f"rig parameter {name!r}: expected 'role.name', name one of "
+                    f"{', '.join((*PARAMETER_NAMES, *RIG_POSE_PARAMETERS))}"
+                )
 
 
 @dataclass(frozen=True)
@@ -199,6 +212,15 @@ class Calibration:
                     f"camera pose of '{role}': its covariance must be {n}x{n}, joint with the "
                     "two cameras' parameter covariances"
                 )
+        if self.rig is not None:
+            for name in self.rig.parameters:
+                role, _, param = name.partition(".")
+                of_pose = param in RIG_POSE_PARAMETERS
+                if role not in self.cameras or (of_pose and role not in self.poses):
+                    raise InvalidInput(
+                        f"rig parameter {name!r}: no such camera"
+                        + (" with a pose in the rig" if of_pose else "")
+                    )
         for role, plane in self.reference_planes.items():
             if plane.covariance is None:
                 continue

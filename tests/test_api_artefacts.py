@@ -62,7 +62,8 @@ def test_created_from_spheres_with_its_design_check(made: dict) -> None:
     assert (art["name"], art["description"]) == ("robot-target", "the end effector's coded target")
     assert art["spheres"] == SPHERES and art["created_at"]
     check = art["design_check"]
-    assert (check["length_tolerance_mm"], check["diameter_tolerance_mm"]) == (1.0, 2.5)
+    # the tolerances a sphere_target recipe identifies with by default
+    assert (check["length_tolerance_mm"], check["diameter_tolerance_mm"]) == (2.0, 2.5)
     assert check["ok"] is (check["warnings"] == [])
     assert check["distance_gap_mm"] > 0 and len(check["distance_pair"]) == 2
     assert all(len(pair) == 2 for pair in check["distance_pair"])
@@ -99,11 +100,14 @@ def test_listed_and_read_with_the_tolerances_asked_for(client: TestClient, made:
     assert one == made["json"]
     loose = client.get(
         f"/api/v1/artefacts/{made['json']['id']}",
-        params={"length_tolerance_mm": 60, "diameter_tolerance_mm": 3},
+        params={"length_tolerance_mm": 40, "diameter_tolerance_mm": 3},
     ).json()["design_check"]
-    assert loose["length_tolerance_mm"] == 60 and loose["ok"] is False
-    assert any("length tolerance is 60 mm" in w for w in loose["warnings"]), loose["warnings"]
+    assert loose["length_tolerance_mm"] == 40 and loose["ok"] is False
+    assert any("length tolerance is 40 mm" in w for w in loose["warnings"]), loose["warnings"]
     assert client.get("/api/v1/artefacts/9999").status_code == 404
+    # a tolerance that would make the check compare every pair of triples is refused
+    huge = {"length_tolerance_mm": 1000}
+    assert client.get(f"/api/v1/artefacts/{made['json']['id']}", params=huge).status_code == 422
 
 
 def test_the_cmm_report_round_trips(client: TestClient, made: dict) -> None:

@@ -2,6 +2,8 @@
 fisheye pair, circle grids, ChArUco boards with partial views. (Apart from
 test_calibration.py so that the two files run on two cores side by side.)"""
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from app.services.calibration_codec import from_measurement, to_measurement
@@ -10,6 +12,7 @@ from measurement.calibration.detect import detect_target
 from measurement.calibration.mono import View
 from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
+from measurement.camera import project_points
 from measurement.synthetic.catalog import calibration_rig
 from measurement.synthetic.targets import calibration_views
 from tests.test_calibration import NOISE, SIZE, TARGET, no_progress, shots_by_role
@@ -129,3 +132,23 @@ def test_charuco_partial_views_calibrate_a_pair() -> None:
     assert abs(K[0, 0] / cams[0].intrinsics.camera_matrix[0, 0] - 1) < 3e-3
     assert "left00.png" in res.cameras["left"].calibration.views
     assert abs(res.stereo[("left", "right")].baseline_mm - 120.0) < 0.5
+
+
+def test_a_pair_one_above_the_other_rectifies_its_columns() -> None:
+    """OpenCV rectifies a vertical pair to common columns: its rectification error is
+    measured across them (it was the rows' 14 000 px for the sphere cell's c1-c3 pair)."""
+    from measurement.calibration.stereo import _rectified_rows, rectify
+
+    cam = calibration_rig(1)[0].intrinsics
+    R, t = np.eye(3), np.array([5.0, -120.0, 0.0])  # the second camera 120 mm higher
+    grid = np.array(
+        [[x, y, 600.0] for x in np.linspace(-80, 80, 9) for y in np.linspace(-60, 60, 7)]
+    )
+    px1 = project_points(grid, cam)
+    px2 = project_points(grid @ R.T + t, cam)
+    R1, R2, P1, P2, _ = rectify(cam, cam, R, t)
+    cal = SimpleNamespace(intrinsics=cam)
+    across = _rectified_rows(
+        [View("a", px1, grid)], [View("b", px2, grid)], cal, cal, R1, R2, P1, P2
+    )  # type: ignore[arg-type]
+    assert np.sqrt(np.mean(across**2)) < 1e-6

@@ -25,6 +25,7 @@ from measurement.spheres.identify import (
     TooFewSpheres,
     identify,
 )
+from measurement.spheres.recipe import SphereTargetParams
 from measurement.synthetic.cells.spheres import DIAMETERS, coded_artefact
 
 IDS = tuple(str(k + 1) for k in range(11))
@@ -96,8 +97,8 @@ class TestRandomised:
             points, diameters, truth = _scene(
                 rng, art, visible, int(rng.integers(0, 11)), sigma, R, t
             )
-            try:
-                ident = identify(points, diameters, art)
+            try:  # at the tolerance a sphere_target recipe identifies with by default
+                ident = identify(points, diameters, art, SphereTargetParams.length_tolerance_mm)
             except (Ambiguous, TooFewSpheres, Collinear) as exc:
                 refused[type(exc).__name__] = refused.get(type(exc).__name__, 0) + 1
                 continue

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from app.services.recipes import validate_params
 from measurement.camera import RigSolution, project_points
-from measurement.errors import InvalidInput, MeasurementError
+from measurement.errors import DegenerateFit, InvalidInput, MeasurementError
 from measurement.images import to_grey
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage, PipelineResult
@@ -93,31 +93,37 @@ def test_a_path_job_reports_each_stop_and_iso_9283() -> None:
 
 
 def test_iso_9283_repeatability_of_repeated_visits() -> None:
-    """Three commanded poses visited four times each, the attained positions scattered by a
-    known amount about a known offset: AP and RP as ISO 9283 defines them."""
+    """Five commanded poses visited four times each, the attained positions scattered by a
+    known amount, one pose off by 0.4 mm: RP as ISO 9283 defines it, and that pose's AP the
+    largest (the fitted base frame takes out only what the poses share)."""
     rng = np.random.default_rng(2)
     stops, attained = [], []
     commanded = [
-        np.array([1000.0, 0, 500]),
-        np.array([1200.0, 300, 600]),
-        np.array([800, -200, 700]),
+        np.array(p, dtype=float)
+        for p in (
+            [1000, 0, 500],
+            [1200, 300, 600],
+            [800, -200, 700],
+            [900, 250, 400],
+            [1100, -150, 800],
+        )
     ]
-    for n in range(12):
-        c = commanded[n % 3]
-        a = c + np.array([0.2, 0, 0]) * (n % 3 == 0) + rng.normal(0, 0.03, 3)
+    for n in range(20):
+        c = commanded[n % 5]
+        a = c + np.array([0.4, 0, 0]) * (n % 5 == 0) + rng.normal(0, 0.03, 3)
         attained.append(a)
         stops.append(
             Stop(n, float(n), np.eye(3), a, np.eye(3) * 1e-4, np.eye(3) * 1e-8, np.eye(3), c)
         )
     res = path_errors(stops)
-    assert len(res.poses) == 3 and all(len(p.visits) == 4 for p in res.poses)
+    assert len(res.poses) == 5 and all(len(p.visits) == 4 for p in res.poses)
     for p in res.poses:
         visits = np.array([attained[v] for v in p.visits])
         bary = visits.mean(axis=0)
         dist = np.linalg.norm(visits - bary, axis=1)
         assert p.rp_l == pytest.approx(dist.mean() + 3 * dist.std(ddof=1), rel=0.05, abs=0.005)
-    # the alignment takes out the common offset: AP is what differs between the poses
-    assert max(p.ap_p for p in res.poses) > 0.08
+    worst = max(res.poses, key=lambda p: p.ap_p)
+    assert worst.visits == (0, 5, 10, 15) and worst.ap_p > 0.2
 
 
 def test_a_calibration_that_does_not_close_is_refused() -> None:
@@ -170,6 +176,7 @@ def test_robot_log_refusals() -> None:
         (b"t,x,y,z,qw,qx,qy,qz\n0,1,nan,3,1,0,0,0\n", "not finite"),
         (b"\x89PNG\r\n\x1a\n\x00\x00", "not"),
         (b"t,x,y,z,qw,qx,qy,qz\n", "no rows"),
+        (b"t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,0," + b"1" * 200_000 + b"\n", "not readable"),
     ):
         with pytest.raises(InvalidInput, match=why):
             parse_robot_log(bad)
@@ -221,3 +228,52 @@ def test_stops_without_timestamps_take_the_logs_still_stretches() -> None:
     short, _ = sf.robot_log(range(2))
     with pytest.raises(InvalidInput, match="stands still 2 times for the job's 3 stops"):
         PIPE.run(untimed, cal, params, lambda f, s: None, (sf.log_file(short),))
+
+
+def test_a_log_sampled_while_moving_has_its_stops_where_it_stood() -> None:
+    """A controller's log at 10 Hz through three stops and the moves between them: the
+    rows while it moves are no stops."""
+    rows = ["t,x,y,z,qw,qx,qy,qz"]
+    t = 0.0
+    for stop in range(3):
+        for _ in range(20):  # 2 s standing
+            rows.append(f"{t:.1f},{100.0 * stop},0,0,1,0,0,0")
+            t += 0.1
+        for k in range(1, 10):  # 1 s moving 100 mm
+            rows.append(f"{t:.1f},{100.0 * stop + 10 * k},0,0,1,0,0,0")
+            t += 0.1
+    log = parse_robot_log("\n".join(rows).encode())
+    assert np.allclose(log.stops(), [0.95, 3.85, 6.75])
+
+
+def test_a_calibration_with_covariance_states_its_share() -> None:
+    """Every camera's intrinsics and pose with a covariance (a rig calibrated pair by
+    pair): the TCP states the calibration's share, also from small outlines."""
+    cal = sf.sphere_cell().calibration
+    names = ("fx", "fy", "cx", "cy")
+    cams = {
+        r: replace(c, covariance=np.diag([0.5, 0.5, 0.3, 0.3]) ** 2, covariance_params=names)
+        for r, c in cal.cameras.items()
+    }
+    poses = {
+        r: replace(p, covariance=np.diag([1e-5] * 3 + [0.05] * 3 + [0.1] * 8) ** 2)
+        for r, p in cal.poses.items()
+    }
+    shared = replace(cal, cameras=cams, poses=poses, rig=RigSolution("pairwise", 0.001, 0.01))
+    f = _features(_run(range(1), calibration=shared))
+    u_cal = f["tcp_z"].details["u_calibration"]
+    assert isinstance(u_cal, float) and 0 < u_cal < f["tcp_z"].uncertainty
+
+
+def test_two_spheres_overlapping_in_a_view_are_not_one_sphere() -> None:
+    """Two bright discs that touch are one blob: its outline is no sphere's cone and is
+    refused, not fitted as a sphere between them."""
+    cam = sf.sphere_cell().cameras[0].intrinsics
+    img = np.full((cam.height, cam.width), 20.0)
+    yy, xx = np.mgrid[0 : cam.height, 0 : cam.width]
+    for x in (1300, 1335):
+        img[(xx - x) ** 2 + (yy - 900) ** 2 < 25**2] = 200.0
+    found = outlines(img)
+    assert len(found) == 1
+    with pytest.raises(DegenerateFit, match="overlapping"):
+        fit_cone(found[0].points, cam)

@@ -20,9 +20,11 @@ from measurement.spheres.artefact import (
     parse_cmm_csv,
     to_csv,
 )
+from measurement.spheres.recipe import SphereTargetParams
 
-LENGTH_TOLERANCE_MM = 1.0  # design_check's defaults
-DIAMETER_TOLERANCE_MM = 2.5
+# the design is checked by default at the tolerances a sphere_target recipe identifies with
+LENGTH_TOLERANCE_MM = SphereTargetParams.length_tolerance_mm
+DIAMETER_TOLERANCE_MM = SphereTargetParams.diameter_tolerance_mm
 
 
 def from_spheres(spheres: list[dict[str, Any]]) -> SphereArtefact:

@@ -23,7 +23,8 @@ MIN_PAIR_POINTS = 6  # target points both views share, for a pair to count
 class StereoCalibration:
     """R, t: the second camera's pose in the first one's frame as x2 = R @ x1 + t (mm), i.e.
     R_c2_c1, t_c2_c1. Rectification R1, R2, P1, P2, Q as OpenCV's stereoRectify gives them.
-    row_error_rms: RMS of y_left - y_right of the calibration points after rectification.
+    row_error_rms: RMS of y_left - y_right of the calibration points after rectification
+    (x for a pair one above the other).
     pose_covariance: the joint covariance of (R, t) and both cameras' estimated parameters
     (measurement.calibration.covariance.stereo_pose_covariance); None for fisheye lenses.
     reordered: the pairs of a centrosymmetric board whose second view's points were counted
@@ -63,12 +64,15 @@ def _rectified_rows(
     P1: np.ndarray,
     P2: np.ndarray,
 ) -> np.ndarray:
-    """y_left - y_right of every calibration point after rectification, px."""
+    """The difference across the epipolar lines of every calibration point after
+    rectification, px: y_left - y_right, or x for a pair one above the other (OpenCV then
+    aligns columns: its baseline lies along the rectified y, P2[1, 3] the larger)."""
+    across = 0 if abs(P2[1, 3]) > abs(P2[0, 3]) else 1
     dy = []
     for v1, v2 in zip(views1, views2, strict=True):
         r1 = rectify_points(v1.image_points, cal1.intrinsics, R1, P1)
         r2 = rectify_points(v2.image_points, cal2.intrinsics, R2, P2)
-        dy.append(r1[:, 1] - r2[:, 1])
+        dy.append(r1[:, across] - r2[:, across])
     return np.concatenate(dy)
 
 

@@ -110,7 +110,10 @@ def _pose_features(
     pose = result.pose
     u = np.sqrt(np.diag(pose.tcp_covariance))
     u_cal = None if pose.tcp_calibration is None else np.sqrt(np.diag(pose.tcp_calibration))
-    details: dict[str, float | str] = {"spheres": float(len(result.used))}
+    details: dict[str, float | str] = {
+        "spheres": float(len(result.used)),
+        "limb_shift_mm": result.limb_shift_mm,
+    }
     if warnings:
         details["warning"] = "; ".join(warnings)
     if result.pose.consistency.factor > 1 or result.rays_check.factor > 1:
@@ -179,6 +182,7 @@ def _sphere_features(result: SetResult, params: SphereTargetParams) -> list[Meas
         _, rep = by_index[k]
         d: dict[str, float | str] = {
             "diameter": rep.sphere.diameter,
+            "diameter_u": rep.sphere.diameter_u,
             "diameter_nominal": float(art.diameters[k]),
             "views": ", ".join(f"{r} ({100 * c:.0f} %)" for r, c in rep.coverage.items()),
         }

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from measurement.csv_text import decoded, delimiter, number, rows
 from measurement.errors import InvalidInput
 from measurement.geometry import rigid_transform
 
@@ -138,29 +139,6 @@ def mirror_residual_mm(art: SphereArtefact) -> float | None:
 # --- the CMM report --------------------------------------------------------------------------
 
 
-def _decoded(content: bytes) -> str:
-    if not isinstance(content, bytes | bytearray):
-        raise InvalidInput("the CMM report must be given as bytes")
-    if len(content) > MAX_BYTES:
-        raise InvalidInput(
-            f"the CMM report is {len(content)} bytes, more than {MAX_BYTES} (1 MB): "
-            "export only the artefact's spheres"
-        )
-    try:
-        return bytes(content).decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InvalidInput(
-            f"the CMM report is not UTF-8 text (byte {exc.start}): export it as CSV in UTF-8"
-        ) from None
-
-
-def _delimiter(text: str) -> str:
-    """';' where the header row has more semicolons than commas (such reports often write
-    decimal commas), else ','."""
-    header = next((line for line in text.splitlines() if line.strip()), "")
-    return ";" if header.count(";") > header.count(",") else ","
-
-
 def _columns(header: list[str], line: int) -> dict[str, int]:
     names = [name.strip().lower() for name in header]
     for col in COLUMNS:
@@ -177,7 +155,7 @@ def _columns(header: list[str], line: int) -> dict[str, int]:
 
 def _number(text: str, col: str, line: int, decimal_comma: bool) -> float:
     try:
-        value = float(text.replace(",", ".") if decimal_comma else text)
+        value = number(text, decimal_comma)
     except ValueError:
         raise InvalidInput(f"line {line}: {col} {text[:40]!r} is not a number") from None
     if not np.isfinite(value):
@@ -205,28 +183,21 @@ def _row(
 
 def _records(text: str) -> list[tuple[str, list[float]]]:
     """(id, [x, y, z, diameter]) of every data row, blank rows skipped."""
-    delimiter = _delimiter(text)
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+    semicolons = delimiter(text) == ";"
     columns: dict[str, int] | None = None
     seen: dict[str, int] = {}
     records: list[tuple[str, list[float]]] = []
-    try:
-        for row in reader:
-            if not any(field.strip() for field in row):
-                continue
-            if columns is None:
-                columns = _columns(row, reader.line_num)
-                continue
-            line = reader.line_num
-            if len(records) == MAX_SPHERES:
-                raise InvalidInput(f"line {line}: more than {MAX_SPHERES} spheres in the report")
-            name, values = _row(row, columns, line, delimiter == ";")
-            if name in seen:
-                raise InvalidInput(f"line {line}: id {name!r} is already on line {seen[name]}")
-            seen[name] = line
-            records.append((name, values))
-    except csv.Error as exc:
-        raise InvalidInput(f"line {reader.line_num}: not readable as CSV ({exc})") from None
+    for line, row in rows(text, "CMM report"):
+        if columns is None:
+            columns = _columns(row, line)
+            continue
+        if len(records) == MAX_SPHERES:
+            raise InvalidInput(f"line {line}: more than {MAX_SPHERES} spheres in the report")
+        name, values = _row(row, columns, line, semicolons)
+        if name in seen:
+            raise InvalidInput(f"line {line}: id {name!r} is already on line {seen[name]}")
+        seen[name] = line
+        records.append((name, values))
     if columns is None:
         raise InvalidInput(
             f"the CMM report is empty: it needs a header row naming {', '.join(COLUMNS)}"
@@ -240,7 +211,7 @@ def parse_cmm_csv(content: bytes) -> SphereArtefact:
     """The artefact from a CMM report: CSV (comma or semicolon separated, UTF-8 with or without
     a BOM) whose header row names id, x, y, z, diameter (mm; any case and order, other
     columns ignored). Untrusted input: anything wrong is an InvalidInput naming its line."""
-    records = _records(_decoded(content))
+    records = _records(decoded(content, "CMM report", MAX_BYTES))
     values = np.array([v for _, v in records])
     return SphereArtefact(tuple(name for name, _ in records), values[:, :3], values[:, 3])
 

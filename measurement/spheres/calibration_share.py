@@ -14,12 +14,12 @@ from collections.abc import Mapping, Sequence
 import cv2
 import numpy as np
 
-from measurement.camera import Calibration
+from measurement.camera import RIG_POSE_PARAMETERS, Calibration
 from measurement.geometry import PosedCamera
 from measurement.spheres.centres import refit_centres
+from measurement.spheres.cone import MIN_POINTS
 
 CALIBRATION_STRIDE = 4
-POSE_PARAMS = ("rx", "ry", "rz", "tx", "ty", "tz")
 
 
 def rig_covariance(
@@ -41,7 +41,7 @@ def rig_covariance(
     for role in roles:
         pose = calibration.poses.get(role)
         if pose is not None and pose.covariance is not None:
-            names += [f"{role}.{p}" for p in POSE_PARAMS]
+            names += [f"{role}.{p}" for p in RIG_POSE_PARAMETERS]
             blocks.append(pose.covariance[:6, :6])
     if not blocks:
         return (), None
@@ -64,17 +64,22 @@ def _perturbed(
             for n, d in zip(names, delta, strict=True)
             if n.startswith(f"{role}.")
         ]
-        intr = [(p, d) for p, d in mine if p not in POSE_PARAMS]
+        intr = [(p, d) for p, d in mine if p not in RIG_POSE_PARAMETERS]
         if intr:
             params = tuple(p for p, _ in intr)
             cam = cam.with_parameters(
                 params, cam.parameters(params) + np.array([d for _, d in intr])
             )
         pose = dict(mine)
-        rvec = cv2.Rodrigues(R)[0].ravel() + [pose.get(p, 0.0) for p in POSE_PARAMS[:3]]
-        t = t + np.array([pose.get(p, 0.0) for p in POSE_PARAMS[3:]])
+        rvec = cv2.Rodrigues(R)[0].ravel() + [pose.get(p, 0.0) for p in RIG_POSE_PARAMETERS[:3]]
+        t = t + np.array([pose.get(p, 0.0) for p in RIG_POSE_PARAMETERS[3:]])
         out[role] = (cam, cv2.Rodrigues(rvec)[0], t)
     return out
+
+
+def _stride(n: int) -> int:
+    """Every CALIBRATION_STRIDE-th of n rim points, but never fewer than a cone needs."""
+    return max(1, min(CALIBRATION_STRIDE, n // MIN_POINTS))
 
 
 def centres_share(
@@ -85,7 +90,7 @@ def centres_share(
 ) -> np.ndarray:
     """(3S, 3S) the calibration's share of the centres of the spheres whose kept rim points
     (by role) are ``rims``."""
-    thin = [{r: p[::CALIBRATION_STRIDE] for r, p in by_role.items()} for by_role in rims]
+    thin = [{r: p[:: _stride(len(p))] for r, p in by_role.items()} for by_role in rims]
     steps = np.sqrt(np.clip(np.diag(covariance), 0, None))
     J = np.zeros((3 * len(rims), len(names)))
     for j in np.flatnonzero(steps > 0):

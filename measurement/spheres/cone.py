@@ -22,19 +22,18 @@ from measurement.errors import DegenerateFit
 
 OUTLIER_SIGMAS = 5.0  # the paper's 5 sigma rule, on the robust scatter of the fit's residuals
 MIN_POINTS = 24
+MAX_SPREAD_PX = 0.5  # a sphere's outline fits its cone to hundredths of a pixel
 
 
 @dataclass(frozen=True, eq=False)
 class Cone:
     """axis (3,) unit, in the camera frame, towards the sphere's centre; half_angle (rad);
-    axis_covariance (3, 3) rad^2 (rank 2: across the axis); residual_rms (rad), its
-    residuals' correlation factor, and the rim points (N, 2) px it was fitted to."""
+    axis_covariance (3, 3) rad^2 (rank 2: across the axis), and the rim points (N, 2) px
+    it was fitted to."""
 
     axis: np.ndarray
     half_angle: float
     axis_covariance: np.ndarray
-    residual_rms: float
-    correlation: float
     points: np.ndarray
 
     def centre_image(self, camera: CameraIntrinsics) -> np.ndarray:
@@ -90,6 +89,13 @@ def fit_cone(points_px: np.ndarray, camera: CameraIntrinsics, reject: bool = Tru
     if not 0 < c < 1:
         raise DegenerateFit("the rim rays do not form a cone around a sphere")
     res = r_all[keep] @ n - c
+    # the residual across the cone, in pixels at the camera's focal length
+    spread_px = float(np.sqrt(np.mean(res**2))) / np.sqrt(1 - c * c) * camera.camera_matrix[0, 0]
+    if spread_px > MAX_SPREAD_PX:
+        raise DegenerateFit(
+            f"the outline departs {spread_px:.1f} px RMS from a sphere's: two spheres "
+            "overlapping in this view, or a sphere partly hidden"
+        )
     factor = correlation_factor(res)  # in the rays' order around the outline
     s2 = float(res @ res) / max(len(res) - 3, 1) * factor
     # the normal's covariance: s^2 over the scatter's two larger eigenvalues, across n
@@ -100,7 +106,5 @@ def fit_cone(points_px: np.ndarray, camera: CameraIntrinsics, reject: bool = Tru
         axis=n,
         half_angle=float(np.arccos(c)),
         axis_covariance=cov,
-        residual_rms=float(np.sqrt(np.mean(res**2))),
-        correlation=factor,
         points=np.asarray(points_px)[keep],
     )

@@ -7,7 +7,7 @@ is not its artefact sphere's is left out; fewer than three identified spheres, c
 ones, or an identification that is ambiguous or mirrored refuse the set (identify raises).
 """
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +17,7 @@ from measurement.errors import DegenerateFit, MeasurementError
 from measurement.geometry import PosedCamera
 from measurement.images import to_grey
 from measurement.progress import StageClock
+from measurement.spheres.artefact import SphereArtefact
 from measurement.spheres.calibration_share import centres_share
 from measurement.spheres.centres import MeasuredSphere, match, measure_sphere
 from measurement.spheres.cone import Cone, fit_cone
@@ -56,6 +57,7 @@ class SetResult:
     used: tuple[int, ...]
     views: Mapping[str, ViewCones]
     rays_check: Consistency
+    limb_shift_mm: float = 0.0
     warnings: tuple[str, ...] = field(default=())
 
     def identified(self) -> list[tuple[int, MeasuredSphere]]:
@@ -110,21 +112,42 @@ def _tracks(
 
 
 def _by_position(
-    ident: Identification, centres: np.ndarray, reference: np.ndarray, tolerance_mm: float
+    ident: Identification,
+    centres: np.ndarray,
+    diameters: np.ndarray,
+    art: SphereArtefact,
+    params: SphereTargetParams,
 ) -> list[int | None]:
-    """The identification's labels, and for a measured sphere it left out (its diameter
-    did not fit) the artefact sphere it sits on, if that one is free: so that the sphere is
-    reported with its wrong diameter rather than as not seen."""
+    """The identification's labels, and for a measured sphere it left out because its
+    diameter does not fit the artefact sphere it sits on (a free one), that sphere: so that
+    it is reported with its wrong diameter rather than as not seen (and stays out of the
+    pose, which a diameter out of tolerance refuses)."""
     labels = list(ident.sphere)
-    mapped = reference @ ident.R_measured_artefact.T + ident.t_measured_artefact
+    mapped = art.centres @ ident.R_measured_artefact.T + ident.t_measured_artefact
     for i, k in enumerate(labels):
         if k is not None:
             continue
         gaps = np.linalg.norm(mapped - centres[i], axis=1)
         j = int(np.argmin(gaps))
-        if gaps[j] < tolerance_mm and j not in labels:
+        misfit = abs(diameters[i] - art.diameters[j]) > params.diameter_tolerance_mm
+        if gaps[j] < params.length_tolerance_mm and misfit and j not in labels:
             labels[i] = j
     return labels
+
+
+def limb_shift(spheres: Sequence[MeasuredSphere], nominal: np.ndarray) -> float:
+    """How far inside its true silhouette the edge lies on average, mm at the sphere: half
+    the measured diameters' shortfall against the artefact's (CMM) diameters.
+
+    A matt sphere darkens towards its limb, most on the side away from the light, and the
+    half level of a darkened edge lies inside the silhouette: the edges move inwards by
+    unequal amounts around the outline, which moves the centre towards the light by up to
+    the mean inward shift, alike for every sphere (one light). That shift does not show in
+    the spheres' residuals, so its share of u (uniform within +-limb_shift, the same for
+    all spheres) comes from the diameters (Mitsuba: 0.23-0.28 mm short, centres 0.07 mm
+    off along the light; the own renderer: 0.06 mm short)."""
+    measured = np.array([s.diameter for s in spheres])
+    return float(np.mean(nominal - measured) / 2)
 
 
 def measure_set(
@@ -155,7 +178,7 @@ def measure_set(
         ident = identify(
             centres, diameters, art, params.length_tolerance_mm, params.diameter_tolerance_mm
         )
-    labels = _by_position(ident, centres, art.centres, params.length_tolerance_mm)
+    labels = _by_position(ident, centres, diameters, art, params)
     reports = []
     for (sphere, coverage), k in zip(tracks, labels, strict=True):
         problem = ""
@@ -189,14 +212,16 @@ def measure_set(
             )
         )
     with clock.stage(f"{stage}.pose"):
-        reference = art.centres[[k for i in used if (k := reports[i].index) is not None]]
+        indices = [k for i in used if (k := reports[i].index) is not None]
+        limb = limb_shift(spheres, art.diameters[indices])
         pose = artefact_pose(
-            reference,
+            art.centres[indices],
             np.array([s.centre for s in spheres]),
             noise,
             share,
             params.reference_u_mm,
             ToolOffset.of(params.tool_offset_mm, params.tool_rotation_deg),
+            abs(limb) / np.sqrt(3),
         )
     warnings = [w for w in (rays.warning(), pose.consistency.warning()) if w]
     if len(used) < params.min_spheres:
@@ -204,4 +229,4 @@ def measure_set(
             0,
             f"degraded: {len(used)} spheres used, the recipe asks for {params.min_spheres}",
         )
-    return SetResult(pose, tuple(reports), used, views, rays, tuple(warnings))
+    return SetResult(pose, tuple(reports), used, views, rays, limb, tuple(warnings))

@@ -13,7 +13,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from measurement.edges import LOGISTIC_TO_GAUSS_SIGMA, CoarseEllipse, refine_edge_points
+from measurement.edges import (
+    LOGISTIC_TO_GAUSS_SIGMA,
+    CoarseEllipse,
+    fit_edge_profiles,
+    refine_edge_points,
+    sample_profiles,
+)
+from measurement.errors import DegenerateFit
+from measurement.fitting import ellipse_from_conic, fit_ellipse_direct
 
 REDUCTION = 4  # blobs are found on an image this many times smaller
 MIN_RADIUS_PX = 12.0  # smaller outlines have too few edge points for a centre to 0.05 px
@@ -25,6 +33,8 @@ PROFILE_HALF_PX = 8  # the first pass: the edge anywhere within 8 px of the coar
 # further inside (own renderer, 15-30 px radii: centre images 0.1-0.17 px off with 8 px,
 # 0.006-0.05 px with 3 px)
 EDGE_HALF_PX = 3
+EDGE_SIGMAS = 5.0
+MAX_BLUR_PX = 4.0  # an edge blurred more is no silhouette (a reflection, a plate's rim)
 CLEARANCE_PX = 3.0  # a ray's profile must end this far from the border and other blobs
 
 
@@ -90,22 +100,55 @@ def rays_around(coarse: CoarseEllipse) -> tuple[np.ndarray, np.ndarray]:
     return theta, np.column_stack([np.cos(theta), np.sin(theta)])
 
 
+def refined(grey: np.ndarray, coarse: CoarseEllipse) -> CoarseEllipse:
+    """The blob's ellipse fitted again to edges found along long profiles (a third of its
+    radius either side): the threshold puts a shaded sphere's dark side well inside."""
+    theta, dirs = rays_around(coarse)
+    r0 = coarse.radius_at(theta)
+    half = int(max(PROFILE_HALF_PX, min(coarse.a, coarse.b) / 3))
+    edge = refine_edge_points(grey, coarse.centre + dirs * r0[:, None], dirs, half, recentre=False)
+    ok = np.isfinite(edge.offset) & (np.abs(edge.offset) < half)
+    if ok.sum() < 16:
+        return coarse
+    try:
+        fit = fit_ellipse_direct(edge.points[ok])
+        cx, cy, a, b, phi = ellipse_from_conic(fit.coefficients)
+    except DegenerateFit:
+        return coarse
+    centre = fit.origin + fit.scale * np.array([cx, cy])
+    return CoarseEllipse(centre, fit.scale * a, fit.scale * b, phi)
+
+
 def rim(grey: np.ndarray, coarse: CoarseEllipse) -> tuple[np.ndarray, np.ndarray]:
     """Subpixel rim points (n, 2) on the rays around ``coarse`` and which are valid: the
     edge found within PROFILE_HALF_PX, then fitted EDGE_HALF_PX either side of it; moved
-    out by sigma^2 / (2 r), where a blurred disc's half level lies inside its edge."""
+    out by sigma^2 / (2 r), where a blurred disc's half level lies inside its edge.
+
+    A point is valid where its fit converged inside the window with a step from bright to
+    dark of more than EDGE_SIGMAS times the fit's residual noise (the paper's 5 sigma edge
+    response test): a shaded sphere's edge away from the light has a third of the lit
+    side's contrast, and is as much its edge."""
     theta, dirs = rays_around(coarse)
     r0 = coarse.radius_at(theta)
     start = coarse.centre + dirs * r0[:, None]
     first = refine_edge_points(grey, start, dirs, PROFILE_HALF_PX, recentre=False)
-    moved = r0 + np.where(first.valid, first.offset, 0.0)
-    edge = refine_edge_points(
-        grey, coarse.centre + dirs * moved[:, None], dirs, EDGE_HALF_PX, recentre=False
-    )
-    r = moved + edge.offset
-    sigma = edge.width * LOGISTIC_TO_GAUSS_SIGMA
+    found = np.isfinite(first.offset) & (np.abs(first.offset) < PROFILE_HALF_PX)
+    moved = r0 + np.where(found, first.offset, 0.0)
+    offsets = np.arange(-EDGE_HALF_PX, EDGE_HALF_PX + 1, dtype=np.float64)
+    origins = coarse.centre + dirs * moved[:, None]
+    fits = fit_edge_profiles(sample_profiles(grey, origins, dirs, offsets), offsets)
+    r = moved + fits.position
+    sigma = fits.width * LOGISTIC_TO_GAUSS_SIGMA
     points = coarse.centre + dirs * (r + sigma**2 / (2 * r))[:, None]
-    ok = first.valid & edge.valid & (np.abs(edge.offset) < EDGE_HALF_PX)
+    with np.errstate(invalid="ignore"):
+        ok = (
+            found
+            & fits.converged
+            & (np.abs(fits.position) < EDGE_HALF_PX)
+            & (-fits.contrast > EDGE_SIGMAS * np.maximum(fits.residual_rms, 1e-9))
+            & (fits.width > 0)
+            & (sigma < MAX_BLUR_PX)
+        )
     return points, ok
 
 
@@ -145,6 +188,7 @@ def outlines(grey: np.ndarray) -> list[Outline]:
         ij = np.round((coarse.centre + 0.5) / REDUCTION - 0.5).astype(int)
         ij = np.clip(ij, 0, [labels.shape[1] - 1, labels.shape[0] - 1])
         own = int(labels[ij[1], ij[0]])
+        coarse = refined(grey, coarse)
         border, other = _blocked(coarse, own, labels, grey.shape)
         points, valid = rim(grey, coarse)
         keep = valid & ~border & ~other

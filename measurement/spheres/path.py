@@ -23,6 +23,7 @@ from measurement.errors import DegenerateFit
 
 SAME_POSE_MM, SAME_POSE_DEG = 0.5, 0.05
 MIN_STOPS = 3
+ORIENTATION_FLOOR_DEG = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,7 +84,10 @@ def _align(stops: Sequence[Stop]) -> tuple[np.ndarray, np.ndarray]:
     start = Rotation.from_matrix(np.array([s.R_rig_tcp @ s.R_base_tcp.T for s in stops])).mean()
     sp = np.array([np.sqrt(np.trace(s.position_covariance) / 3) for s in stops])
     sr = np.array([np.sqrt(np.trace(s.rotation_covariance) / 3) for s in stops])
-    sp, sr = np.maximum(sp, 1e-4), np.maximum(sr, 1e-7)
+    # the orientations' weight has a floor: a tool rotation defined a little off (the
+    # artefact's CMM frame against the robot's tool frame) turns every stop alike, and must
+    # not turn the positions' fit with it where the positions fix the base's rotation
+    sp, sr = np.maximum(sp, 1e-4), np.maximum(sr, np.deg2rad(ORIENTATION_FLOOR_DEG))
     R0 = start.as_matrix()
     t0 = np.mean([s.p_rig_tcp - R0 @ s.p_base_tcp for s in stops], axis=0)
 

@@ -111,6 +111,7 @@ def artefact_pose(
     calibration: np.ndarray | None,
     reference_u_mm: float,
     tool: ToolOffset,
+    limb_u_mm: float = 0.0,
 ) -> ArtefactPose:
     """The pose of the artefact whose reference centres (S, 3) were measured at (S, 3),
     with the image noise's covariances (S, 3, 3) and the calibration's share of the
@@ -119,7 +120,9 @@ def artefact_pose(
     The fit's residuals are checked against what the stated covariances predict (image
     noise and the reference's u: the calibration moves the artefact as a whole and hardly
     bends it); where the chi-square test rejects them, the noise is grown by the Birge
-    ratio before it is propagated.
+    ratio before it is propagated. limb_u_mm: the standard uncertainty of a shift that
+    moves every centre alike (the edges' offset towards the light, measurement.spheres.
+    measure): it moves the TCP, not the lengths.
     """
     S = len(reference)
     cov_each = noise + reference_u_mm**2 * np.eye(3)
@@ -135,7 +138,8 @@ def artefact_pose(
     f = _outputs(reference, weights, tool, pairs, R @ tool.R_art_tcp)
     J = _jacobian(f, measured, 0.01)
     cal_share = None if calibration is None else J @ calibration @ J.T
-    total = J @ (stated + (0 if calibration is None else calibration)) @ J.T
+    common = limb_u_mm**2 * np.kron(np.ones((S, S)), np.eye(3))
+    total = J @ (stated + common + (0 if calibration is None else calibration)) @ J.T
     values = f(measured)
     return ArtefactPose(
         R_rig_art=R,

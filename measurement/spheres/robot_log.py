@@ -3,17 +3,17 @@
 orientation as a unit quaternion, scalar first, as ABB, KUKA (via conversion) and most
 teach pendants give it). A header row names the columns; comma or semicolon separated."""
 
-import csv
-import io
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from measurement.csv_text import decoded, delimiter, number, rows
 from measurement.errors import InvalidInput
 
 COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
 MAX_ROWS = 1_000_000
+MAX_BYTES = 100 * 2**20
 UNIT_TOLERANCE = 1e-3  # a quaternion this far from unit length is a wrong column, not rounding
 # rows of one stop: the same pose (within these) and no longer gap than GAP_FACTOR times the
 # log's typical row interval
@@ -27,6 +27,11 @@ class RobotLog:
     times: np.ndarray
     positions: np.ndarray
     rotations: Rotation
+    _slerp: Slerp | None = field(init=False, repr=False, default=None)
+
+    def __post_init__(self) -> None:
+        if len(self.times) > 1:  # built once: a long log's Slerp takes a while
+            object.__setattr__(self, "_slerp", Slerp(self.times, self.rotations))
 
     def covers(self, t: float) -> bool:
         return bool(self.times[0] <= t <= self.times[-1])
@@ -39,64 +44,54 @@ class RobotLog:
                 f"the robot log runs from {self.times[0]:g} s to {self.times[-1]:g} s: it "
                 f"does not cover an image taken at {t:g} s"
             )
-        if len(self.times) == 1:
+        if self._slerp is None:
             return self.rotations.as_matrix()[0], self.positions[0]
         p = np.array([np.interp(t, self.times, self.positions[:, k]) for k in range(3)])
-        return Slerp(self.times, self.rotations)([t]).as_matrix()[0], p
+        return self._slerp([t]).as_matrix()[0], p
 
     def stops(self) -> list[float]:
-        """The middle time of each stretch of rows where the robot stood still: a log of
-        one row per stop (a teach pendant's readings) gives its rows' times."""
-        if len(self.times) == 1:
-            return [float(self.times[0])]
-        gaps = np.diff(self.times)
-        typical = float(np.median(gaps))
-        moved = np.linalg.norm(np.diff(self.positions, axis=0), axis=1) > STILL_MM
-        turn = (self.rotations[1:] * self.rotations[:-1].inv()).magnitude()
-        new = moved | (np.rad2deg(turn) > STILL_DEG) | (gaps > GAP_FACTOR * typical)
-        starts = np.r_[0, np.flatnonzero(new) + 1]
-        ends = np.r_[starts[1:], len(self.times)]
-        return [
-            float((self.times[a] + self.times[b - 1]) / 2)
-            for a, b in zip(starts, ends, strict=True)
-        ]
-
-
-def _rows(content: bytes) -> list[list[str]]:
-    try:
-        text = content.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InvalidInput("the robot log is not UTF-8 text (a CSV file is expected)") from exc
-    if "\x00" in text:
-        raise InvalidInput("the robot log is not text (a CSV file is expected)")
-    delimiter = (
-        ";" if text.split("\n", 1)[0].count(";") > text.split("\n", 1)[0].count(",") else ","
-    )
-    return [
-        r for r in csv.reader(io.StringIO(text), delimiter=delimiter) if any(c.strip() for c in r)
-    ]
+        """The middle time of each stretch of two or more rows where the robot stood still
+        (every row within STILL_MM and STILL_DEG of the stretch's first, none after a gap
+        of more than GAP_FACTOR typical intervals); rows while it moves are no stop. A log
+        of one row per stop (a teach pendant's readings) gives its rows' times."""
+        typical = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 0.0
+        stretches: list[list[int]] = []
+        for k in range(len(self.times)):
+            if stretches:
+                first, last = stretches[-1][0], stretches[-1][-1]
+                near = np.linalg.norm(self.positions[k] - self.positions[first]) <= STILL_MM
+                turn = (self.rotations[k] * self.rotations[first].inv()).magnitude()
+                soon = self.times[k] - self.times[last] <= GAP_FACTOR * typical
+                if near and np.rad2deg(turn) <= STILL_DEG and soon:
+                    stretches[-1].append(k)
+                    continue
+            stretches.append([k])
+        held = [s for s in stretches if len(s) > 1] or stretches
+        return [float((self.times[s[0]] + self.times[s[-1]]) / 2) for s in held]
 
 
 def parse_robot_log(content: bytes) -> RobotLog:
     """The log in ``content``; InvalidInput naming the line and the problem otherwise."""
-    rows = _rows(content)
-    if not rows:
+    text = decoded(content, "robot log", MAX_BYTES)
+    semicolons = delimiter(text) == ";"
+    found = list(rows(text, "robot log"))
+    if not found:
         raise InvalidInput("the robot log is empty")
-    header = [c.strip().lower() for c in rows[0]]
+    header = [c.strip().lower() for c in found[0][1]]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise InvalidInput(
             f"the robot log's header lacks {', '.join(missing)}: it needs the columns "
             f"{', '.join(COLUMNS)}"
         )
-    if len(rows) - 1 > MAX_ROWS:
-        raise InvalidInput(f"the robot log has {len(rows) - 1} rows; at most {MAX_ROWS}")
+    if len(found) - 1 > MAX_ROWS:
+        raise InvalidInput(f"the robot log has {len(found) - 1} rows; at most {MAX_ROWS}")
     cols = [header.index(c) for c in COLUMNS]
-    values = np.zeros((len(rows) - 1, len(COLUMNS)))
-    for n, row in enumerate(rows[1:]):
-        line = n + 2
+    values = np.zeros((len(found) - 1, len(COLUMNS)))
+    lines = [line for line, _ in found[1:]]
+    for n, (line, row) in enumerate(found[1:]):
         try:
-            values[n] = [float(row[c]) for c in cols]
+            values[n] = [number(row[c], semicolons) for c in cols]
         except (ValueError, IndexError) as exc:
             raise InvalidInput(f"robot log line {line}: not {len(COLUMNS)} numbers") from exc
         if not np.isfinite(values[n]).all():
@@ -111,7 +106,7 @@ def parse_robot_log(content: bytes) -> RobotLog:
         raise InvalidInput("the robot log has a header but no rows")
     t = values[:, 0]
     if np.any(np.diff(t) <= 0):
-        line = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
+        line = lines[int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1]
         raise InvalidInput(f"robot log line {line}: the times must rise")
     return RobotLog(t, values[:, 1:4], Rotation.from_quat(values[:, 4:], scalar_first=True))
 

@@ -17,13 +17,16 @@ LengthTolerance = Annotated[
     float,
     Query(
         gt=0,
+        le=50,
         allow_inf_nan=False,
         description="The matcher's tolerance on a centre distance, mm",
     ),
 ]
 DiameterTolerance = Annotated[
     float,
-    Query(gt=0, allow_inf_nan=False, description="The matcher's tolerance on a diameter, mm"),
+    Query(
+        gt=0, le=50, allow_inf_nan=False, description="The matcher's tolerance on a diameter, mm"
+    ),
 ]
 
 
