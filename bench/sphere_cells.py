@@ -4,19 +4,21 @@ robot; for the spheres benchmark (bench/spheres.py).
 
 - own renderer (measurement.synthetic.render): the ray caster's spheres (albedo shaded by a
   light from the cameras' side) through the rig's lenses with their distortion, rendered
-  window by window about each sphere (cells.spheres.artefact_radiance, about 2 s a triplet);
+  window by window about each sphere (cells.spheres.artefact_radiance, 3-4 s a triplet);
 - Mitsuba 3 (measurement.synthetic.pathtraced), a path tracer nobody here wrote: matt white
   spheres under a sky and a distant light, darker towards their outlines, before a dark
   backdrop. Each sphere is path traced in a window of a distortion-free camera whose film
   holds all of the lens's image (pathtraced.covering) and resampled onto the real lens's
   pixels (pathtraced.through_lens), so both renderers show the same lenses, distortion
-  included. Windows are kept in data/bench-cache/ (bench.cache).
+  included; all windows of a triplet in 3-4 Mitsuba renders (pathtraced.render_batch),
+  about 30 s a triplet on 2 cores, kept in data/bench-cache/ (bench.cache).
 
-Both frames are the rest uniform background (the spheres are all there is), full resolution
-5472 x 3648, grey uint8 (SENSOR). Each rig is calibrated from views of the paper's A0
-chessboard (19 x 12 inner corners of 54.5 mm) rendered by the same renderer, windows about
-the board likewise kept on disk, through a "multi" calibration session (each camera, the
-pairs, the loop closure, the bundle adjustment of all three): ``SphereCell.calibrate``.
+Away from the spheres both renderers' frames are a uniform background (the spheres are all
+there is), full resolution 5472 x 3648, grey uint8 (SENSOR). Each rig is calibrated from
+views of the paper's A0 chessboard (19 x 12 inner corners of 54.5 mm) rendered by the same
+renderer, windows about the board likewise kept on disk, through a "multi" calibration
+session (each camera, the pairs, the loop closure, the bundle adjustment of all three):
+``SphereCell.calibrate``.
 World frame: camera c1's. Poses are (R_world_art, t_world_art): x_world = R @ x_art + t.
 """
 
