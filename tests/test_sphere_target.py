@@ -277,3 +277,30 @@ def test_two_spheres_overlapping_in_a_view_are_not_one_sphere() -> None:
     assert len(found) == 1
     with pytest.raises(DegenerateFit, match="overlapping"):
         fit_cone(found[0].points, cam)
+
+
+def test_a_tool_rotation_a_little_off_does_not_turn_the_positions() -> None:
+    """The paper's path (16 stops 70 mm apart along x at one orientation), a perfect robot,
+    the recipe's tool rotation 0.5 deg off: the positions' errors stay at the noise's
+    size (1.3 mm RMS when the orientations' tiny u steered the base's rotation)."""
+    R_rig_base = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    t_rig_base = np.array([0.0, 500.0, 3500.0])
+    off = Rotation.from_euler("x", 0.5, degrees=True).as_matrix()
+    R_log = Rotation.from_euler("xyz", [180, 0, 20], degrees=True).as_matrix()
+    stops = []
+    for k in range(16):
+        p = np.array([1228.0 - 70 * k, 955.0, 1890.0])
+        stops.append(
+            Stop(
+                k,
+                float(k),
+                R_rig_base @ R_log @ off,
+                R_rig_base @ p + t_rig_base,
+                np.eye(3) * 0.03**2,
+                np.eye(3) * 1e-8,
+                R_log,
+                p,
+            )
+        )
+    res = path_errors(stops)
+    assert max(np.linalg.norm(e.position) for e in res.errors) < 0.02
