@@ -170,11 +170,13 @@ class RigSolution:
                     f"the rig's joint covariance must be a finite {len(self.parameters)}-square "
                     "matrix over its parameters"
                 )
-            if not np.allclose(cov, cov.T, rtol=1e-6, atol=0) or np.any(np.diag(cov) < 0):
+            d = np.sqrt(np.abs(np.diag(cov)))
+            # a computed covariance is symmetric to its rounding: relative to its scale
+            if np.any(np.abs(cov - cov.T) > 1e-4 * np.outer(d, d)) or np.any(np.diag(cov) < 0):
                 raise InvalidInput(
                     "the rig's joint covariance must be symmetric, its variances >= 0"
                 )
-            object.__setattr__(self, "covariance", cov)
+            object.__setattr__(self, "covariance", (cov + cov.T) / 2)
         for name in self.parameters:
             role, _, param = name.partition(".")
             if not role or param not in (*PARAMETER_NAMES, *RIG_POSE_PARAMETERS):

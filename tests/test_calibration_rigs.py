@@ -5,6 +5,7 @@ test_calibration.py so that the two files run on two cores side by side.)"""
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from app.services.calibration_codec import from_measurement, to_measurement
 from measurement.calibration.cross_check import CORE
@@ -152,3 +153,22 @@ def test_a_pair_one_above_the_other_rectifies_its_columns() -> None:
         [View("a", px1, grid)], [View("b", px2, grid)], cal, cal, R1, R2, P1, P2
     )  # type: ignore[arg-type]
     assert np.sqrt(np.mean(across**2)) < 1e-6
+
+
+def test_a_rig_covariance_symmetric_to_its_rounding_is_kept() -> None:
+    """A bundle's covariance is symmetric only to its rounding (tiny entries included): kept,
+    made exactly symmetric; one that is not symmetric, or names an unknown parameter, is
+    refused."""
+    from measurement.camera import RigSolution
+    from measurement.errors import InvalidInput
+
+    names = ("c1.fx", "c1.cx", "c2.tx")
+    cov = np.diag([1.0, 0.04, 0.01]) + 1e-3
+    cov[0, 2] += 1e-3 * 2e-6  # what an inverse leaves
+    kept = RigSolution("bundle", 0.0, 0.0, names, cov)
+    assert kept.covariance is not None and np.array_equal(kept.covariance, kept.covariance.T)
+    cov[0, 2] += 0.05
+    with pytest.raises(InvalidInput, match="symmetric"):
+        RigSolution("bundle", 0.0, 0.0, names, cov)
+    with pytest.raises(InvalidInput, match=r"c1\.bogus"):
+        RigSolution("bundle", 0.0, 0.0, ("c1.bogus",), np.eye(1))

@@ -320,6 +320,7 @@ def bundle_adjust(
     a, b = slice(0, problem.n_camera), slice(problem.n_camera, problem.n)
     schur = N[a, a] - N[a, b] @ np.linalg.solve(N[b, b], N[b, a])
     cov = s2 * np.linalg.inv(schur)
+    cov = (cov + cov.T) / 2  # symmetric to its rounding
     grow = np.ones(problem.n_camera)
     for r in roles:
         grow[problem.slices[r]] = [_grown(cameras[r], p) for p in problem.free[r]]

@@ -55,14 +55,16 @@ class RobotLog:
         of more than GAP_FACTOR typical intervals); rows while it moves are no stop. A log
         of one row per stop (a teach pendant's readings) gives its rows' times."""
         typical = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 0.0
+        q = self.rotations.as_quat()
+        still_cos = np.cos(np.deg2rad(STILL_DEG) / 2)  # |q_a . q_b| of a turn of STILL_DEG
+        p, t = self.positions, self.times
         stretches: list[list[int]] = []
-        for k in range(len(self.times)):
+        for k in range(len(t)):
             if stretches:
                 first, last = stretches[-1][0], stretches[-1][-1]
-                near = np.linalg.norm(self.positions[k] - self.positions[first]) <= STILL_MM
-                turn = (self.rotations[k] * self.rotations[first].inv()).magnitude()
-                soon = self.times[k] - self.times[last] <= GAP_FACTOR * typical
-                if near and np.rad2deg(turn) <= STILL_DEG and soon:
+                near = float(np.sum((p[k] - p[first]) ** 2)) <= STILL_MM**2
+                held = abs(float(q[k] @ q[first])) >= still_cos
+                if near and held and t[k] - t[last] <= GAP_FACTOR * typical:
                     stretches[-1].append(k)
                     continue
             stretches.append([k])
