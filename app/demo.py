@@ -48,9 +48,9 @@ from app.services.uploads import (
     store_file,
     store_image_file,
 )
-from measurement.camera import Calibration, CameraPose, RigSolution
+from measurement.camera import Calibration, RigSolution
 from measurement.spheres.artefact import SphereArtefact
-from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.cameras import RigCamera, true_calibration
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import flange, hole_plate, spheres
 from measurement.synthetic.plane_disk import demo_scene, render_plane_disk
@@ -299,7 +299,7 @@ def _stereo_rig(
         name=calibration_name,
         mode="stereo",
         camera_model="pinhole_k3",
-        calibration=hole_plate.true_calibration(cams),
+        calibration=true_calibration(cams),
     )
     return rig, truth
 
@@ -428,23 +428,6 @@ def _sphere_pose(j: int) -> tuple[np.ndarray, np.ndarray]:
     return R, np.array([200.0 + 60 * j, -150.0, 2450.0 + 40 * j])
 
 
-def _sphere_calibration(cams: list[RigCamera]) -> Calibration:
-    """The rig's exact calibration, as a bundle adjustment gives it: c2's and c3's poses in
-    c1's frame, the loop closed."""
-    ref = cams[0]
-    poses = {
-        c.role: CameraPose(
-            ref.role,
-            c.R_world_cam.T @ ref.R_world_cam,
-            c.R_world_cam.T @ (ref.t_world_cam - c.t_world_cam),
-        )
-        for c in cams[1:]
-    }
-    return Calibration(
-        {c.role: c.intrinsics for c in cams}, {}, poses, RigSolution("bundle", 0.0, 0.0)
-    )
-
-
 def _robot_path(
     cams: list[RigCamera], rng: np.random.Generator
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], bytes]:
@@ -504,7 +487,7 @@ def _seed_spheres(ctx: Context, dispatch: Dispatch | None) -> list[int]:
             name="sphere cell: renderer truth (bundle)",
             mode="multi",
             camera_model="pinhole_k3",
-            calibration=_sphere_calibration(cams),
+            calibration=true_calibration(cams, RigSolution("bundle", 0.0, 0.0)),
         )
         sphere_artefacts.create_artefact(
             s,

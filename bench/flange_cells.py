@@ -23,9 +23,9 @@ from measurement.calibration.session import Shot, run_session
 from measurement.calibration.target import TargetSpec
 from measurement.camera import Calibration
 from measurement.synthetic import pathtraced
-from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.cameras import RigCamera, true_calibration
 from measurement.synthetic.capture import exposure
-from measurement.synthetic.cells import flange, hole_plate
+from measurement.synthetic.cells import flange
 from measurement.synthetic.cells.flange import FlangeScene, FlangeSpec
 from measurement.synthetic.render import Radiance
 from measurement.synthetic.sensor import SensorModel
@@ -88,7 +88,7 @@ def own_cell(views: int, scale: float = 1.0, baseline_mm: float = 120.0) -> Flan
         "own renderer",
         cams,
         _calibrate(cams, [c.frames for c in captures]),
-        hole_plate.true_calibration(cams),
+        true_calibration(cams),
         partial(_own_render, cams),
     )
 
@@ -178,6 +178,6 @@ def mitsuba_cell(
         "Mitsuba 3",
         cams,
         _calibrate(cams, _board_views(mi, cams, views, spp)),
-        hole_plate.true_calibration(cams),
+        true_calibration(cams),
         render,
     )

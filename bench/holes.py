@@ -31,7 +31,7 @@ from measurement.holes.stereo import StereoPair, match_holes, triangulate_holes
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage, PipelineResult
 from measurement.synthetic import pathtraced
-from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.cameras import RigCamera, true_calibration
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.render import Radiance
@@ -80,7 +80,7 @@ def own_cell(scale: float, views: int) -> Cell:
     calibration = hole_plate.calibrate_rig(cams, views, SENSOR, np.random.default_rng(11))
     flaws = hole_plate.PlateFlaws.random(np.random.default_rng(12))
     stations = {k: hole_plate.station_radiances(k, cams, flaws, TURNS[k]) for k in range(3)}
-    return Cell("own renderer", cams, calibration, hole_plate.true_calibration(cams), stations)
+    return Cell("own renderer", cams, calibration, true_calibration(cams), stations)
 
 
 def mitsuba_cell(scale: float, views: int, spp: int) -> Cell:
@@ -148,7 +148,7 @@ def mitsuba_cell(scale: float, views: int, spp: int) -> Cell:
             )
             for c in cams
         }
-    return Cell("Mitsuba 3", cams, calibration, hole_plate.true_calibration(cams), stations)
+    return Cell("Mitsuba 3", cams, calibration, true_calibration(cams), stations)
 
 
 def _verdict(ok: bool) -> str:

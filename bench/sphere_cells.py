@@ -33,10 +33,10 @@ from scipy.spatial.transform import Rotation, Slerp
 from bench.cache import cached_radiance
 from measurement.calibration.session import SessionResult, Shot, run_session
 from measurement.calibration.target import TargetSpec
-from measurement.camera import Calibration, CameraPose, project_points, undistort_points
+from measurement.camera import Calibration, project_points, undistort_points
 from measurement.pose import rotation_angle_deg
 from measurement.synthetic import pathtraced
-from measurement.synthetic.cameras import RigCamera
+from measurement.synthetic.cameras import RigCamera, true_calibration
 from measurement.synthetic.capture import camera_truth, exposure
 from measurement.synthetic.cells import spheres
 from measurement.synthetic.cells.spheres import Artefact
@@ -75,21 +75,6 @@ CALIBRATION_SEED = 31
 
 def default_artefact() -> Artefact:
     return spheres.coded_artefact(np.random.default_rng(ARTEFACT_SEED))
-
-
-def exact_calibration(cameras: Sequence[RigCamera]) -> Calibration:
-    """The rig's exact calibration: every camera's true intrinsics (lens distortion
-    included) and each further camera's pose in the first one's (c1) frame."""
-    ref = cameras[0]
-    poses = {
-        c.role: CameraPose(
-            ref.role,
-            c.R_world_cam.T @ ref.R_world_cam,
-            c.R_world_cam.T @ (ref.t_world_cam - c.t_world_cam),
-        )
-        for c in cameras[1:]
-    }
-    return Calibration({c.role: c.intrinsics for c in cameras}, {}, poses)
 
 
 # ---------------------------------------------------------------------------------------
@@ -562,7 +547,7 @@ def calibration_errors(
     between where the calibration and the truth put a pixel's ray, reprojected with the
     true intrinsics, over the image: intrinsics and distortion together); by further
     camera also rot_deg, t_mm (its pose in c1's frame) and baseline_mm."""
-    truth = exact_calibration(cameras)
+    truth = true_calibration(cameras)
     out: dict[str, dict[str, float]] = {}
     for c in cameras:
         K, K0 = cal.cameras[c.role].camera_matrix, c.intrinsics.camera_matrix

@@ -30,7 +30,6 @@ from bench.sphere_cells import (
     bench_poses,
     calibration_report,
     degraded_poses,
-    exact_calibration,
     mitsuba_cell,
     own_cell,
     path,
@@ -44,14 +43,14 @@ from measurement.pipelines.base import InputFile, InputImage
 from measurement.pipelines.inputs import posed_cameras
 from measurement.progress import StageClock
 from measurement.spheres.calibration_share import rig_covariance
-from measurement.spheres.measure import SetResult, measure_set
+from measurement.spheres.measure import STAGES, SetResult, measure_set
 from measurement.spheres.recipe import SphereTargetParams
+from measurement.synthetic.cameras import true_calibration
 
 PIPE = get_pipeline("sphere_target")
 GOALS = {"bias": 0.005, "rms": 0.02, "naive_bias": 0.05, "length": 0.05, "tcp": 0.2, "deg": 0.03}
 PAPER_GOAL_MM = 0.4
 ROLES = ("c1", "c2", "c3")
-STAGES = ("outlines", "centres", "identify", "calibration", "pose")
 
 
 def _params(cell: SphereCell, tool: np.ndarray, path_job: bool = False) -> SphereTargetParams:
@@ -66,8 +65,7 @@ def _params(cell: SphereCell, tool: np.ndarray, path_job: bool = False) -> Spher
 
 
 def _exact(cell: SphereCell) -> Calibration:
-    cal = exact_calibration(cell.cameras)
-    return Calibration(cal.cameras, {}, cal.poses, RigSolution("bundle", 0.0, 0.0))
+    return true_calibration(cell.cameras, RigSolution("bundle", 0.0, 0.0))
 
 
 @dataclass

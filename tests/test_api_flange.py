@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from measurement.synthetic.cells import flange, hole_plate
+from measurement.synthetic.cameras import true_calibration
+from measurement.synthetic.cells import flange
 from measurement.synthetic.sensor import SensorModel
 from tests.conftest import import_calibration, png, wait_for
 
@@ -36,7 +37,7 @@ def _setup(client: TestClient, name: str) -> tuple[int, int]:
     )
     assert r.status_code == 201, r.text
     rig = r.json()["id"]
-    import_calibration(client, rig, hole_plate.true_calibration(cams), "stereo")
+    import_calibration(client, rig, true_calibration(cams), "stereo")
     envelope = [  # where the arm may dock: 1.2 m +- 20 mm, tilted at most 10 deg
         {"name": "range", "nominal": 1200.0, "lower_tol": -20.0, "upper_tol": 20.0},
         {"name": "normal_tilt", "nominal": 0.0, "upper_tol": 10.0},

@@ -11,6 +11,7 @@ from app.services.calibration_codec import from_measurement, to_measurement
 from app.viewer.scene_codec import decode_scene
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage
+from measurement.synthetic.cameras import true_calibration
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import hole_plate
 from measurement.synthetic.sensor import SensorModel
@@ -40,7 +41,7 @@ def cell():
         }
         for k in range(3)
     }
-    return cams, hole_plate.true_calibration(cams), frames
+    return cams, true_calibration(cams), frames
 
 
 def _setup(client: TestClient, cell, rig_name: str) -> tuple[int, int]:

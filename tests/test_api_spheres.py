@@ -16,7 +16,6 @@ from fastapi.testclient import TestClient
 from scipy.spatial.transform import Rotation
 
 from app.viewer.scene_codec import decode_scene
-from measurement.spheres.artefact import SphereArtefact, to_csv
 from tests.conftest import counts, import_calibration, png, wait_for
 from tests.support import sphere_frames as sf
 
@@ -30,32 +29,17 @@ def frame_png(k: int, role: str) -> bytes:
     return png(sf.stop_frames(k)[role])
 
 
-def cmm_report() -> bytes:
-    """The rendered artefact as its CMM report: spheres 1-11."""
-    art = sf.sphere_cell().artefact
-    ids = tuple(str(i + 1) for i in range(len(art.diameters)))
-    return to_csv(SphereArtefact(ids, art.centres, art.diameters)).encode()
-
-
 @pytest.fixture(scope="module")
 def cell(client: TestClient) -> dict[str, int]:
     """The rig, its calibration, the artefact and a single-pose and a path recipe."""
-    cams = sf.sphere_cell().cameras
-    body = {
-        "name": "sphere-cell",
-        "cameras": [
-            {"role": c.role, "width": c.intrinsics.width, "height": c.intrinsics.height}
-            for c in cams
-        ],
-    }
-    r = client.post("/api/v1/rigs", json=body)
+    r = client.post("/api/v1/rigs", json=sf.rig_body())
     assert r.status_code == 201, r.text
     rig = r.json()["id"]
     cal = import_calibration(client, rig, sf.sphere_cell().calibration, "multi")
     r = client.post(
         "/api/v1/artefacts/upload",
         data={"name": "robot-target", "description": "CMM, twice"},
-        files=[("file", ("cmm.csv", cmm_report(), "text/csv"))],
+        files=[("file", ("cmm.csv", sf.cmm_report(), "text/csv"))],
     )
     assert r.status_code == 201, r.text
     artefact = client.get(f"/api/v1/artefacts/{r.json()['id']}").json()

@@ -25,7 +25,7 @@ from app.gauge_cell import (
 from app.main import create_app
 from app.viewer.scene_codec import decode_scene
 from measurement.scene import Scene3D
-from measurement.spheres.artefact import SphereArtefact, to_csv
+from measurement.synthetic.cameras import true_calibration
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import flange, hole_plate
 from measurement.synthetic.sensor import SensorModel
@@ -74,7 +74,7 @@ def _add_plate_cell(api: httpx.Client) -> None:
     w, h = PLATE_CAMS[0].intrinsics.width, PLATE_CAMS[0].intrinsics.height
     cameras = [{"role": c.role, "width": w, "height": h} for c in PLATE_CAMS]
     rig = api.post("/api/v1/rigs", json={"name": "weld-cell", "cameras": cameras}).json()["id"]
-    import_calibration(api, rig, hole_plate.true_calibration(PLATE_CAMS), "stereo")
+    import_calibration(api, rig, true_calibration(PLATE_CAMS), "stereo")
     r = api.post(
         "/api/v1/recipes",
         json={
@@ -94,7 +94,7 @@ def _add_flange_cell(api: httpx.Client) -> None:
     w, h = FLANGE_CAMS[0].intrinsics.width, FLANGE_CAMS[0].intrinsics.height
     cameras = [{"role": c.role, "width": w, "height": h} for c in FLANGE_CAMS]
     rig = api.post("/api/v1/rigs", json={"name": "flange-cell", "cameras": cameras}).json()["id"]
-    import_calibration(api, rig, hole_plate.true_calibration(FLANGE_CAMS), "stereo")
+    import_calibration(api, rig, true_calibration(FLANGE_CAMS), "stereo")
     envelope = [
         {"name": "range", "nominal": 1200.0, "lower_tol": -20.0, "upper_tol": 20.0},
         {"name": "normal_tilt", "nominal": 0.0, "upper_tol": 10.0},
@@ -593,22 +593,12 @@ def _add_sphere_path_cell(
     its CMM report and a path recipe made from it (ISO 9283 AP to 1 mm); the stops' frames
     (files per camera) and the robot's log of them written to ``folder``."""
     cams = sf.sphere_cell().cameras
-    body = {
-        "name": "sphere-cell",
-        "cameras": [
-            {"role": c.role, "width": c.intrinsics.width, "height": c.intrinsics.height}
-            for c in cams
-        ],
-    }
-    rig = api.post("/api/v1/rigs", json=body).json()["id"]
+    rig = api.post("/api/v1/rigs", json=sf.rig_body()).json()["id"]
     import_calibration(api, rig, sf.sphere_cell().calibration, "multi")
-    art = sf.sphere_cell().artefact
-    ids = tuple(str(k + 1) for k in range(len(art.diameters)))
-    report = to_csv(SphereArtefact(ids, art.centres, art.diameters)).encode()
     r = api.post(
         "/api/v1/artefacts/upload",
         data={"name": "robot-target"},
-        files=[("file", ("cmm.csv", report, "text/csv"))],
+        files=[("file", ("cmm.csv", sf.cmm_report(), "text/csv"))],
     )
     assert r.status_code == 201, r.text
     params = {"spheres": r.json()["spheres"], "tool_offset_mm": list(sf.TOOL_MM), "path": True}

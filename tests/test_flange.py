@@ -13,8 +13,9 @@ from measurement.flange.segment import HsvRange, find_ring, propose_thresholds
 from measurement.flange.trajectory import smooth
 from measurement.pipelines import get_pipeline
 from measurement.pipelines.base import InputImage, PipelineResult
+from measurement.synthetic.cameras import true_calibration
 from measurement.synthetic.capture import image_points
-from measurement.synthetic.cells import flange, hole_plate
+from measurement.synthetic.cells import flange
 from measurement.synthetic.sensor import SensorModel
 
 PIPE = get_pipeline("flange_pose")
@@ -53,7 +54,7 @@ def tilted() -> tuple[dict, dict, Calibration]:
     """A 250 mm interface 1.2 m off, tilted 20 deg and 10 deg, half resolution (640 x 480),
     with the arm across it and a ring-coloured plate beside it."""
     frames, truth = _capture(flange.FlangeSpec(1200, 20, 10, occluder=True, distractor=True), 0.5)
-    return frames, truth, hole_plate.true_calibration(flange.rig(scale=0.5))
+    return frames, truth, true_calibration(flange.rig(scale=0.5))
 
 
 def test_both_methods_find_the_pose_through_an_arm_and_beside_a_distractor(tilted) -> None:
@@ -120,7 +121,7 @@ def test_refusals_say_why(tilted) -> None:
 
 def test_a_ring_cut_by_the_border_is_refused() -> None:
     frames, _ = _capture(flange.FlangeSpec(1000, 0, 0, offset_mm=(330.0, 0.0)), 0.25)
-    calibration = hole_plate.true_calibration(flange.rig(scale=0.25))
+    calibration = true_calibration(flange.rig(scale=0.25))
     assert "image border" in _refusal([frames], calibration)
 
 
@@ -229,7 +230,7 @@ def test_an_approach_smooths_over_an_occluded_and_a_refused_frame() -> None:
     # frame 2: the arm up close hides the ring's right half in both views
     for px in frames[2].values():
         px[:, px.shape[1] // 2 :] = 30
-    result = _run(frames, hole_plate.true_calibration(cams))
+    result = _run(frames, true_calibration(cams))
     by_name = {f.name: f for f in result.features}
     assert by_name["frame_2.range"].not_measured is not None
     assert "frame 2" in by_name["frame_2.range"].not_measured

@@ -18,7 +18,6 @@ import csv
 import io
 from collections.abc import Sequence
 from dataclasses import replace
-from itertools import pairwise
 
 import numpy as np
 
@@ -54,10 +53,9 @@ from measurement.pipelines.base import (
     Pipeline,
     PipelineResult,
     ResultSection,
-    check_image_size,
     register,
 )
-from measurement.pipelines.inputs import by_group, posed_cameras
+from measurement.pipelines.inputs import by_group, group_pixels, group_times, posed_cameras
 from measurement.progress import Progress, StageClock
 
 
@@ -69,14 +67,9 @@ def _measure_frame(
     clock: StageClock,
     stage: str,
 ) -> tuple[PairResult, dict[str, np.ndarray]]:
-    missing = [r for r in params.roles if r not in group]
-    if missing:
-        raise InvalidInput(f"no image from camera '{missing[0]}'")
-    frames = {}
-    for role, (cam, _, _) in zip(params.roles, cameras, strict=True):
-        pixels = group[role].pixels()
-        check_image_size(group[role], pixels[..., 0] if pixels.ndim == 3 else pixels, cam)
-        frames[role] = pixels[..., :3] if pixels.ndim == 3 else pixels  # alpha: no colour
+    decoded = group_pixels(group, {r: c[0] for r, c in zip(params.roles, cameras, strict=True)})
+    # alpha carries no colour
+    frames = {r: p[..., :3] if p.ndim == 3 else p for r, p in decoded.items()}
     return measure_pair(frames, params, cameras, covariance, clock, stage), frames
 
 
@@ -209,21 +202,6 @@ def _trajectory_csv(
     return DataFile("trajectory.csv", "text/csv", out.getvalue().encode())
 
 
-def _times(grouped: dict[int, dict[str, InputImage]], order: list[int]) -> list[float]:
-    """Each frame's time: its images' timestamp where every image has one (they must rise
-    with the frame number), else its number (frames 1 s apart)."""
-    stamps = [[i.timestamp_s for i in grouped[k].values()] for k in order]
-    if not all(t is not None for frame in stamps for t in frame):
-        return [float(k) for k in order]
-    times = [float(min(t for t in frame if t is not None)) for frame in stamps]
-    if any(b <= a for a, b in pairwise(times)):
-        raise InvalidInput(
-            "the frames' timestamps must increase with their frame number (group): "
-            + ", ".join(f"frame {k} at {t:g} s" for k, t in zip(order, times, strict=True))
-        )
-    return times
-
-
 def _measure_frames(
     grouped: dict[int, dict[str, InputImage]],
     params: FlangePoseParams,
@@ -236,7 +214,9 @@ def _measure_frames(
     order = sorted(grouped)
     results: list[tuple[int, float, PairResult | str]] = []
     last_frames: dict[str, np.ndarray] = {}
-    for k, t in zip(order, _times(grouped, order), strict=True):
+    # frames without a time are taken 1 s apart
+    times = group_times(grouped, order, "frame") or [float(k) for k in order]
+    for k, t in zip(order, times, strict=True):
         try:
             result, frames = _measure_frame(
                 grouped[k], params, cameras, covariance, clock, f"frame{k}"

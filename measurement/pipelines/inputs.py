@@ -1,14 +1,15 @@
 """What several pipelines do with their inputs: group the images by group index and camera,
-and take the posed cameras of a rig."""
+decode a group's images, time the groups, and take the posed cameras of a rig."""
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from itertools import pairwise
 
 import numpy as np
 
-from measurement.camera import Calibration
+from measurement.camera import Calibration, CameraIntrinsics
 from measurement.errors import InvalidInput
 from measurement.geometry import PosedCamera
-from measurement.pipelines.base import InputImage
+from measurement.pipelines.base import InputImage, check_image_size
 
 
 def posed_cameras(calibration: Calibration, roles: Sequence[str]) -> tuple[PosedCamera, ...]:
@@ -42,3 +43,36 @@ def by_group(
             )
         group[image.role] = image
     return groups
+
+
+def group_pixels(
+    group: Mapping[str, InputImage], cameras: Mapping[str, CameraIntrinsics]
+) -> dict[str, np.ndarray]:
+    """The decoded image of every camera of ``cameras`` in one group, each checked against
+    the size its camera was calibrated at."""
+    missing = [r for r in cameras if r not in group]
+    if missing:
+        raise InvalidInput(f"no image from camera '{missing[0]}'")
+    frames = {}
+    for role, cam in cameras.items():
+        pixels = group[role].pixels()
+        check_image_size(group[role], pixels[..., 0] if pixels.ndim == 3 else pixels, cam)
+        frames[role] = pixels
+    return frames
+
+
+def group_times(
+    grouped: Mapping[int, Mapping[str, InputImage]], order: Sequence[int], what: str
+) -> list[float] | None:
+    """Each group's time, its images' earliest timestamp, where every image has one (they
+    must rise with the group number); None where any has none."""
+    stamps = [[i.timestamp_s for i in grouped[k].values()] for k in order]
+    if not all(t is not None for group in stamps for t in group):
+        return None
+    times = [float(min(t for t in group if t is not None)) for group in stamps]
+    if any(b <= a for a, b in pairwise(times)):
+        raise InvalidInput(
+            f"the {what}s' timestamps must increase with their {what} number (group): "
+            + ", ".join(f"{what} {k} at {t:g} s" for k, t in zip(order, times, strict=True))
+        )
+    return times

@@ -18,13 +18,11 @@ for its pairs' cross-covariances are unknown.
 import csv
 import io
 from collections.abc import Sequence
-from itertools import pairwise
 
 import numpy as np
 
 from measurement.camera import Calibration
 from measurement.errors import InvalidInput, MeasurementError
-from measurement.geometry import PosedCamera
 from measurement.pipelines.base import (
     Column,
     DataFile,
@@ -38,13 +36,12 @@ from measurement.pipelines.base import (
     Pipeline,
     PipelineResult,
     ResultSection,
-    check_image_size,
     register,
 )
-from measurement.pipelines.inputs import by_group, posed_cameras
+from measurement.pipelines.inputs import by_group, group_pixels, group_times, posed_cameras
 from measurement.progress import Progress, StageClock
 from measurement.spheres.calibration_share import rig_covariance
-from measurement.spheres.measure import SetResult, measure_set
+from measurement.spheres.measure import STAGES, SetResult, measure_set
 from measurement.spheres.overlay import view_overlay
 from measurement.spheres.path import PathResult, PoseStatistics, Stop, path_errors
 from measurement.spheres.recipe import (
@@ -86,22 +83,6 @@ def _rig_warning(calibration: Calibration, params: SphereTargetParams) -> str | 
             "cross-covariances are unknown, so the calibration's share of u leaves them out"
         )
     return None
-
-
-def _frames(
-    group: dict[str, InputImage], params: SphereTargetParams, cameras: dict[str, PosedCamera]
-) -> dict[str, np.ndarray]:
-    missing = [r for r in params.roles if r not in group]
-    if missing:
-        raise InvalidInput(f"no image from camera '{missing[0]}'")
-    frames = {}
-    for role in params.roles:
-        pixels = group[role].pixels()
-        check_image_size(
-            group[role], pixels[..., 0] if pixels.ndim == 3 else pixels, cameras[role][0]
-        )
-        frames[role] = pixels
-    return frames
 
 
 def _pose_features(
@@ -314,25 +295,22 @@ def _stops_csv(path: PathResult, stops: Sequence[Stop]) -> DataFile:
 def _times(
     grouped: dict[int, dict[str, InputImage]], order: list[int], log: RobotLog | None
 ) -> list[float]:
-    """Each stop's time: its images' earliest timestamp (they must rise with the stop
-    number); without timestamps, the log's stops in their order (its stretches of rows
-    standing still: as many as the job's stops), or without a log the stop numbers."""
-    stamps = [[i.timestamp_s for i in grouped[k].values()] for k in order]
-    if not all(t is not None for stop in stamps for t in stop):
-        if log is None:
-            return [float(k) for k in order]
-        still = log.stops()
-        if len(still) != len(order):
-            raise InvalidInput(
-                f"the images have no timestamps and the robot log stands still {len(still)} "
-                f"times for the job's {len(order)} stops: give each image the time it was "
-                "taken (timestamps), or a log with one row or one still stretch per stop"
-            )
-        return still
-    times = [float(min(t for t in stop if t is not None)) for stop in stamps]
-    if any(b <= a for a, b in pairwise(times)):
-        raise InvalidInput("the stops' timestamps must rise with their stop number (group)")
-    return times
+    """Each stop's time: its images' timestamps; without them, the log's stops in their
+    order (its stretches of rows standing still: as many as the job's stops), or without a
+    log the stop numbers."""
+    times = group_times(grouped, order, "stop")
+    if times is not None:
+        return times
+    if log is None:
+        return [float(k) for k in order]
+    still = log.stops()
+    if len(still) != len(order):
+        raise InvalidInput(
+            f"the images have no timestamps and the robot log stands still {len(still)} "
+            f"times for the job's {len(order)} stops: give each image the time it was "
+            "taken (timestamps), or a log with one row or one still stretch per stop"
+        )
+    return still
 
 
 def _robot_log(files: Sequence[InputFile], params: SphereTargetParams) -> RobotLog | None:
@@ -367,17 +345,14 @@ def run(
                 f"the robot log runs from {log.times[0]:g} s to {log.times[-1]:g} s: it does "
                 f"not cover {len(outside)} stop(s), the first at {outside[0]:g} s"
             )
-    stages = [
-        f"stop{k}.{s}"
-        for k in order
-        for s in ("outlines", "centres", "identify", "calibration", "pose")
-    ]
+    stages = [f"stop{k}.{s}" for k in order for s in STAGES]
     clock = StageClock(progress, [*stages, "path", "overlay", "scene"])
     rows: list[tuple[int, float, SetResult | str]] = []
     last_frames: dict[str, np.ndarray] = {}
+    intrinsics = {r: c[0] for r, c in cameras.items()}
     for k, t in zip(order, times, strict=True):
         try:
-            frames = _frames(grouped[k], params, cameras)
+            frames = group_pixels(grouped[k], intrinsics)
             rows.append((k, t, measure_set(frames, cameras, params, cal, clock, f"stop{k}")))
             last_frames = frames
         except InvalidInput:

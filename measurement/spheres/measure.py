@@ -26,6 +26,8 @@ from measurement.spheres.outline import Outline, outlines
 from measurement.spheres.pose import ArtefactPose, ToolOffset, artefact_pose
 from measurement.spheres.recipe import SphereTargetParams
 
+STAGES = ("outlines", "centres", "identify", "calibration", "pose")  # of measure_set
+
 
 @dataclass(frozen=True, eq=False)
 class ViewCones:

@@ -5,11 +5,12 @@ to the world (x_world = R_world_cam @ x_cam + t_world_cam). The camera looks alo
 with +X to the right of the image and +Y down.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from measurement.camera import CameraIntrinsics, CameraModel
+from measurement.camera import Calibration, CameraIntrinsics, CameraModel, CameraPose, RigSolution
 
 
 @dataclass(frozen=True)
@@ -102,3 +103,19 @@ def stereo_pair(
         R, t = look_at(eye, aim, up)
         cams.append(RigCamera(role, intrinsics, R, t, psf_sigma_px))
     return cams[0], cams[1]
+
+
+def true_calibration(cameras: Sequence[RigCamera], rig: RigSolution | None = None) -> Calibration:
+    """The rig's exact calibration, for tests and benchmarks that separate a pipeline's error
+    from the calibration's: every camera's true intrinsics and each further camera's pose in
+    the first one's frame; ``rig``: how a rig of three or more says it was solved."""
+    ref = cameras[0]
+    poses = {
+        c.role: CameraPose(
+            ref.role,
+            c.R_world_cam.T @ ref.R_world_cam,
+            c.R_world_cam.T @ (ref.t_world_cam - c.t_world_cam),
+        )
+        for c in cameras[1:]
+    }
+    return Calibration({c.role: c.intrinsics for c in cameras}, {}, poses, rig)

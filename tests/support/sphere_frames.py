@@ -10,8 +10,10 @@ from functools import cache
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from measurement.camera import Calibration, CameraPose, RigSolution
+from measurement.camera import Calibration, RigSolution
 from measurement.pipelines.base import InputFile, InputImage
+from measurement.spheres.artefact import SphereArtefact, to_csv
+from measurement.synthetic.cameras import true_calibration
 from measurement.synthetic.capture import exposure
 from measurement.synthetic.cells import spheres as cell
 from measurement.synthetic.sensor import SensorModel
@@ -35,16 +37,7 @@ class SphereCell:
 def sphere_cell() -> SphereCell:
     art = cell.coded_artefact(np.random.default_rng(1))
     cams = tuple(cell.rig(scale=SCALE))
-    ref = cams[0]
-    poses = {}
-    for c in cams[1:]:
-        R = c.R_world_cam.T @ ref.R_world_cam
-        t = c.R_world_cam.T @ (ref.t_world_cam - c.t_world_cam)
-        poses[c.role] = CameraPose(ref.role, R, t)
-    intrinsics = {c.role: c.intrinsics for c in cams}
-    return SphereCell(
-        art, cams, Calibration(intrinsics, {}, poses, RigSolution("bundle", 0.0, 0.0))
-    )
+    return SphereCell(art, cams, true_calibration(cams, RigSolution("bundle", 0.0, 0.0)))
 
 
 def stop_pose(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -114,3 +107,21 @@ def recipe_params(path: bool = False) -> dict:
         for i, (c, d) in enumerate(zip(art.centres.tolist(), art.diameters.tolist(), strict=True))
     ]
     return {"spheres": spheres, "tool_offset_mm": list(TOOL_MM), "path": path}
+
+
+def rig_body(name: str = "sphere-cell") -> dict:
+    """POST /api/v1/rigs's body for the cell's three cameras."""
+    return {
+        "name": name,
+        "cameras": [
+            {"role": c.role, "width": c.intrinsics.width, "height": c.intrinsics.height}
+            for c in sphere_cell().cameras
+        ],
+    }
+
+
+def cmm_report() -> bytes:
+    """The rendered artefact as its CMM report: spheres 1-11."""
+    art = sphere_cell().artefact
+    ids = tuple(str(i + 1) for i in range(len(art.diameters)))
+    return to_csv(SphereArtefact(ids, art.centres, art.diameters)).encode()

@@ -345,14 +345,3 @@ def calibrate_from_views(
         {},
         {cams[1].role: CameraPose(cams[0].role, pair.R, pair.t, pair.pose_covariance)},
     )
-
-
-def true_calibration(cams: tuple[RigCamera, RigCamera]) -> Calibration:
-    """The rig's exact calibration, for tests that separate the pipeline's error from the
-    calibration's: both cameras and the second's pose in the first's frame."""
-    ref, other = cams
-    R = other.R_world_cam.T @ ref.R_world_cam
-    t = other.R_world_cam.T @ (ref.t_world_cam - other.t_world_cam)
-    return Calibration(
-        {c.role: c.intrinsics for c in cams}, {}, {other.role: CameraPose(ref.role, R, t)}
-    )
